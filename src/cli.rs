@@ -1,0 +1,74 @@
+//! The command line: `pdc-gains synth REQUEST.json`, `pdc-gains certify GAINS.json`.
+//!
+//! Exit codes: 0 feasible / holds, 1 infeasible / fails, 2 bad input (reason on stderr).
+
+use crate::certification::{certify, CertificationRequest};
+use crate::spec::{from_json, SpecError, Specification};
+use crate::synthesis::{synthesize, Outcome};
+use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "pdc-gains",
+    version,
+    about = "Synthesizes, certifies and signs PDC controller gains for wheeled mobile robots"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Synthesize and certify gains for a specification; prints the result as JSON.
+    Synth { request: PathBuf },
+    /// Certify supplied gains against a specification; prints the report as JSON.
+    Certify { gains: PathBuf },
+}
+
+fn read_text(path: &Path) -> Result<String, SpecError> {
+    std::fs::read_to_string(path).map_err(|e| SpecError::new(path.display().to_string(), e.to_string()))
+}
+
+/// Reads and parses a JSON file; errors name the file or the field.
+fn read<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, SpecError> {
+    from_json(&read_text(path)?)
+}
+
+fn print_json<T: serde::Serialize>(value: &T) {
+    println!("{}", serde_json::to_string_pretty(value).expect("reports serialize"));
+}
+
+fn bad_input(e: SpecError) -> ExitCode {
+    eprintln!("error: {e}");
+    ExitCode::from(2)
+}
+
+/// Runs one command; the process exit code is the return value.
+pub fn run(cli: Cli) -> ExitCode {
+    match cli.command {
+        Command::Synth { request } => {
+            let spec = match read::<Specification>(&request).and_then(Specification::validate) {
+                Ok(s) => s,
+                Err(e) => return bad_input(e),
+            };
+            let outcome = synthesize(&spec);
+            print_json(&outcome);
+            ExitCode::from(if matches!(outcome, Outcome::Certified(_)) { 0 } else { 1 })
+        }
+        Command::Certify { gains } => {
+            let request = match read_text(&gains)
+                .and_then(|t| CertificationRequest::from_json(&t))
+                .and_then(CertificationRequest::validate)
+            {
+                Ok(r) => r,
+                Err(e) => return bad_input(e),
+            };
+            let report = certify(&request);
+            print_json(&report);
+            ExitCode::from(if report.holds { 0 } else { 1 })
+        }
+    }
+}

@@ -1,0 +1,7 @@
+use clap::Parser;
+use pdc_gains::cli::{run, Cli};
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    run(Cli::parse())
+}
