@@ -53,29 +53,34 @@ impl CertificationRequest {
 
     pub fn validate(self) -> Result<ValidCertification, SpecError> {
         let spec = self.specification.validate()?;
-        fn parse_all<'a>(field: &str, rows: &'a [Rows]) -> Result<&'a [Rows], SpecError> {
-            if rows.len() != RULES {
-                return Err(SpecError::new(field, format!("must hold {RULES} matrices, one per rule")));
-            }
-            Ok(rows)
-        }
-        let controller_gains = parse_all("controller_gains", &self.controller_gains)?
-            .iter()
-            .enumerate()
-            .map(|(i, r)| from_rows::<2, 3>(&format!("controller_gains[{i}]"), r))
-            .collect::<Result<_, _>>()?;
-        let observer_gains = match &self.observer_gains {
-            None => None,
-            Some(k) => Some(
-                parse_all("observer_gains", k)?
-                    .iter()
-                    .enumerate()
-                    .map(|(i, r)| from_rows::<3, 3>(&format!("observer_gains[{i}]"), r))
-                    .collect::<Result<_, _>>()?,
-            ),
-        };
+        let (controller_gains, observer_gains) =
+            gains_from_rows(&self.controller_gains, self.observer_gains.as_deref())?;
+        let observer_gains = self.observer_gains.is_some().then_some(observer_gains);
         Ok(ValidCertification { spec, controller_gains, observer_gains })
     }
+}
+
+/// Controller gains F_i and observer gains K_i, in rule order.
+pub type GainSet = (Vec<Matrix2x3<f64>>, Vec<Matrix3<f64>>);
+
+/// Parses 16 controller gains (2x3) and, when given, 16 observer gains (3x3; empty otherwise),
+/// naming the offending field.
+pub fn gains_from_rows(controller: &[Rows], observer: Option<&[Rows]>) -> Result<GainSet, SpecError> {
+    fn all<const R: usize, const C: usize>(
+        field: &str,
+        rows: &[Rows],
+    ) -> Result<Vec<nalgebra::SMatrix<f64, R, C>>, SpecError> {
+        if rows.len() != RULES {
+            return Err(SpecError::new(field, format!("must hold {RULES} matrices, one per rule")));
+        }
+        rows.iter().enumerate().map(|(i, r)| from_rows::<R, C>(&format!("{field}[{i}]"), r)).collect()
+    }
+    let f = all::<2, 3>("controller_gains", controller)?;
+    let k = match observer {
+        Some(k) => all::<3, 3>("observer_gains", k)?,
+        None => Vec::new(),
+    };
+    Ok((f, k))
 }
 
 /// Lemma 1 for the given gains.

@@ -3,8 +3,10 @@
 //! Exit codes: 0 feasible / holds, 1 infeasible / fails, 2 bad input (reason on stderr).
 
 use crate::certification::{certify, CertificationRequest};
+use crate::simulation::{Plan, Simulation, SimulationError, SimulationRequest};
 use crate::spec::{from_json, SpecError, Specification};
 use crate::synthesis::{synthesize, Outcome};
+use crate::trajectory::TrajectoryRequest;
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -26,6 +28,15 @@ pub enum Command {
     Synth { request: PathBuf },
     /// Certify supplied gains against a specification; prints the report as JSON.
     Certify { gains: PathBuf },
+    /// Plan a reference trajectory (Bezier segments under acceleration limits); prints JSON.
+    Trajectory { request: PathBuf },
+    /// Simulate the closed loop with delayed outputs; prints the metrics as JSON.
+    Simulate {
+        request: PathBuf,
+        /// Write the SVG figures (path, velocities, errors per case, and report.svg) here.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+    },
 }
 
 fn read_text(path: &Path) -> Result<String, SpecError> {
@@ -70,5 +81,42 @@ pub fn run(cli: Cli) -> ExitCode {
             print_json(&report);
             ExitCode::from(if report.holds { 0 } else { 1 })
         }
+        Command::Trajectory { request } => match read::<TrajectoryRequest>(&request).and_then(|r| r.plan()) {
+            Ok(t) => {
+                print_json(&t.report());
+                ExitCode::SUCCESS
+            }
+            Err(e) => bad_input(e),
+        },
+        Command::Simulate { request, plots } => simulate(&request, plots.as_deref()),
     }
+}
+
+fn simulate(request: &Path, plots: Option<&Path>) -> ExitCode {
+    let plan =
+        match read::<SimulationRequest>(request).map_err(SimulationError::from).and_then(|r| Plan::new(&r)) {
+            Ok(p) => p,
+            Err(SimulationError::Invalid(e)) => return bad_input(e),
+            Err(SimulationError::Infeasible(r)) => {
+                print_json(&Outcome::Infeasible(r));
+                return ExitCode::from(1);
+            }
+        };
+    let sim = plan.run();
+    if let Some(dir) = plots {
+        if let Err(e) = write_plots(dir, &sim) {
+            eprintln!("error: {}: {e}", dir.display());
+            return ExitCode::from(2);
+        }
+    }
+    print_json(&sim.report);
+    ExitCode::SUCCESS
+}
+
+fn write_plots(dir: &Path, sim: &Simulation) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    for (name, svg) in crate::plot::figures(sim) {
+        std::fs::write(dir.join(name), svg)?;
+    }
+    Ok(())
 }

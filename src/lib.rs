@@ -3,11 +3,17 @@
 //!
 //! The numerical core (everything but [`cli`]) does no I/O: plain types in, plain types out.
 
+pub mod angle;
 pub mod certificate;
 pub mod certification;
 pub mod cli;
 pub mod lmi;
 pub mod matrix;
+pub mod plot;
 pub mod polytope;
+pub mod predictor;
+pub mod runtime;
+pub mod simulation;
 pub mod spec;
 pub mod synthesis;
+pub mod trajectory;

@@ -1,0 +1,137 @@
+//! SVG figures of a simulation, like the paper's Figs. 8-13: the path against the reference,
+//! the velocities against the reference's, and the posture errors over time, one row per case.
+//! Pure: the figures are returned as text; the CLI writes them and the service serves them.
+
+use crate::simulation::cases::{Case, TracePoint};
+use crate::simulation::Simulation;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+const REFERENCE: RGBColor = RGBColor(40, 40, 40);
+const ROBOT: RGBColor = RGBColor(214, 39, 40);
+const SECOND: RGBColor = RGBColor(31, 119, 180);
+const THIRD: RGBColor = RGBColor(44, 160, 44);
+
+/// A named, coloured line.
+type Series<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
+
+fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if !lo.is_finite() {
+        return 0.0..1.0;
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-3);
+    (lo - pad)..(hi + pad)
+}
+
+/// Draws named series `(label, color, points)` on one chart.
+fn chart(area: &Area, title: &str, x_label: &str, y_label: &str, series: &[Series]) -> Result<()> {
+    let xs = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
+    let ys = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
+    let mut c = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(50)
+        .build_cartesian_2d(xs, ys)?;
+    c.configure_mesh().x_desc(x_label).y_desc(y_label).light_line_style(WHITE.mix(0.0)).draw()?;
+    for (label, color, points) in series {
+        let color = *color;
+        c.draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))?
+            .label(*label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+    }
+    c.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    Ok(())
+}
+
+fn path(area: &Area, case: Case, trace: &[TracePoint]) -> Result<()> {
+    chart(
+        area,
+        &format!("{}: path", case.name()),
+        "x (m)",
+        "y (m)",
+        &[
+            ("reference", REFERENCE, trace.iter().map(|p| (p.reference[0], p.reference[1])).collect()),
+            ("robot", ROBOT, trace.iter().map(|p| (p.pose[0], p.pose[1])).collect()),
+        ],
+    )
+}
+
+fn velocities(area: &Area, case: Case, trace: &[TracePoint]) -> Result<()> {
+    chart(
+        area,
+        &format!("{}: velocities", case.name()),
+        "t (s)",
+        "v (m/s), w (rad/s)",
+        &[
+            ("v_r", REFERENCE, trace.iter().map(|p| (p.t, p.u_reference[0])).collect()),
+            ("v", ROBOT, trace.iter().map(|p| (p.t, p.u[0])).collect()),
+            ("w_r", THIRD, trace.iter().map(|p| (p.t, p.u_reference[1])).collect()),
+            ("w", SECOND, trace.iter().map(|p| (p.t, p.u[1])).collect()),
+        ],
+    )
+}
+
+fn errors(area: &Area, case: Case, trace: &[TracePoint]) -> Result<()> {
+    chart(
+        area,
+        &format!("{}: posture error", case.name()),
+        "t (s)",
+        "e_x, e_y (m), e_theta (rad)",
+        &[
+            ("e_x", ROBOT, trace.iter().map(|p| (p.t, p.error[0])).collect()),
+            ("e_y", SECOND, trace.iter().map(|p| (p.t, p.error[1])).collect()),
+            ("e_theta", THIRD, trace.iter().map(|p| (p.t, p.error[2])).collect()),
+        ],
+    )
+}
+
+type Panel = fn(&Area, Case, &[TracePoint]) -> Result<()>;
+const PANELS: [(&str, Panel); 3] = [("path", path), ("velocities", velocities), ("errors", errors)];
+
+fn render(width: u32, height: u32, draw: impl FnOnce(&Area) -> Result<()>) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let area = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
+        area.fill(&WHITE)?;
+        draw(&area)?;
+        area.present()?;
+    }
+    Ok(svg)
+}
+
+/// One figure per case and panel (`path-predictor.svg`, ...).
+pub fn figures(sim: &Simulation) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for (case, trace) in &sim.traces {
+        for (name, panel) in PANELS {
+            if let Ok(svg) = render(640, 420, |a| panel(a, *case, trace)) {
+                out.push((format!("{name}-{}.svg", case.name()), svg));
+            }
+        }
+    }
+    if let Some(report) = report(sim) {
+        out.push(("report.svg".into(), report));
+    }
+    out
+}
+
+/// All panels in one figure: a row per case, columns path, velocities, errors.
+pub fn report(sim: &Simulation) -> Option<String> {
+    let rows = sim.traces.len().max(1);
+    render(1500, 380 * rows as u32, |area| {
+        let cells = area.split_evenly((rows, PANELS.len()));
+        for (r, (case, trace)) in sim.traces.iter().enumerate() {
+            for (c, (_, panel)) in PANELS.iter().enumerate() {
+                panel(&cells[r * PANELS.len() + c], *case, trace)?;
+            }
+        }
+        Ok(())
+    })
+    .ok()
+}

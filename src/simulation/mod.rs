@@ -1,0 +1,326 @@
+//! Verification by closed-loop simulation (paper Sections 5 and 6): the reference trajectory,
+//! delayed outputs, and the four controllers compared.
+
+pub mod cases;
+pub mod metrics;
+
+use crate::certification::gains_from_rows;
+use crate::matrix::Rows;
+use crate::polytope::Polytope;
+use crate::predictor::{analyze, PredictorAnalysis};
+use crate::runtime::{PdcController, Pose, PredictorObserver, PredictorSign, Reference};
+use crate::spec::{finite, non_negative, positive, SpecError, Specification, ValidSpec};
+use crate::synthesis::{synthesize, Infeasibility, Outcome};
+use crate::trajectory::{fit, PolytopeFit, Trajectory, TrajectoryRequest};
+use cases::{Case, Loop, Noise, TracePoint};
+use metrics::Metrics;
+use nalgebra::{Matrix2x3, Matrix3};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Most integration steps one case may take (e.g. 2000 s at the default 1 ms).
+pub const MAX_STEPS: usize = 2_000_000;
+/// Most trace points kept per case for the plots.
+pub const MAX_TRACE_POINTS: usize = 4000;
+
+/// The paper's experimental initial pose (Section 7): 0.41 m, 0.68 m, 248 deg.
+pub fn paper_initial_pose() -> InitialPose {
+    InitialPose { x: 0.41, y: 0.68, theta: 248f64.to_radians() }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialPose {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
+fn default_step() -> f64 {
+    1e-3
+}
+
+fn all_cases() -> Vec<Case> {
+    Case::ALL.to_vec()
+}
+
+/// How to simulate: all optional, with the paper's choices as defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulationSettings {
+    /// Fixed RK4 step (s); inputs are held over a step. The delay is rounded to whole steps.
+    #[serde(default = "default_step")]
+    pub step: f64,
+    #[serde(default = "paper_initial_pose")]
+    pub initial_pose: InitialPose,
+    #[serde(default)]
+    pub noise: Option<Noise>,
+    /// `printed` reproduces Eq. 22 as printed (it diverges).
+    #[serde(default)]
+    pub predictor_sign: PredictorSign,
+    /// Slow the reference uniformly until it fits the polytope's velocity bounds.
+    #[serde(default)]
+    pub slow_down_to_fit: bool,
+    #[serde(default = "all_cases")]
+    pub cases: Vec<Case>,
+}
+
+impl Default for SimulationSettings {
+    fn default() -> Self {
+        Self {
+            step: default_step(),
+            initial_pose: paper_initial_pose(),
+            noise: None,
+            predictor_sign: PredictorSign::default(),
+            slow_down_to_fit: false,
+            cases: all_cases(),
+        }
+    }
+}
+
+/// A simulation request: the specification, optionally the gains (else they are synthesised),
+/// the reference trajectory and the settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulationRequest {
+    pub specification: Specification,
+    #[serde(default)]
+    pub controller_gains: Option<Vec<Rows>>,
+    #[serde(default)]
+    pub observer_gains: Option<Vec<Rows>>,
+    pub trajectory: TrajectoryRequest,
+    #[serde(default)]
+    pub simulation: SimulationSettings,
+}
+
+/// Why a simulation cannot run.
+#[derive(Debug, Error)]
+pub enum SimulationError {
+    #[error(transparent)]
+    Invalid(#[from] SpecError),
+    /// No gains were given and the specification has no certified ones.
+    #[error("the specification has no certified gains")]
+    Infeasible(Box<Infeasibility>),
+}
+
+/// Per-case metrics; the gain table's `verification` block.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimulationReport {
+    pub tau: f64,
+    /// The delay actually simulated: tau rounded to whole steps.
+    pub simulated_delay: f64,
+    pub step: f64,
+    pub predictor: PredictorAnalysis,
+    pub predictor_sign: PredictorSign,
+    pub fit: PolytopeFit,
+    /// The slow-down factor applied to the reference (1 when none).
+    pub slow_down: f64,
+    pub duration: f64,
+    pub initial_pose: InitialPose,
+    pub noise: Option<Noise>,
+    pub cases: CaseMetrics,
+}
+
+/// Metrics keyed by case, e.g. `cases.predictor.rms_position_error`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CaseMetrics {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ideal: Option<Metrics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub raw_delayed: Option<Metrics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ts_observer: Option<Metrics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub predictor: Option<Metrics>,
+}
+
+impl CaseMetrics {
+    pub fn get(&self, case: Case) -> Option<&Metrics> {
+        match case {
+            Case::Ideal => self.ideal.as_ref(),
+            Case::RawDelayed => self.raw_delayed.as_ref(),
+            Case::TsObserver => self.ts_observer.as_ref(),
+            Case::Predictor => self.predictor.as_ref(),
+        }
+    }
+
+    fn set(&mut self, case: Case, m: Metrics) {
+        *match case {
+            Case::Ideal => &mut self.ideal,
+            Case::RawDelayed => &mut self.raw_delayed,
+            Case::TsObserver => &mut self.ts_observer,
+            Case::Predictor => &mut self.predictor,
+        } = Some(m);
+    }
+}
+
+/// A finished simulation: the report and, for the plots, a trace per case.
+#[derive(Clone, Debug)]
+pub struct Simulation {
+    pub report: SimulationReport,
+    pub traces: Vec<(Case, Vec<TracePoint>)>,
+}
+
+/// A validated simulation, ready to run.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    spec: ValidSpec,
+    controller: PdcController,
+    trajectory: Trajectory,
+    settings: SimulationSettings,
+    fit: PolytopeFit,
+    slow_down: f64,
+    delay_steps: usize,
+    predictor: PredictorAnalysis,
+}
+
+fn check_settings(s: &SimulationSettings) -> Result<(), SpecError> {
+    positive("simulation.step", s.step)?;
+    let p = &s.initial_pose;
+    finite("simulation.initial_pose.x", p.x)?;
+    finite("simulation.initial_pose.y", p.y)?;
+    finite("simulation.initial_pose.theta", p.theta)?;
+    if let Some(n) = &s.noise {
+        non_negative("simulation.noise.position_std", n.position_std)?;
+        non_negative("simulation.noise.heading_std", n.heading_std)?;
+    }
+    if s.cases.is_empty() {
+        return Err(SpecError::new("simulation.cases", "must name at least one case"));
+    }
+    Ok(())
+}
+
+impl Plan {
+    /// Validates everything, synthesising gains when none are given.
+    pub fn new(request: &SimulationRequest) -> Result<Self, SimulationError> {
+        let spec = request.specification.clone().validate().map_err(|e| prefixed("specification", e))?;
+        check_settings(&request.simulation)?;
+        let trajectory = request.trajectory.plan().map_err(|e| prefixed("trajectory", e))?;
+        let polytope = Polytope::from_spec(&spec);
+        let (f, k) = match (&request.controller_gains, &request.observer_gains) {
+            (Some(f), k) => gains_from_rows(f, k.as_deref())?,
+            (None, Some(_)) => {
+                return Err(
+                    SpecError::new("controller_gains", "is required when observer_gains are given").into()
+                )
+            }
+            (None, None) => match synthesize(&spec) {
+                Outcome::Certified(s) => gains_from_rows(&s.controller.gains, Some(&s.observer.gains))?,
+                Outcome::Infeasible(r) => return Err(SimulationError::Infeasible(r)),
+            },
+        };
+        Ok(Self::assemble(spec, &polytope, f, k, trajectory, request.simulation.clone())?)
+    }
+
+    /// A plan for gains already at hand (e.g. from a synthesis just made).
+    pub fn for_gains(
+        spec: &ValidSpec,
+        f: Vec<Matrix2x3<f64>>,
+        k: Vec<Matrix3<f64>>,
+        trajectory: Trajectory,
+        settings: SimulationSettings,
+    ) -> Result<Self, SpecError> {
+        check_settings(&settings)?;
+        Self::assemble(spec.clone(), &Polytope::from_spec(spec), f, k, trajectory, settings)
+    }
+
+    fn assemble(
+        spec: ValidSpec,
+        polytope: &Polytope,
+        f: Vec<Matrix2x3<f64>>,
+        k: Vec<Matrix3<f64>>,
+        trajectory: Trajectory,
+        settings: SimulationSettings,
+    ) -> Result<Self, SpecError> {
+        if k.is_empty() && settings.cases.contains(&Case::TsObserver) {
+            return Err(SpecError::new("observer_gains", "are required for the ts_observer case"));
+        }
+        let bounds = [0, 1, 2, 3].map(|i| (polytope.premises[i].lo, polytope.premises[i].hi));
+        let controller = PdcController::new(bounds, f, k);
+        let fit = fit(&trajectory.bounds(), &spec.velocity_bounds);
+        let slow_down = match (settings.slow_down_to_fit, fit.slow_down_factor) {
+            (true, Some(k)) => k,
+            _ => 1.0,
+        };
+        let trajectory = trajectory.slowed(slow_down);
+        let steps = (trajectory.duration() / settings.step).ceil();
+        if steps > MAX_STEPS as f64 {
+            return Err(SpecError::new(
+                "simulation.step",
+                format!(
+                    "the {:.3} s horizon would need {steps} steps, more than {MAX_STEPS}",
+                    trajectory.duration()
+                ),
+            ));
+        }
+        let delay_steps = (spec.delay.tau / settings.step).round() as usize;
+        let predictor = analyze(spec.delay.tau, spec.delay.predictor_gain);
+        Ok(Self { spec, controller, trajectory, settings, fit, slow_down, delay_steps, predictor })
+    }
+
+    /// Runs the requested cases (on two threads: they are independent).
+    pub fn run(&self) -> Simulation {
+        let dt = self.settings.step;
+        let n = (self.trajectory.duration() / dt).ceil() as usize;
+        let references: Vec<Reference> = (0..=n)
+            .map(|k| {
+                let s = self.trajectory.sample(k as f64 * dt);
+                Reference { pose: Pose::new(s.x, s.y, s.theta), v: s.v, w: s.w }
+            })
+            .collect();
+        let p = &self.settings.initial_pose;
+        let eb = &self.spec.error_box;
+        let lp = Loop {
+            references: &references,
+            controller: &self.controller,
+            predictor: self
+                .predictor
+                .gain
+                .map(|gain| PredictorObserver { gain, sign: self.settings.predictor_sign }),
+            dt,
+            delay_steps: self.delay_steps,
+            initial_pose: Pose::new(p.x, p.y, p.theta),
+            noise: self.settings.noise,
+            sigma_squared: self.spec.input_limit.sigma_squared,
+            error_box: [eb.x, eb.y, eb.theta],
+            trace_every: (references.len() / MAX_TRACE_POINTS).max(1),
+        };
+        let cases = &self.settings.cases;
+        let results: Vec<(Case, (Metrics, Vec<TracePoint>))> = std::thread::scope(|scope| {
+            let half = cases.len().div_ceil(2);
+            let (first, second) = cases.split_at(half);
+            let other = scope.spawn(|| second.iter().map(|&c| (c, lp.run(c))).collect::<Vec<_>>());
+            let mut mine: Vec<_> = first.iter().map(|&c| (c, lp.run(c))).collect();
+            mine.extend(other.join().expect("a simulation case does not panic"));
+            mine
+        });
+        let mut metrics = CaseMetrics::default();
+        let mut traces = Vec::new();
+        for (case, (m, t)) in results {
+            metrics.set(case, m);
+            traces.push((case, t));
+        }
+        Simulation {
+            report: SimulationReport {
+                tau: self.spec.delay.tau,
+                simulated_delay: self.delay_steps as f64 * dt,
+                step: dt,
+                predictor: self.predictor.clone(),
+                predictor_sign: self.settings.predictor_sign,
+                fit: self.fit.clone(),
+                slow_down: self.slow_down,
+                duration: self.trajectory.duration(),
+                initial_pose: self.settings.initial_pose,
+                noise: self.settings.noise,
+                cases: metrics,
+            },
+            traces,
+        }
+    }
+}
+
+/// Prefixes a field path (`error_box.x` becomes `specification.error_box.x`).
+fn prefixed(prefix: &str, e: SpecError) -> SpecError {
+    let field = if e.field.is_empty() { prefix.to_string() } else { format!("{prefix}.{}", e.field) };
+    SpecError::new(field, e.reason)
+}
