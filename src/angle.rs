@@ -4,6 +4,10 @@ use std::f64::consts::{PI, TAU};
 
 /// The representative of `a` in (-pi, pi].
 pub fn wrap(a: f64) -> f64 {
+    // Fast path: heading errors are nearly always already in range (fmod is slow).
+    if a > -PI && a <= PI {
+        return a;
+    }
     let r = a.rem_euclid(TAU);
     if r > PI {
         r - TAU

@@ -33,6 +33,19 @@ pub fn unicycle(q: &Pose, u: &Vector2<f64>) -> Pose {
     Vector3::new(u.x * c, u.x * s, u.y)
 }
 
+/// One RK4 step of the unicycle with input `u` and a constant drift `c` held over `dt`
+/// (`q' = (v cos theta, v sin theta, w) + c`). Exactly the classical RK4 stages, written out: with
+/// theta' constant, stages 2 and 3 share their heading, so three `sin_cos` serve four stages.
+pub fn rk4_unicycle(q: &Pose, u: &Vector2<f64>, c: &Vector3<f64>, dt: f64) -> Pose {
+    let rate = u.y + c.z;
+    let (s1, c1) = q.z.sin_cos();
+    let (s2, c2) = (q.z + 0.5 * dt * rate).sin_cos();
+    let (s4, c4) = (q.z + dt * rate).sin_cos();
+    let dx = u.x * (c1 + 4.0 * c2 + c4) / 6.0 + c.x;
+    let dy = u.x * (s1 + 4.0 * s2 + s4) / 6.0 + c.y;
+    Vector3::new(q.x + dt * dx, q.y + dt * dy, q.z + dt * rate)
+}
+
 /// One RK4 step of `q' = f(q)` over `dt`.
 pub fn rk4(q: &Vector3<f64>, dt: f64, f: impl Fn(&Vector3<f64>) -> Vector3<f64>) -> Vector3<f64> {
     let k1 = f(q);
@@ -75,9 +88,17 @@ impl PdcController {
             g[p] = ((n[p] - lo) / (hi - lo)).clamp(0.0, 1.0);
             z[p] = lo + g[p] * (hi - lo);
         }
+        // h_k = prod_p (bit p of k ? g_p : 1 - g_p), b1 the most significant bit: built premise
+        // by premise, doubling the list each time (30 products instead of 64).
         let mut h = [0.0; RULES];
-        for (k, hk) in h.iter_mut().enumerate() {
-            *hk = (0..4).map(|p| if k & (8 >> p) != 0 { g[p] } else { 1.0 - g[p] }).product();
+        h[0] = 1.0;
+        let mut len = 1;
+        for gp in g {
+            for k in (0..len).rev() {
+                h[2 * k + 1] = h[k] * gp;
+                h[2 * k] = h[k] * (1.0 - gp);
+            }
+            len *= 2;
         }
         Scheduling { h, z }
     }
@@ -149,7 +170,7 @@ impl PredictorObserver {
 
     /// One step of the predictor over `dt` with command `u` and correction `c` held.
     pub fn step(&self, q_hat: &Pose, u: &Vector2<f64>, c: &Vector3<f64>, dt: f64) -> Pose {
-        rk4(q_hat, dt, |q| unicycle(q, u) + c)
+        rk4_unicycle(q_hat, u, c, dt)
     }
 }
 
@@ -175,6 +196,14 @@ mod tests {
         let rate = ctl.observer_model(&s).rate(&e_hat, &Vector2::zeros(), &e);
         let (a, _) = p.blend(&h);
         assert!((rate - (a * e_hat + (e - e_hat))).norm() < 1e-14);
+    }
+
+    #[test]
+    fn the_written_out_unicycle_step_is_classical_rk4() {
+        let q = Vector3::new(0.3, -0.2, 2.9);
+        let (u, c) = (Vector2::new(0.7, -2.1), Vector3::new(0.01, -0.02, 0.3));
+        let generic = rk4(&q, 1e-2, |x| unicycle(x, &u) + c);
+        assert!((rk4_unicycle(&q, &u, &c, 1e-2) - generic).norm() < 1e-15);
     }
 
     #[test]

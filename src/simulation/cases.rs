@@ -2,7 +2,7 @@
 //! runtime fed with what that case's controller would see.
 
 use super::metrics::{Accumulator, Metrics};
-use crate::runtime::{rk4, tracking_error, unicycle, PdcController, Pose, PredictorObserver, Reference};
+use crate::runtime::{rk4, rk4_unicycle, tracking_error, PdcController, Pose, PredictorObserver, Reference};
 use nalgebra::Vector3;
 use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -186,7 +186,7 @@ impl Loop<'_> {
             if !acc.record(t, &e_true, &u_b) || !e_control.iter().all(|x| x.is_finite()) {
                 break;
             }
-            q = rk4(&q, self.dt, |x| unicycle(x, &u));
+            q = rk4_unicycle(&q, &u, &Vector3::zeros(), self.dt);
         }
         (acc.finish(), trace)
     }

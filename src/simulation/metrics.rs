@@ -68,7 +68,7 @@ impl Accumulator {
 
     /// Records one step; returns false when the run has diverged and must stop.
     pub fn record(&mut self, t: f64, e: &Vector3<f64>, u_b: &Vector2<f64>) -> bool {
-        let pos = e.x.hypot(e.y);
+        let pos = (e.x * e.x + e.y * e.y).sqrt();
         let head = e.z.abs();
         if !(pos.is_finite() && head.is_finite()) || pos > DIVERGENCE_POSITION_ERROR {
             self.m.diverged = true;

@@ -172,6 +172,8 @@ pub struct Plan {
     slow_down: f64,
     delay_steps: usize,
     predictor: PredictorAnalysis,
+    /// The reference at every step, computed once.
+    references: Vec<Reference>,
 }
 
 fn check_settings(s: &SimulationSettings) -> Result<(), SpecError> {
@@ -255,23 +257,32 @@ impl Plan {
         }
         let delay_steps = (spec.delay.tau / settings.step).round() as usize;
         let predictor = analyze(spec.delay.tau, spec.delay.predictor_gain);
-        Ok(Self { spec, controller, trajectory, settings, fit, slow_down, delay_steps, predictor })
+        let references = trajectory
+            .samples(settings.step)
+            .iter()
+            .map(|s| Reference { pose: Pose::new(s.x, s.y, s.theta), v: s.v, w: s.w })
+            .collect();
+        Ok(Self {
+            spec,
+            controller,
+            trajectory,
+            settings,
+            fit,
+            slow_down,
+            delay_steps,
+            predictor,
+            references,
+        })
     }
 
     /// Runs the requested cases (on two threads: they are independent).
     pub fn run(&self) -> Simulation {
         let dt = self.settings.step;
-        let n = (self.trajectory.duration() / dt).ceil() as usize;
-        let references: Vec<Reference> = (0..=n)
-            .map(|k| {
-                let s = self.trajectory.sample(k as f64 * dt);
-                Reference { pose: Pose::new(s.x, s.y, s.theta), v: s.v, w: s.w }
-            })
-            .collect();
+        let references = &self.references;
         let p = &self.settings.initial_pose;
         let eb = &self.spec.error_box;
         let lp = Loop {
-            references: &references,
+            references,
             controller: &self.controller,
             predictor: self
                 .predictor
@@ -285,15 +296,7 @@ impl Plan {
             error_box: [eb.x, eb.y, eb.theta],
             trace_every: (references.len() / MAX_TRACE_POINTS).max(1),
         };
-        let cases = &self.settings.cases;
-        let results: Vec<(Case, (Metrics, Vec<TracePoint>))> = std::thread::scope(|scope| {
-            let half = cases.len().div_ceil(2);
-            let (first, second) = cases.split_at(half);
-            let other = scope.spawn(|| second.iter().map(|&c| (c, lp.run(c))).collect::<Vec<_>>());
-            let mut mine: Vec<_> = first.iter().map(|&c| (c, lp.run(c))).collect();
-            mine.extend(other.join().expect("a simulation case does not panic"));
-            mine
-        });
+        let results = run_cases(&lp, &self.settings.cases);
         let mut metrics = CaseMetrics::default();
         let mut traces = Vec::new();
         for (case, (m, t)) in results {
@@ -317,6 +320,36 @@ impl Plan {
             traces,
         }
     }
+}
+
+/// Runs the cases on two threads, each taking the next case from a queue ordered by expected
+/// cost (observer cases first), so that the two threads finish close together.
+fn run_cases(lp: &Loop, cases: &[Case]) -> Vec<(Case, (Metrics, Vec<TracePoint>))> {
+    let cost = |c: &Case| match c {
+        Case::TsObserver => 0,
+        Case::Predictor => 1,
+        Case::Ideal => 2,
+        Case::RawDelayed => 3,
+    };
+    let mut queue: Vec<(usize, Case)> = cases.iter().copied().enumerate().collect();
+    queue.sort_by_key(|(_, c)| cost(c));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let work = || {
+        let mut done = Vec::new();
+        loop {
+            let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let Some(&(order, case)) = queue.get(i) else { return done };
+            done.push((order, case, lp.run(case)));
+        }
+    };
+    let mut all = std::thread::scope(|scope| {
+        let other = scope.spawn(work);
+        let mut mine = work();
+        mine.extend(other.join().expect("a simulation case does not panic"));
+        mine
+    });
+    all.sort_by_key(|(order, ..)| *order);
+    all.into_iter().map(|(_, case, result)| (case, result)).collect()
 }
 
 /// Prefixes a field path (`error_box.x` becomes `specification.error_box.x`).

@@ -77,6 +77,13 @@ pub struct TrajectoryReport {
     pub samples: Vec<Sample>,
 }
 
+/// Where the last sample was found: segment and profile node.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Cursor {
+    segment: usize,
+    node: usize,
+}
+
 /// A timed reference that can be sampled at any time.
 #[derive(Clone, Debug)]
 pub struct Trajectory {
@@ -275,9 +282,21 @@ impl Trajectory {
 
     /// The reference at time `t` (clamped to [0, duration]).
     pub fn sample(&self, t: f64) -> Sample {
+        self.sample_from(t, &mut Cursor::default())
+    }
+
+    /// Like [`Self::sample`], resuming the search where `cursor` was left: O(1) per sample when
+    /// sweeping forward in time.
+    pub fn sample_from(&self, t: f64, cursor: &mut Cursor) -> Sample {
         let tp = (t * self.slow_down).clamp(0.0, self.planned_duration());
-        let k = self.starts.iter().rposition(|&s| s <= tp).unwrap_or(0);
-        let (eta, v, _) = self.profiles[k].at_time(tp - self.starts[k]);
+        if cursor.segment >= self.starts.len() || self.starts[cursor.segment] > tp {
+            *cursor = Cursor::default();
+        }
+        while cursor.segment + 1 < self.starts.len() && self.starts[cursor.segment + 1] <= tp {
+            *cursor = Cursor { segment: cursor.segment + 1, node: 0 };
+        }
+        let k = cursor.segment;
+        let (eta, v, _) = self.profiles[k].at_time(tp - self.starts[k], &mut cursor.node);
         let p = self.curves[k].at(eta);
         let v = v * self.slow_down;
         Sample { t, x: p.pos.x, y: p.pos.y, theta: p.heading(), v, w: v * p.curvature() }
@@ -287,8 +306,9 @@ impl Trajectory {
     pub fn samples(&self, period: f64) -> Vec<Sample> {
         let n = (self.duration() / period).ceil() as usize;
         let mut out: Vec<Sample> = Vec::with_capacity(n + 1);
+        let mut cursor = Cursor::default();
         for k in 0..=n {
-            let mut s = self.sample((k as f64 * period).min(self.duration()));
+            let mut s = self.sample_from((k as f64 * period).min(self.duration()), &mut cursor);
             if let Some(prev) = out.last() {
                 s.theta = prev.theta + crate::angle::wrap(s.theta - prev.theta);
             }

@@ -135,14 +135,18 @@ impl Profile {
     }
 
     /// Parameter, speed and tangential acceleration at time `t` (clamped to the segment), with
-    /// constant acceleration inside each interval.
-    pub fn at_time(&self, t: f64) -> (f64, f64, f64) {
+    /// constant acceleration inside each interval. `hint` is a node index at or before `t` (the
+    /// previous answer's, when sampling forward in time), so a sweep costs O(1) per sample.
+    pub fn at_time(&self, t: f64, hint: &mut usize) -> (f64, f64, f64) {
         let n = self.t.len();
         let t = t.clamp(0.0, self.duration());
-        let k = match self.t.binary_search_by(|x| x.total_cmp(&t)) {
-            Ok(k) => k.min(n - 2),
-            Err(k) => k.saturating_sub(1).min(n - 2),
-        };
+        if *hint >= n - 1 || self.t[*hint] > t {
+            *hint = self.t.partition_point(|&x| x <= t).saturating_sub(1);
+        }
+        while *hint < n - 2 && self.t[*hint + 1] <= t {
+            *hint += 1;
+        }
+        let k = (*hint).min(n - 2);
         let (va, vb) = (self.v2[k].sqrt(), self.v2[k + 1].sqrt());
         let ds = self.s[k + 1] - self.s[k];
         let accel = if ds > 0.0 { (self.v2[k + 1] - self.v2[k]) / (2.0 * ds) } else { 0.0 };
