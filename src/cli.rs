@@ -3,8 +3,9 @@
 //! Exit codes: 0 feasible / holds, 1 infeasible / fails, 2 bad input (reason on stderr).
 
 use crate::certification::{certify, CertificationRequest};
+use crate::request::{verify, SynthesisRequest};
 use crate::simulation::{Plan, Simulation, SimulationError, SimulationRequest};
-use crate::spec::{from_json, SpecError, Specification};
+use crate::spec::{from_json, SpecError};
 use crate::synthesis::{synthesize, Outcome};
 use crate::trajectory::TrajectoryRequest;
 use clap::{Parser, Subcommand};
@@ -24,7 +25,8 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// Synthesize and certify gains for a specification; prints the result as JSON.
+    /// Synthesize and certify gains for a specification, then verify them by simulation of the
+    /// request's trajectory (the paper's when none is given); prints the result as JSON.
     Synth { request: PathBuf },
     /// Certify supplied gains against a specification; prints the report as JSON.
     Certify { gains: PathBuf },
@@ -61,12 +63,24 @@ fn bad_input(e: SpecError) -> ExitCode {
 pub fn run(cli: Cli) -> ExitCode {
     match cli.command {
         Command::Synth { request } => {
-            let spec = match read::<Specification>(&request).and_then(Specification::validate) {
-                Ok(s) => s,
+            let request = match read_text(&request)
+                .and_then(|t| SynthesisRequest::from_json(&t))
+                .and_then(SynthesisRequest::validate)
+            {
+                Ok(r) => r,
                 Err(e) => return bad_input(e),
             };
-            let outcome = synthesize(&spec);
-            print_json(&outcome);
+            let outcome = synthesize(&request.spec);
+            let mut json = serde_json::to_value(&outcome).expect("outcomes serialize");
+            if let Outcome::Certified(s) = &outcome {
+                match verify(&request, s) {
+                    Ok(sim) => {
+                        json["verification"] = serde_json::to_value(&sim.report).expect("reports serialize")
+                    }
+                    Err(e) => return bad_input(e),
+                }
+            }
+            print_json(&json);
             ExitCode::from(if matches!(outcome, Outcome::Certified(_)) { 0 } else { 1 })
         }
         Command::Certify { gains } => {

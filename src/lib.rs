@@ -12,6 +12,7 @@ pub mod matrix;
 pub mod plot;
 pub mod polytope;
 pub mod predictor;
+pub mod request;
 pub mod runtime;
 pub mod simulation;
 pub mod spec;

@@ -239,22 +239,7 @@ impl Plan {
         }
         let bounds = [0, 1, 2, 3].map(|i| (polytope.premises[i].lo, polytope.premises[i].hi));
         let controller = PdcController::new(bounds, f, k);
-        let fit = fit(&trajectory.bounds(), &spec.velocity_bounds);
-        let slow_down = match (settings.slow_down_to_fit, fit.slow_down_factor) {
-            (true, Some(k)) => k,
-            _ => 1.0,
-        };
-        let trajectory = trajectory.slowed(slow_down);
-        let steps = (trajectory.duration() / settings.step).ceil();
-        if steps > MAX_STEPS as f64 {
-            return Err(SpecError::new(
-                "simulation.step",
-                format!(
-                    "the {:.3} s horizon would need {steps} steps, more than {MAX_STEPS}",
-                    trajectory.duration()
-                ),
-            ));
-        }
+        let (fit, slow_down, trajectory) = Self::timing(&spec, trajectory, &settings)?;
         let delay_steps = (spec.delay.tau / settings.step).round() as usize;
         let predictor = analyze(spec.delay.tau, spec.delay.predictor_gain);
         let references = trajectory
@@ -273,6 +258,42 @@ impl Plan {
             predictor,
             references,
         })
+    }
+
+    /// Checks settings and horizon for a reference without simulating anything: a request can be
+    /// rejected before any synthesis runs.
+    pub fn check(
+        spec: &ValidSpec,
+        trajectory: &Trajectory,
+        settings: &SimulationSettings,
+    ) -> Result<(), SpecError> {
+        check_settings(settings)?;
+        Self::timing(spec, trajectory.clone(), settings).map(|_| ())
+    }
+
+    /// The fit to the polytope, the slow-down applied, and the horizon check.
+    fn timing(
+        spec: &ValidSpec,
+        trajectory: Trajectory,
+        settings: &SimulationSettings,
+    ) -> Result<(PolytopeFit, f64, Trajectory), SpecError> {
+        let fit = fit(&trajectory.bounds(), &spec.velocity_bounds);
+        let slow_down = match (settings.slow_down_to_fit, fit.slow_down_factor) {
+            (true, Some(k)) => k,
+            _ => 1.0,
+        };
+        let trajectory = trajectory.slowed(slow_down);
+        let steps = (trajectory.duration() / settings.step).ceil();
+        if steps > MAX_STEPS as f64 {
+            return Err(SpecError::new(
+                "simulation.step",
+                format!(
+                    "the {:.3} s horizon would need {steps} steps, more than {MAX_STEPS}",
+                    trajectory.duration()
+                ),
+            ));
+        }
+        Ok((fit, slow_down, trajectory))
     }
 
     /// Runs the requested cases (on two threads: they are independent).

@@ -1,0 +1,91 @@
+//! A synthesis request as clients send it: the specification, optionally with a reference
+//! trajectory (which may supply the velocity bounds) and simulation settings for verification.
+
+use crate::simulation::{Plan, Simulation, SimulationSettings};
+use crate::spec::{SpecError, Specification, ValidSpec};
+use crate::synthesis::Synthesis;
+use crate::trajectory::{Trajectory, TrajectoryRequest};
+use serde::{Deserialize, Serialize};
+
+/// The paper's reference (two parts of 1.73 m): the verification trajectory when none is given.
+pub const PAPER_TRAJECTORY: &str = include_str!("../fixtures/trajectory/paper-1.73m.json");
+
+/// The specification fields, plus optional `trajectory` and `simulation` objects.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SynthesisRequest {
+    #[serde(flatten)]
+    pub specification: Specification,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trajectory: Option<TrajectoryRequest>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub simulation: Option<SimulationSettings>,
+}
+
+/// A parsed and validated request.
+#[derive(Clone, Debug)]
+pub struct ValidRequest {
+    pub spec: ValidSpec,
+    /// The planned reference (the paper's when none was given).
+    pub trajectory: Trajectory,
+    pub trajectory_given: bool,
+    pub simulation: SimulationSettings,
+}
+
+fn nested<T: serde::de::DeserializeOwned>(key: &str, value: serde_json::Value) -> Result<T, SpecError> {
+    crate::spec::from_json::<T>(&value.to_string()).map_err(|e| {
+        SpecError::new(
+            if e.field.is_empty() { key.to_string() } else { format!("{key}.{}", e.field) },
+            e.reason,
+        )
+    })
+}
+
+impl SynthesisRequest {
+    /// Parses JSON strictly (unknown fields are rejected: the optional parts are split off and the
+    /// rest is parsed as a [`Specification`]). When `velocity_bounds` is absent and a trajectory is
+    /// given, the trajectory's own bounds are used.
+    pub fn from_json(text: &str) -> Result<Self, SpecError> {
+        let mut map: serde_json::Map<String, serde_json::Value> = crate::spec::from_json(text)?;
+        let trajectory: Option<TrajectoryRequest> =
+            map.remove("trajectory").filter(|v| !v.is_null()).map(|v| nested("trajectory", v)).transpose()?;
+        let simulation: Option<SimulationSettings> =
+            map.remove("simulation").filter(|v| !v.is_null()).map(|v| nested("simulation", v)).transpose()?;
+        if !map.contains_key("velocity_bounds") {
+            if let Some(t) = &trajectory {
+                let bounds = t
+                    .plan()
+                    .map_err(|e| SpecError::new(format!("trajectory.{}", e.field), e.reason))?
+                    .bounds();
+                map.insert("velocity_bounds".into(), serde_json::to_value(bounds).expect("bounds serialize"));
+            }
+        }
+        let specification = crate::spec::from_json(&serde_json::Value::Object(map).to_string())?;
+        Ok(Self { specification, trajectory, simulation })
+    }
+
+    pub fn validate(self) -> Result<ValidRequest, SpecError> {
+        let spec = self.specification.validate()?;
+        let trajectory_given = self.trajectory.is_some();
+        let trajectory_request = match self.trajectory {
+            Some(t) => t,
+            None => crate::spec::from_json(PAPER_TRAJECTORY).expect("the embedded trajectory parses"),
+        };
+        let trajectory = trajectory_request
+            .plan()
+            .map_err(|e| SpecError::new(format!("trajectory.{}", e.field), e.reason))?;
+        let simulation = self
+            .simulation
+            .unwrap_or_else(|| SimulationSettings { slow_down_to_fit: true, ..Default::default() });
+        // Check the settings now, so a bad value is a 4xx before any synthesis runs.
+        Plan::check(&spec, &trajectory, &simulation)?;
+        Ok(ValidRequest { spec, trajectory, trajectory_given, simulation })
+    }
+}
+
+/// Verifies certified gains by simulating the request's reference with them.
+pub fn verify(request: &ValidRequest, synthesis: &Synthesis) -> Result<Simulation, SpecError> {
+    let (f, k) =
+        crate::certification::gains_from_rows(&synthesis.controller.gains, Some(&synthesis.observer.gains))?;
+    let plan = Plan::for_gains(&request.spec, f, k, request.trajectory.clone(), request.simulation.clone())?;
+    Ok(plan.run())
+}

@@ -1,0 +1,60 @@
+//! Synthesis requests with a trajectory and simulation settings; verification by simulation.
+
+mod common;
+use common::{fixture, read_fixture, run_cli, temp_json};
+use pdc_gains::request::SynthesisRequest;
+use serde_json::{json, Value};
+
+fn with_trajectory() -> Value {
+    let mut req = read_fixture("paper-feasible/request.json");
+    req.as_object_mut().unwrap().remove("velocity_bounds");
+    req["trajectory"] = read_fixture("trajectory/paper-1.73m.json");
+    req
+}
+
+#[test]
+fn velocity_bounds_may_come_from_the_trajectory() {
+    let req = SynthesisRequest::from_json(&with_trajectory().to_string()).unwrap();
+    let traj: pdc_gains::trajectory::TrajectoryRequest =
+        serde_json::from_value(read_fixture("trajectory/paper-1.73m.json")).unwrap();
+    assert_eq!(req.specification.velocity_bounds, traj.plan().unwrap().bounds());
+    let valid = req.validate().unwrap();
+    assert!(valid.trajectory_given);
+    // Bounds that are given win over the trajectory's.
+    let mut given = with_trajectory();
+    given["velocity_bounds"] = json!({"v_min": 0.01, "v_max": 1.0, "w_max": 4.0});
+    let req = SynthesisRequest::from_json(&given.to_string()).unwrap();
+    assert_eq!(req.specification.velocity_bounds.w_max, 4.0);
+}
+
+#[test]
+fn nested_errors_name_the_nested_field() {
+    let mut req = with_trajectory();
+    req["trajectory"]["segments"][0]["start"]["z"] = json!(1.0);
+    let err = SynthesisRequest::from_json(&req.to_string()).unwrap_err();
+    assert!(err.field.starts_with("trajectory.segments[0]"), "{err}");
+    let mut req = read_fixture("paper-feasible/request.json");
+    req["simulation"] = json!({"step": -1.0});
+    let err = SynthesisRequest::from_json(&req.to_string()).unwrap().validate().unwrap_err();
+    assert_eq!(err.field, "simulation.step");
+    let mut req = read_fixture("paper-feasible/request.json");
+    req["simulation"] = json!({"stepp": 1.0});
+    let err = SynthesisRequest::from_json(&req.to_string()).unwrap_err();
+    assert!(err.field.starts_with("simulation") && err.reason.contains("stepp"), "{err}");
+}
+
+#[test]
+fn synth_verifies_certified_gains_by_simulation() {
+    let (_dir, path) = temp_json(&with_trajectory());
+    let (code, out, err) = run_cli(&["synth", path.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let v = &out["verification"];
+    for case in ["ideal", "raw_delayed", "ts_observer", "predictor"] {
+        assert!(v["cases"][case]["rms_position_error"].as_f64().is_some(), "{case}");
+    }
+    // Bounds taken from the trajectory fit it exactly: no slow-down.
+    assert_eq!(v["fit"]["fits"], true);
+    assert_eq!(v["slow_down"], 1.0);
+    let (code, out, _) = run_cli(&["synth", fixture("paper/request.json").to_str().unwrap()]);
+    assert_eq!((code, out.get("verification")), (1, None));
+}
