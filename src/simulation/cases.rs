@@ -103,7 +103,9 @@ impl Sensor {
             let h = Normal::new(0.0, n.heading_std).expect("validated std");
             (StdRng::seed_from_u64(n.seed), p, h)
         });
-        let mut s = Self { line: DelayLine::new(delay, initial), noise };
+        // Before t = 0 the robot stood at its initial pose: the line starts filled with one
+        // (noisy) measurement of it.
+        let mut s = Self { line: DelayLine::new(0, initial), noise };
         let first = s.noisy(initial);
         s.line = DelayLine::new(delay, first);
         s

@@ -139,3 +139,41 @@ impl ControllerProblem<'_> {
         Some(ControllerCandidate { verdict, gains, x, sigma_squared, report: sol.report })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::{from_json, Specification};
+
+    /// The symmetric encoding is a restriction, but on the paper's case it loses (almost) nothing:
+    /// the smallest sigma^2 of both encodings agree (NOTES.md found 1e-5 with two other stacks).
+    /// Tolerance 1e-4 relative: both are solved to Clarabel's default 1e-8 gap on a problem whose
+    /// optimum is about 11.5.
+    #[test]
+    fn symmetric_and_full_encodings_agree_on_the_smallest_sigma_squared() {
+        let spec: Specification = from_json(include_str!("../../fixtures/paper/request.json")).unwrap();
+        let spec = spec.validate().unwrap();
+        let polytope = Polytope::from_spec(&spec);
+        let problem = ControllerProblem {
+            polytope: &polytope,
+            decay_rate: spec.decay_rate,
+            sigma_squared: SigmaSquared::Minimize,
+            initial_error: spec.input_limit.initial_error,
+            ellipsoid_box: None,
+        };
+        let full = problem.solve(Encoding::Full, SolverSettings::ACCURATE).unwrap();
+        let sym = problem.solve(Encoding::Symmetric, SolverSettings::ACCURATE).unwrap();
+        assert_eq!((full.verdict, sym.verdict), (Verdict::Candidate, Verdict::Candidate));
+        assert!(sym.sigma_squared >= full.sigma_squared * (1.0 - 1e-6), "a restriction cannot do better");
+        let rel = (sym.sigma_squared - full.sigma_squared) / full.sigma_squared;
+        assert!(rel < 1e-4, "{} vs {}", sym.sigma_squared, full.sigma_squared);
+        // The symmetric solution really is symmetric: X = T X T, M_s(i) = S M_i T.
+        let t = symmetry_t();
+        assert!((t * sym.x * t - sym.x).norm() < 1e-12);
+        let mirror = polytope.mirror().unwrap();
+        for (f, &j) in sym.gains.iter().zip(&mirror) {
+            let mapped = symmetry_s() * f * t;
+            assert!((mapped - sym.gains[j]).norm() < 1e-9 * (1.0 + f.norm()));
+        }
+    }
+}
