@@ -113,3 +113,34 @@ fn certification_rejects_malformed_gains_by_field() {
     v["gains_typo"] = Value::from(1);
     assert!(CertificationRequest::from_json(&v.to_string()).unwrap_err().reason.contains("gains_typo"));
 }
+
+/// Regression against `fixtures/paper/expected.json` (values and tolerance explained there).
+#[test]
+fn the_paper_case_matches_the_expected_results() {
+    let expected = read_fixture("paper/expected.json");
+    let tol = expected["relative_tolerance"].as_f64().unwrap();
+    let close = |got: f64, want: &Value| {
+        let want = want.as_f64().unwrap();
+        assert!((got - want).abs() <= tol * want.abs(), "{got} vs {want}");
+    };
+    let (code, out, _) = run_cli(&["synth", fixture("paper/request.json").to_str().unwrap()]);
+    let want = &expected["request"];
+    assert_eq!((code, &out["status"]), (1, &want["status"]));
+    let failed: Vec<&Value> = out["failed"].as_array().unwrap().iter().map(|f| &f["condition"]).collect();
+    assert_eq!(failed, want["failed"].as_array().unwrap().iter().collect::<Vec<_>>());
+    for key in ["sigma_squared", "decay_rate"] {
+        close(out["nearest_feasible"][key].as_f64().unwrap(), &want["nearest_feasible"][key]);
+    }
+    let (_, out, _) = run_cli(&["certify", fixture("paper/printed-gains.json").to_str().unwrap()]);
+    let want = &expected["printed_gains"];
+    for lemma in ["lemma1", "lemma2", "lemma3"] {
+        assert_eq!(out[lemma]["holds"], want[lemma]["holds"], "{lemma}");
+    }
+    close(out["lemma1"]["largest_decay_rate"].as_f64().unwrap(), &want["lemma1"]["largest_decay_rate"]);
+    close(
+        out["lemma2"]["smallest_sigma_squared"].as_f64().unwrap(),
+        &want["lemma2"]["smallest_sigma_squared"],
+    );
+    close(out["lemma3"]["largest_decay_rate"].as_f64().unwrap(), &want["lemma3"]["largest_decay_rate"]);
+    assert_eq!(out["lemma2"]["violating_rules"], want["lemma2"]["violating_rules"]);
+}
