@@ -1,4 +1,5 @@
-//! The command line: `pdc-gains synth REQUEST.json`, `pdc-gains certify GAINS.json`.
+//! The command line: `pdc-gains synth REQUEST.json`, `pdc-gains certify GAINS.json`, and the
+//! service: `serve`, `keys rotate`, `openapi`, `healthcheck`.
 //!
 //! Exit codes: 0 feasible / holds, 1 infeasible / fails, 2 bad input (reason on stderr).
 
@@ -26,6 +27,29 @@ pub enum Command {
     Synth { request: PathBuf },
     /// Certify supplied gains against a specification; prints the report as JSON.
     Certify { gains: PathBuf },
+    /// Run the HTTP service.
+    Serve(crate::configuration::ServeArgs),
+    /// Manage signing keys.
+    Keys {
+        #[command(subcommand)]
+        command: KeysCommand,
+    },
+    /// Print the OpenAPI document.
+    Openapi,
+    /// Exit 0 when the service at ADDR answers /healthz (for container health checks).
+    Healthcheck {
+        #[arg(long, env = "PDC_GAINS_LISTEN", default_value = "127.0.0.1:8080")]
+        addr: std::net::SocketAddr,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+pub enum KeysCommand {
+    /// Add a key that signs from the next start on; old keys stay in the JWKS.
+    Rotate {
+        #[arg(long, env = "PDC_GAINS_DATA_DIR", default_value = "./data")]
+        data_dir: PathBuf,
+    },
 }
 
 fn read_text(path: &Path) -> Result<String, SpecError> {
@@ -69,6 +93,69 @@ pub fn run(cli: Cli) -> ExitCode {
             let report = certify(&request);
             print_json(&report);
             ExitCode::from(if report.holds { 0 } else { 1 })
+        }
+        Command::Serve(args) => serve(args),
+        Command::Keys { command: KeysCommand::Rotate { data_dir } } => {
+            match crate::signing::rotate(&data_dir) {
+                Ok(kid) => {
+                    println!("{kid}");
+                    eprintln!("new signing key {kid}; restart the service to sign with it");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Openapi => {
+            println!("{}", openapi_json());
+            ExitCode::SUCCESS
+        }
+        Command::Healthcheck { addr } => healthcheck(addr),
+    }
+}
+
+/// The OpenAPI document as committed in `openapi/openapi.json`.
+pub fn openapi_json() -> String {
+    crate::http::openapi().to_pretty_json().expect("the OpenAPI document serializes")
+}
+
+fn serve(args: crate::configuration::ServeArgs) -> ExitCode {
+    crate::telemetry::init(args.log_format);
+    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(crate::startup::serve(args)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// A plain HTTP/1.0 GET over TCP: the runtime image has no curl.
+fn healthcheck(addr: std::net::SocketAddr) -> ExitCode {
+    use std::io::{Read, Write};
+    let timeout = std::time::Duration::from_secs(3);
+    let check = || -> std::io::Result<bool> {
+        let mut stream = std::net::TcpStream::connect_timeout(&addr, timeout)?;
+        stream.set_read_timeout(Some(timeout))?;
+        stream.write_all(b"GET /healthz HTTP/1.0\r\nHost: localhost\r\n\r\n")?;
+        let mut response = String::new();
+        stream.read_to_string(&mut response)?;
+        Ok(response.starts_with("HTTP/1.0 200") || response.starts_with("HTTP/1.1 200"))
+    };
+    match check() {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) | Err(_) => {
+            eprintln!("unhealthy: {addr}");
+            ExitCode::FAILURE
         }
     }
 }

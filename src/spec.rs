@@ -13,7 +13,7 @@ use thiserror::Error;
 pub const MAGNITUDE_LIMIT: f64 = 1.0e3;
 
 /// Bounds on the reference velocities the gains must cover.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct VelocityBounds {
     /// Smallest reference linear velocity (m/s), > 0: at v_r = 0 the lateral error is uncontrollable.
@@ -25,7 +25,7 @@ pub struct VelocityBounds {
 }
 
 /// The compact set of errors where the TS model is exact: |e_x| <= x, |e_y| <= y, |e_theta| <= theta.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ErrorBox {
     pub x: f64,
@@ -35,7 +35,7 @@ pub struct ErrorBox {
 }
 
 /// Lemma 2: the input bound |u_B|^2 <= sigma^2 from a known initial error.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InputLimit {
     pub sigma_squared: f64,
@@ -43,14 +43,14 @@ pub struct InputLimit {
 }
 
 /// Lemma 3 with a decay rate: the observer error decays at least like exp(-decay_rate t).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ObserverSpec {
     pub decay_rate: f64,
 }
 
 /// The constant measurement delay and, optionally, the predictor observer's gain per axis.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct DelaySpec {
     pub tau: f64,
@@ -59,7 +59,7 @@ pub struct DelaySpec {
 }
 
 /// A synthesis request, as sent by clients.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Specification {
     pub velocity_bounds: VelocityBounds,

@@ -67,7 +67,7 @@ pub struct Synthesis {
 }
 
 /// One condition family that has no solution.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct FailedCondition {
     /// `lemma1_decay_rate`, `lemma2_input_limit`, `ellipsoid_in_box`, `lemma3_observer`, or
     /// `undecided` when the solver could neither solve nor refute.
@@ -76,7 +76,7 @@ pub struct FailedCondition {
 }
 
 /// The closest settings that are feasible (each certified), `None` where none exists.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct NearestFeasible {
     /// Smallest sigma^2 for the requested decay rate.
     pub sigma_squared: Option<f64>,

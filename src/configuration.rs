@@ -1,0 +1,48 @@
+//! Service configuration: command-line flags with environment fallbacks.
+
+use clap::Args;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+/// Largest accepted request body: a specification with gains is a few kilobytes.
+pub const BODY_LIMIT_BYTES: usize = 1024 * 1024;
+
+/// `pdc-gains serve` flags.
+#[derive(Args, Debug, Clone)]
+pub struct ServeArgs {
+    /// Address to listen on (port 0 picks a free port; the bound address is logged).
+    #[arg(long, env = "PDC_GAINS_LISTEN", default_value = "127.0.0.1:8080")]
+    pub listen: SocketAddr,
+    /// Directory for the database, the signing keys and the generated API token.
+    #[arg(long, env = "PDC_GAINS_DATA_DIR", default_value = "./data")]
+    pub data_dir: PathBuf,
+    /// File holding the bearer token for writes; generated into the data dir when absent.
+    #[arg(long, env = "PDC_GAINS_API_TOKEN_FILE")]
+    pub api_token_file: Option<PathBuf>,
+    /// Also require the token for reads (by default reads are public).
+    #[arg(long, env = "PDC_GAINS_REQUIRE_TOKEN_FOR_READS")]
+    pub require_token_for_reads: bool,
+    /// Syntheses run at once (default: the number of cores).
+    #[arg(long, env = "PDC_GAINS_SYNTHESIS_WORKERS")]
+    pub synthesis_workers: Option<usize>,
+    /// Syntheses that may wait for a worker before new ones get 503.
+    #[arg(long, env = "PDC_GAINS_SYNTHESIS_QUEUE", default_value_t = 4)]
+    pub synthesis_queue: usize,
+    /// Log format.
+    #[arg(long, env = "PDC_GAINS_LOG_FORMAT", value_enum, default_value_t = LogFormat::Compact)]
+    pub log_format: LogFormat,
+}
+
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LogFormat {
+    Compact,
+    Json,
+}
+
+impl ServeArgs {
+    pub fn workers(&self) -> usize {
+        self.synthesis_workers
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+            .max(1)
+    }
+}

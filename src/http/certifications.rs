@@ -1,0 +1,59 @@
+//! `/v1/certifications`: certify supplied gains without storing anything.
+
+use super::error::{ApiError, Problem};
+use super::extract::{Body, ParseBody};
+use super::ApiContext;
+use crate::certification::{certify, CertificationRequest};
+use crate::spec::{SpecError, Specification};
+use axum::extract::State;
+use axum::Json;
+use serde::Serialize;
+use utoipa::ToSchema;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+pub fn router() -> OpenApiRouter<ApiContext> {
+    OpenApiRouter::new().routes(routes!(create_certification))
+}
+
+impl ParseBody for CertificationRequest {
+    fn parse(text: &str) -> Result<Self, SpecError> {
+        CertificationRequest::from_json(text)
+    }
+}
+
+/// The request as documented: the specification fields plus the gains (see [`CertificationRequest`]).
+#[derive(Serialize, ToSchema)]
+#[allow(dead_code)]
+pub struct CertificationRequestDoc {
+    #[serde(flatten)]
+    specification: Specification,
+    /// 16 matrices 2x3, row-major, paper's rule order.
+    controller_gains: Vec<Vec<Vec<f64>>>,
+    /// 16 matrices 3x3 (optional: Lemma 3 is checked only when given).
+    observer_gains: Option<Vec<Vec<Vec<f64>>>>,
+}
+
+/// Certify given gains: which lemmas hold, margins, violating rules (200 whether they hold or not).
+#[utoipa::path(
+    post, path = "/v1/certifications", tag = "certifications",
+    request_body = CertificationRequestDoc,
+    security(("bearer" = [])),
+    responses(
+        (status = 200, description = "The certification report (`holds` true or false)", body = Object),
+        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Missing or wrong token", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body over 1 MiB", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid request", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Too many syntheses; see Retry-After", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn create_certification(
+    State(ctx): State<ApiContext>,
+    Body(request): Body<CertificationRequest>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let valid = request.validate().map_err(ApiError::InvalidInput)?;
+    let report = super::gain_tables::run_blocking(&ctx, move || certify(&valid)).await?;
+    Ok(Json(serde_json::to_value(report).expect("a report serializes")))
+}

@@ -1,0 +1,160 @@
+//! The one error type of the HTTP layer, rendered as RFC 9457 problem+json. Every failure a
+//! handler can meet is mapped to a status here and nowhere else.
+
+use crate::spec::SpecError;
+use crate::store::StoreError;
+use crate::synthesis::{FailedCondition, Infeasibility, NearestFeasible};
+use axum::http::{header, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+use thiserror::Error;
+use utoipa::ToSchema;
+
+pub const PROBLEM_JSON: &str = "application/problem+json";
+
+#[derive(Debug, Error)]
+pub enum ApiError {
+    #[error("the body is not valid JSON: {0}")]
+    MalformedJson(String),
+    /// The JSON parsed but a field is missing, unknown, of the wrong type or out of range.
+    #[error("{0}")]
+    InvalidInput(SpecError),
+    /// A path or query parameter is wrong.
+    #[error("{0}")]
+    InvalidParameter(SpecError),
+    #[error("expected Content-Type: application/json")]
+    UnsupportedMediaType,
+    #[error("the body exceeds the limit of {0} bytes")]
+    PayloadTooLarge(usize),
+    #[error("a valid bearer token is required")]
+    Unauthorized,
+    #[error("{0}")]
+    NotFound(String),
+    #[error("method not allowed on this resource")]
+    MethodNotAllowed,
+    #[error("the specification has no certified gains")]
+    Infeasible(Box<Infeasibility>),
+    #[error("too many syntheses are running or queued; retry later")]
+    Overloaded { retry_after_secs: u64 },
+    #[error("internal error")]
+    Internal(String),
+}
+
+impl From<StoreError> for ApiError {
+    fn from(e: StoreError) -> Self {
+        Self::Internal(e.to_string())
+    }
+}
+
+impl From<tokio::task::JoinError> for ApiError {
+    fn from(e: tokio::task::JoinError) -> Self {
+        Self::Internal(format!("worker failed: {e}"))
+    }
+}
+
+/// The problem document (RFC 9457) with this service's extension members.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Problem {
+    /// A URI naming the kind of problem (`urn:pdc-gains:problem:...`).
+    #[serde(rename = "type")]
+    pub type_: String,
+    pub title: String,
+    pub status: u16,
+    pub detail: String,
+    /// The JSON path of the offending input, when one is to blame (`""` for the whole body).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+    /// The conditions that have no solution (infeasible specifications).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failed: Option<Vec<FailedCondition>>,
+    /// The closest feasible settings, `null` where none exists (infeasible specifications).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub nearest_feasible: Option<NearestFeasible>,
+}
+
+impl ApiError {
+    fn status(&self) -> StatusCode {
+        match self {
+            Self::MalformedJson(_) | Self::InvalidParameter(_) => StatusCode::BAD_REQUEST,
+            Self::InvalidInput(_) | Self::Infeasible(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            Self::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            Self::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
+            Self::Unauthorized => StatusCode::UNAUTHORIZED,
+            Self::NotFound(_) => StatusCode::NOT_FOUND,
+            Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            Self::Overloaded { .. } => StatusCode::SERVICE_UNAVAILABLE,
+            Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        }
+    }
+
+    fn kind(&self) -> &'static str {
+        match self {
+            Self::MalformedJson(_) => "malformed-json",
+            Self::InvalidInput(_) => "invalid-input",
+            Self::InvalidParameter(_) => "invalid-parameter",
+            Self::UnsupportedMediaType => "unsupported-media-type",
+            Self::PayloadTooLarge(_) => "payload-too-large",
+            Self::Unauthorized => "unauthorized",
+            Self::NotFound(_) => "not-found",
+            Self::MethodNotAllowed => "method-not-allowed",
+            Self::Infeasible(_) => "infeasible",
+            Self::Overloaded { .. } => "overloaded",
+            Self::Internal(_) => "internal",
+        }
+    }
+
+    pub fn problem(&self) -> Problem {
+        let status = self.status();
+        let (field, failed, nearest_feasible) = match self {
+            Self::InvalidInput(e) | Self::InvalidParameter(e) => (Some(e.field.clone()), None, None),
+            Self::MalformedJson(_) => (Some(String::new()), None, None),
+            Self::Infeasible(i) => (None, Some(i.failed.clone()), Some(i.nearest_feasible.clone())),
+            _ => (None, None, None),
+        };
+        let detail = match self {
+            // Internal details go to the log, not to the client.
+            Self::Internal(_) => "the server failed; the error has been logged".into(),
+            other => other.to_string(),
+        };
+        Problem {
+            type_: format!("urn:pdc-gains:problem:{}", self.kind()),
+            title: status.canonical_reason().unwrap_or("Error").into(),
+            status: status.as_u16(),
+            detail,
+            field,
+            failed,
+            nearest_feasible,
+        }
+    }
+}
+
+/// A problem+json response with the right status and headers.
+pub fn problem_response(status: StatusCode, problem: &Problem) -> Response {
+    let body = serde_json::to_vec(problem).expect("a problem serializes");
+    (status, [(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON))], body).into_response()
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        if let Self::Internal(reason) = &self {
+            tracing::error!(%reason, "internal error");
+        }
+        let mut response = problem_response(self.status(), &self.problem());
+        let headers = response.headers_mut();
+        match &self {
+            Self::Unauthorized => {
+                headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+            }
+            Self::Overloaded { retry_after_secs } => {
+                headers.insert(header::RETRY_AFTER, HeaderValue::from(*retry_after_secs));
+            }
+            _ => {}
+        }
+        response
+    }
+}
+
+/// The last resort of the catch-panic layer: a 500 problem, never a torn connection.
+pub fn panic_response(_: Box<dyn std::any::Any + Send + 'static>) -> Response {
+    ApiError::Internal("a handler panicked".into()).into_response()
+}

@@ -1,0 +1,81 @@
+//! Request extractors whose every rejection is a problem+json naming the field.
+
+use super::error::ApiError;
+use crate::spec::SpecError;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{FromRequest, FromRequestParts, Request};
+use axum::http::request::Parts;
+use axum::http::{header, StatusCode};
+use bytes::Bytes;
+use serde::de::{DeserializeOwned, IgnoredAny};
+
+/// A request body type with its own strict parser (e.g. [`crate::spec::from_json`]).
+pub trait ParseBody: Sized {
+    fn parse(text: &str) -> Result<Self, SpecError>;
+}
+
+/// A JSON body parsed by [`ParseBody`]: 415 without a JSON content type, 413 over the limit, 400
+/// for malformed JSON, 422 naming the field for anything the parser rejects.
+pub struct Body<T>(pub T);
+
+fn is_json(parts: &Request) -> bool {
+    parts
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .map(|m| m.trim().to_ascii_lowercase())
+        .is_some_and(|m| m == "application/json" || (m.starts_with("application/") && m.ends_with("+json")))
+}
+
+fn body_error(e: BytesRejection) -> ApiError {
+    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        ApiError::PayloadTooLarge(crate::configuration::BODY_LIMIT_BYTES)
+    } else {
+        ApiError::MalformedJson(format!("the body could not be read: {e}"))
+    }
+}
+
+/// Syntax errors (400) are told apart from well-formed JSON the contract rejects (422).
+pub fn parse_text<T: ParseBody>(bytes: &[u8]) -> Result<T, ApiError> {
+    let text = std::str::from_utf8(bytes).map_err(|e| ApiError::MalformedJson(format!("not UTF-8: {e}")))?;
+    if let Err(e) = serde_json::from_str::<IgnoredAny>(text) {
+        return Err(ApiError::MalformedJson(e.to_string()));
+    }
+    T::parse(text).map_err(ApiError::InvalidInput)
+}
+
+impl<S: Send + Sync, T: ParseBody> FromRequest<S> for Body<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        if !is_json(&req) {
+            return Err(ApiError::UnsupportedMediaType);
+        }
+        let bytes = Bytes::from_request(req, state).await.map_err(body_error)?;
+        parse_text(&bytes).map(Body)
+    }
+}
+
+/// Query parameters whose errors are problem+json naming the parameter.
+pub struct Query<T>(pub T);
+
+impl<S: Send + Sync, T: DeserializeOwned> FromRequestParts<S> for Query<T> {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Self::Rejection> {
+        axum::extract::Query::<T>::from_request_parts(parts, state)
+            .await
+            .map(|q| Query(q.0))
+            .map_err(|e: QueryRejection| ApiError::InvalidParameter(SpecError::new("query", e.body_text())))
+    }
+}
+
+/// Whether the client asked for the bare compact JWS.
+pub fn wants_jose(headers: &axum::http::HeaderMap) -> bool {
+    headers
+        .get_all(header::ACCEPT)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .any(|v| v.split(',').any(|m| m.split(';').next().unwrap_or("").trim() == "application/jose"))
+}

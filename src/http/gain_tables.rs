@@ -1,0 +1,294 @@
+//! `/v1/gain-tables`: synthesize, certify, sign and store; fetch; list; report.
+
+use super::error::{ApiError, Problem};
+use super::extract::{wants_jose, Body, ParseBody, Query};
+use super::{ApiContext, CachedTable};
+use crate::spec::SpecError;
+use crate::store::{StoredTable, Written};
+use crate::synthesis::{synthesize, Outcome};
+use crate::table::{is_table_id, table_id, GainTable, Provenance, SolverInfo, TableSpecification};
+use axum::extract::{Path, State};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use serde::{Deserialize, Serialize};
+use serde_json::value::RawValue;
+use std::sync::Arc;
+use utoipa::{IntoParams, ToSchema};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+pub fn router() -> OpenApiRouter<ApiContext> {
+    OpenApiRouter::new()
+        .routes(routes!(create_table, list_tables))
+        .routes(routes!(get_table))
+        .routes(routes!(get_report))
+}
+
+impl ParseBody for TableSpecification {
+    fn parse(text: &str) -> Result<Self, SpecError> {
+        TableSpecification::from_json(text)
+    }
+}
+
+/// `GET /v1/gain-tables/{id}`: the table (byte for byte the JWS payload) and its JWS.
+#[derive(Serialize, ToSchema)]
+pub struct GainTableDocument<'a> {
+    pub id: &'a str,
+    #[schema(value_type = GainTable)]
+    pub table: &'a RawValue,
+    /// Compact JWS (EdDSA) whose payload is exactly `table`.
+    pub jws: &'a str,
+}
+
+impl CachedTable {
+    pub fn from_stored(t: &StoredTable) -> Result<Self, ApiError> {
+        let table = RawValue::from_string(t.table_json.clone())
+            .map_err(|e| ApiError::Internal(format!("stored table {} is not JSON: {e}", t.id)))?;
+        let document = serde_json::to_vec(&GainTableDocument { id: &t.id, table: &table, jws: &t.jws })
+            .expect("a document serializes");
+        Ok(Self { document: document.into(), jws: t.jws.clone().into_bytes().into() })
+    }
+
+    /// JSON document, or the bare JWS under `Accept: application/jose`.
+    pub fn respond(&self, status: StatusCode, headers: &HeaderMap) -> Response {
+        let (content_type, body) = if wants_jose(headers) {
+            ("application/jose", self.jws.clone())
+        } else {
+            ("application/json", self.document.clone())
+        };
+        (status, [(header::CONTENT_TYPE, HeaderValue::from_static(content_type))], body).into_response()
+    }
+}
+
+/// The table from the cache, else from the store (then cached).
+pub async fn load(ctx: &ApiContext, id: &str) -> Result<Arc<CachedTable>, ApiError> {
+    if let Some(t) = ctx.cached(id) {
+        return Ok(t);
+    }
+    let unknown = || ApiError::NotFound(format!("no gain table {id}"));
+    if !is_table_id(id) {
+        return Err(unknown());
+    }
+    let key = id.to_string();
+    let stored = ctx.with_store(move |s| s.table(&key)).await?.ok_or_else(unknown)?;
+    let cached = Arc::new(CachedTable::from_stored(&stored)?);
+    ctx.remember(id, Arc::clone(&cached));
+    Ok(cached)
+}
+
+pub fn now_rfc3339() -> String {
+    time::OffsetDateTime::now_utc()
+        .format(&time::format_description::well_known::Rfc3339)
+        .expect("the current time formats")
+}
+
+/// Runs solver work on the blocking pool behind the admission and worker semaphores, so that a
+/// burst of syntheses queues briefly and then gets 503 instead of starving downloads.
+pub async fn run_blocking<T, F>(ctx: &ApiContext, work: F) -> Result<T, ApiError>
+where
+    T: Send + 'static,
+    F: FnOnce() -> T + Send + 'static,
+{
+    let Ok(admitted) = Arc::clone(&ctx.admission).try_acquire_owned() else {
+        ctx.metrics.synthesis_rejected();
+        return Err(ApiError::Overloaded { retry_after_secs: 5 });
+    };
+    let in_flight = ctx.metrics.synthesis_started();
+    let worker =
+        Arc::clone(&ctx.workers).acquire_owned().await.map_err(|e| ApiError::Internal(e.to_string()))?;
+    let result = tokio::task::spawn_blocking(move || {
+        let _held = (admitted, worker, in_flight);
+        work()
+    })
+    .await?;
+    Ok(result)
+}
+
+/// Signs and stores a certified table; an identical concurrent request may have won the race.
+async fn store_table(
+    ctx: &ApiContext,
+    table: GainTable,
+    hash: String,
+) -> Result<(Written, StoredTable), ApiError> {
+    let table_json = serde_json::to_string(&table).expect("a table serializes");
+    let stored = StoredTable {
+        id: table.id.clone(),
+        jws: ctx.keys.sign(table_json.as_bytes()),
+        table_json,
+        key_id: table.provenance.key_id.clone(),
+        created_at: table.provenance.created_at.clone(),
+        report_svg: None,
+    };
+    let (written, stored) = ctx
+        .with_store(move |s| {
+            let written = s.insert_table(&stored, &hash)?;
+            match written {
+                Written::Created => Ok((written, Some(stored))),
+                Written::Existed => Ok((written, s.table(&stored.id)?)),
+            }
+        })
+        .await?;
+    let stored = stored.ok_or_else(|| ApiError::Internal("a stored table vanished".into()))?;
+    Ok((written, stored))
+}
+
+fn created(id: &str, table: &CachedTable, headers: &HeaderMap, written: Written) -> Response {
+    let status = if written == Written::Created { StatusCode::CREATED } else { StatusCode::OK };
+    let mut response = table.respond(status, headers);
+    let location = HeaderValue::from_str(&format!("/v1/gain-tables/{id}")).expect("ids are ASCII");
+    response.headers_mut().insert(header::LOCATION, location);
+    response
+}
+
+/// Synthesize, certify, sign and store a gain table (content-addressed: the same specification
+/// answers 200 with the same table).
+#[utoipa::path(
+    post, path = "/v1/gain-tables", tag = "gain-tables",
+    request_body = TableSpecification,
+    security(("bearer" = [])),
+    responses(
+        (status = 201, description = "Created", body = GainTableDocument, headers(("Location" = String))),
+        (status = 200, description = "The table of this specification already exists", body = GainTableDocument),
+        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Missing or wrong token", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body over 1 MiB", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid or infeasible specification (`failed`, `nearest_feasible`)", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Too many syntheses; see Retry-After", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn create_table(
+    State(ctx): State<ApiContext>,
+    headers: HeaderMap,
+    Body(request): Body<TableSpecification>,
+) -> Result<Response, ApiError> {
+    let spec = request.specification.clone().validate().map_err(ApiError::InvalidInput)?;
+    let hash = request.hash();
+    let id = table_id(&hash);
+    if let Ok(existing) = load(&ctx, &id).await {
+        return Ok(created(&id, &existing, &headers, Written::Existed));
+    }
+    let synthesis = match run_blocking(&ctx, {
+        let spec = spec.clone();
+        move || synthesize(&spec)
+    })
+    .await?
+    {
+        Outcome::Certified(s) => s,
+        Outcome::Infeasible(i) => return Err(ApiError::Infeasible(i)),
+    };
+    let provenance = Provenance {
+        service_version: env!("CARGO_PKG_VERSION").into(),
+        solver: SolverInfo::clarabel(),
+        specification_hash: hash.clone(),
+        created_at: now_rfc3339(),
+        key_id: ctx.keys.signing_key().kid.clone(),
+    };
+    let table = GainTable::new(request, &spec, &synthesis, provenance);
+    let (written, stored) = store_table(&ctx, table, hash).await?;
+    let cached = Arc::new(CachedTable::from_stored(&stored)?);
+    ctx.remember(&id, Arc::clone(&cached));
+    tracing::info!(%id, created = written == Written::Created, "gain table stored");
+    Ok(created(&id, &cached, &headers, written))
+}
+
+/// A signed gain table; `Accept: application/jose` gives the compact JWS alone.
+#[utoipa::path(
+    get, path = "/v1/gain-tables/{id}", tag = "gain-tables",
+    params(("id" = String, Path, description = "Table id (32 hex digits)")),
+    responses(
+        (status = 200, description = "The table and its JWS (or the JWS alone under Accept: application/jose)",
+            content((GainTableDocument = "application/json"), (String = "application/jose"))),
+        (status = 401, description = "Token required for reads", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Unknown table", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_table(
+    State(ctx): State<ApiContext>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    Ok(load(&ctx, &id).await?.respond(StatusCode::OK, &headers))
+}
+
+#[derive(Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ListParams {
+    /// Page size, 1 to 100 (default 20).
+    #[param(minimum = 1, maximum = 100)]
+    pub limit: Option<u32>,
+    /// Return ids after this one (the previous page's `next`).
+    pub after: Option<String>,
+}
+
+#[derive(Serialize, ToSchema)]
+pub struct TableSummary {
+    pub id: String,
+    pub specification_hash: String,
+    pub key_id: String,
+    pub created_at: String,
+}
+
+#[derive(Serialize, ToSchema)]
+pub struct TablePage {
+    pub items: Vec<TableSummary>,
+    /// Pass as `after` for the next page; `null` on the last page.
+    pub next: Option<String>,
+}
+
+const MAX_PAGE: u32 = 100;
+
+/// Table summaries in id order, keyset-paged.
+#[utoipa::path(
+    get, path = "/v1/gain-tables", tag = "gain-tables",
+    params(ListParams),
+    responses(
+        (status = 200, description = "A page of summaries", body = TablePage),
+        (status = 400, description = "Bad paging parameters", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Token required for reads", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn list_tables(
+    State(ctx): State<ApiContext>,
+    Query(params): Query<ListParams>,
+) -> Result<axum::Json<TablePage>, ApiError> {
+    let limit = params.limit.unwrap_or(20);
+    if !(1..=MAX_PAGE).contains(&limit) {
+        return Err(ApiError::InvalidParameter(SpecError::new("limit", format!("must be 1 to {MAX_PAGE}"))));
+    }
+    let after = params.after;
+    let rows = ctx.with_store(move |s| s.list(after.as_deref(), limit)).await?;
+    let next = (rows.len() == limit as usize).then(|| rows.last().map(|r| r.id.clone())).flatten();
+    let items = rows
+        .into_iter()
+        .map(|r| TableSummary {
+            id: r.id,
+            specification_hash: r.specification_hash,
+            key_id: r.key_id,
+            created_at: r.created_at,
+        })
+        .collect();
+    Ok(axum::Json(TablePage { items, next }))
+}
+
+/// The table's SVG report, once one has been rendered for it.
+#[utoipa::path(
+    get, path = "/v1/gain-tables/{id}/report.svg", tag = "gain-tables",
+    params(("id" = String, Path, description = "Table id")),
+    responses(
+        (status = 200, description = "SVG report", content_type = "image/svg+xml", body = String),
+        (status = 401, description = "Token required for reads", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Unknown table, or no report yet", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_report(State(ctx): State<ApiContext>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    let unknown = || ApiError::NotFound(format!("no gain table {id}"));
+    if !is_table_id(&id) {
+        return Err(unknown());
+    }
+    let key = id.clone();
+    let stored = ctx.with_store(move |s| s.table(&key)).await?.ok_or_else(unknown)?;
+    let svg =
+        stored.report_svg.ok_or_else(|| ApiError::NotFound(format!("no report yet for gain table {id}")))?;
+    Ok(([(header::CONTENT_TYPE, HeaderValue::from_static("image/svg+xml"))], svg).into_response())
+}

@@ -1,0 +1,168 @@
+//! The HTTP shell around the numerical core: one [`ApiContext`], one router per resource, merged
+//! here. Adding a resource is one `.merge(...)` line in [`api_router`].
+
+pub mod certifications;
+pub mod error;
+pub mod extract;
+pub mod gain_tables;
+pub mod keys;
+pub mod operations;
+pub mod profiles;
+
+use crate::configuration::BODY_LIMIT_BYTES;
+use crate::signing::Keyring;
+use crate::store::Store;
+use crate::telemetry::Metrics;
+use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
+use axum::http::{header, Method};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use axum::Router;
+use bytes::Bytes;
+use error::ApiError;
+use std::collections::HashMap;
+use std::sync::{Arc, RwLock};
+use std::time::Instant;
+use subtle::ConstantTimeEq;
+use tokio::sync::Semaphore;
+use tower_http::catch_panic::CatchPanicLayer;
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+
+/// Signed tables kept in memory: they never change, so a cached body is valid forever.
+const CACHE_CAPACITY: usize = 4096;
+
+/// A table ready to serve: the document body and the compact JWS.
+pub struct CachedTable {
+    pub document: Bytes,
+    pub jws: Bytes,
+}
+
+/// Everything a handler needs; cloned per request (all fields are shared).
+#[derive(Clone)]
+pub struct ApiContext {
+    pub store: Arc<Store>,
+    pub keys: Arc<Keyring>,
+    pub metrics: Arc<Metrics>,
+    pub token: Arc<String>,
+    pub require_token_for_reads: bool,
+    /// Admission: workers + queue permits; none left means 503.
+    pub admission: Arc<Semaphore>,
+    /// Syntheses actually running.
+    pub workers: Arc<Semaphore>,
+    pub cache: Arc<RwLock<HashMap<String, Arc<CachedTable>>>>,
+}
+
+impl ApiContext {
+    pub fn cached(&self, id: &str) -> Option<Arc<CachedTable>> {
+        self.cache.read().unwrap_or_else(|e| e.into_inner()).get(id).cloned()
+    }
+
+    pub fn remember(&self, id: &str, table: Arc<CachedTable>) {
+        let mut cache = self.cache.write().unwrap_or_else(|e| e.into_inner());
+        if cache.len() >= CACHE_CAPACITY {
+            // Any entry will do: evicted tables are reloaded from the store on demand.
+            if let Some(k) = cache.keys().next().cloned() {
+                cache.remove(&k);
+            }
+        }
+        cache.insert(id.to_string(), table);
+    }
+
+    /// Runs a blocking store call on the blocking pool.
+    pub async fn with_store<T, F>(&self, f: F) -> Result<T, ApiError>
+    where
+        T: Send + 'static,
+        F: FnOnce(&Store) -> Result<T, crate::store::StoreError> + Send + 'static,
+    {
+        let store = Arc::clone(&self.store);
+        Ok(tokio::task::spawn_blocking(move || f(&store)).await??)
+    }
+
+    fn token_matches(&self, request: &Request) -> bool {
+        let presented = request
+            .headers()
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "))
+            .unwrap_or("");
+        bool::from(presented.as_bytes().ct_eq(self.token.as_bytes()))
+    }
+}
+
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "pdc-gains", description = "Synthesizes, certifies and signs PDC controller gains for wheeled mobile robots."),
+    modifiers(&BearerAuth),
+    components(schemas(error::Problem))
+)]
+pub struct ApiDoc;
+
+struct BearerAuth;
+
+impl utoipa::Modify for BearerAuth {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme("bearer", SecurityScheme::Http(Http::new(HttpAuthScheme::Bearer)));
+    }
+}
+
+/// The documented API: every resource router, merged.
+fn api_router() -> OpenApiRouter<ApiContext> {
+    OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .merge(gain_tables::router())
+        .merge(certifications::router())
+        .merge(profiles::router())
+        .merge(keys::router())
+        .merge(operations::router())
+}
+
+/// The OpenAPI document, as served at `/openapi.json` and committed in `openapi/openapi.json`.
+pub fn openapi() -> utoipa::openapi::OpenApi {
+    api_router().split_for_parts().1
+}
+
+/// Writes need the token; reads too when so configured. Checked before the body is read.
+async fn authorize(State(ctx): State<ApiContext>, request: Request, next: Next) -> Response {
+    let write = !matches!(*request.method(), Method::GET | Method::HEAD | Method::OPTIONS);
+    let public = matches!(request.uri().path(), "/healthz" | "/readyz");
+    if (write || (ctx.require_token_for_reads && !public)) && !ctx.token_matches(&request) {
+        return ApiError::Unauthorized.into_response();
+    }
+    next.run(request).await
+}
+
+/// Counts requests by route template (never by raw path, which would be unbounded).
+async fn observe(State(ctx): State<ApiContext>, request: Request, next: Next) -> Response {
+    let started = Instant::now();
+    let method = request.method().to_string();
+    let route = request.extensions().get::<MatchedPath>().map_or("unmatched", |p| p.as_str()).to_string();
+    let response = next.run(request).await;
+    ctx.metrics.record_request(&method, &route, response.status().as_u16(), started.elapsed());
+    response
+}
+
+async fn not_found() -> ApiError {
+    ApiError::NotFound("no such resource".into())
+}
+
+async fn method_not_allowed() -> ApiError {
+    ApiError::MethodNotAllowed
+}
+
+/// The whole application: API, docs, fallbacks, auth, metrics, body limit, panic guard.
+pub fn app(ctx: ApiContext) -> Router {
+    let (router, doc) = api_router().split_for_parts();
+    let docs = utoipa_swagger_ui::SwaggerUi::new("/docs").url("/openapi.json", doc);
+    router
+        .merge(docs)
+        // A route layer: unknown paths and methods get their 404/405 without a token check.
+        .route_layer(axum::middleware::from_fn_with_state(ctx.clone(), authorize))
+        .fallback(not_found)
+        .method_not_allowed_fallback(method_not_allowed)
+        .layer(axum::middleware::from_fn_with_state(ctx.clone(), observe))
+        .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))
+        .layer(CatchPanicLayer::custom(error::panic_response))
+        .with_state(ctx)
+}

@@ -1,0 +1,42 @@
+//! Liveness, readiness and metrics.
+
+use super::error::{ApiError, Problem};
+use super::ApiContext;
+use axum::extract::State;
+use axum::http::{header, HeaderValue};
+use axum::response::{IntoResponse, Response};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+pub fn router() -> OpenApiRouter<ApiContext> {
+    OpenApiRouter::new().routes(routes!(healthz)).routes(routes!(readyz)).routes(routes!(metrics))
+}
+
+/// The process answers.
+#[utoipa::path(get, path = "/healthz", tag = "operations",
+    responses((status = 200, description = "Alive", body = String, content_type = "text/plain")))]
+pub async fn healthz() -> &'static str {
+    "ok\n"
+}
+
+/// The database answers.
+#[utoipa::path(get, path = "/readyz", tag = "operations",
+    responses(
+        (status = 200, description = "Ready", body = String, content_type = "text/plain"),
+        (status = 500, description = "The database does not answer", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn readyz(State(ctx): State<ApiContext>) -> Result<&'static str, ApiError> {
+    ctx.with_store(|s| s.ping()).await?;
+    Ok("ready\n")
+}
+
+/// Prometheus text format.
+#[utoipa::path(get, path = "/metrics", tag = "operations",
+    responses(
+        (status = 200, description = "Metrics", body = String, content_type = "text/plain"),
+        (status = 401, description = "Token required for reads", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn metrics(State(ctx): State<ApiContext>) -> Response {
+    let content_type = HeaderValue::from_static("text/plain; version=0.0.4");
+    ([(header::CONTENT_TYPE, content_type)], ctx.metrics.render()).into_response()
+}

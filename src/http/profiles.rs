@@ -1,0 +1,116 @@
+//! `/v1/profiles/{name}`: a named pointer to a table, so robots can follow a profile.
+
+use super::error::{ApiError, Problem};
+use super::extract::{Body, ParseBody};
+use super::gain_tables::{load, GainTableDocument};
+use super::ApiContext;
+use crate::spec::SpecError;
+use crate::store::Written;
+use crate::table::is_table_id;
+use axum::extract::{Path, State};
+use axum::http::{HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+pub fn router() -> OpenApiRouter<ApiContext> {
+    OpenApiRouter::new().routes(routes!(put_profile)).routes(routes!(get_profile_table))
+}
+
+#[derive(Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ProfileRequest {
+    pub table_id: String,
+}
+
+impl ParseBody for ProfileRequest {
+    fn parse(text: &str) -> Result<Self, SpecError> {
+        crate::spec::from_json(text)
+    }
+}
+
+#[derive(Serialize, ToSchema)]
+pub struct Profile {
+    pub name: String,
+    pub table_id: String,
+    pub updated_at: String,
+}
+
+/// Profile names: `[a-z0-9-]{1,64}`.
+fn valid_name(name: &str) -> Result<(), ApiError> {
+    let ok =
+        (1..=64).contains(&name.len()) && name.bytes().all(|b| matches!(b, b'a'..=b'z' | b'0'..=b'9' | b'-'));
+    ok.then_some(())
+        .ok_or_else(|| ApiError::InvalidParameter(SpecError::new("name", "must match [a-z0-9-]{1,64}")))
+}
+
+/// Point a profile at a table (201 when new, 200 when moved).
+#[utoipa::path(
+    put, path = "/v1/profiles/{name}", tag = "profiles",
+    params(("name" = String, Path, description = "[a-z0-9-]{1,64}", pattern = "^[a-z0-9-]{1,64}$")),
+    request_body = ProfileRequest,
+    security(("bearer" = [])),
+    responses(
+        (status = 201, description = "Created", body = Profile),
+        (status = 200, description = "Updated", body = Profile),
+        (status = 400, description = "Malformed JSON or bad name", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Missing or wrong token", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Unknown table", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body over 1 MiB", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid body", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn put_profile(
+    State(ctx): State<ApiContext>,
+    Path(name): Path<String>,
+    Body(request): Body<ProfileRequest>,
+) -> Result<Response, ApiError> {
+    valid_name(&name)?;
+    let table_id = request.table_id;
+    let unknown = || ApiError::NotFound(format!("no gain table {table_id}"));
+    if !is_table_id(&table_id) {
+        return Err(unknown());
+    }
+    let updated_at = super::gain_tables::now_rfc3339();
+    let (n, t, u) = (name.clone(), table_id.clone(), updated_at.clone());
+    let written = ctx
+        .with_store(move |s| match s.table(&t)? {
+            None => Ok(None),
+            Some(_) => s.put_profile(&n, &t, &u).map(Some),
+        })
+        .await?
+        .ok_or_else(unknown)?;
+    let status = if written == Written::Created { StatusCode::CREATED } else { StatusCode::OK };
+    Ok((status, Json(Profile { name, table_id, updated_at })).into_response())
+}
+
+/// The table a profile points at (same body as `GET /v1/gain-tables/{id}`; honours
+/// `Accept: application/jose`).
+#[utoipa::path(
+    get, path = "/v1/profiles/{name}/gain-table", tag = "profiles",
+    params(("name" = String, Path, description = "Profile name")),
+    responses(
+        (status = 200, description = "The table and its JWS (or the JWS alone under Accept: application/jose)",
+            content((GainTableDocument = "application/json"), (String = "application/jose"))),
+        (status = 400, description = "Bad name", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Token required for reads", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Unknown profile", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get_profile_table(
+    State(ctx): State<ApiContext>,
+    Path(name): Path<String>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    valid_name(&name)?;
+    let n = name.clone();
+    let id = ctx
+        .with_store(move |s| s.profile(&n))
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("no profile {name}")))?;
+    Ok(load(&ctx, &id).await?.respond(StatusCode::OK, &headers))
+}

@@ -1,0 +1,98 @@
+//! Opens the data directory (database, keys, token), binds, and serves until SIGTERM or ctrl-c.
+
+use crate::configuration::ServeArgs;
+use crate::http::{app, ApiContext};
+use crate::signing::{KeyError, Keyring};
+use crate::store::{Store, StoreError};
+use crate::telemetry::Metrics;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, RwLock};
+use thiserror::Error;
+use tokio::sync::Semaphore;
+
+#[derive(Debug, Error)]
+pub enum StartupError {
+    #[error("data directory {path}: {source}")]
+    DataDir { path: PathBuf, source: std::io::Error },
+    #[error("API token file {path}: {reason}")]
+    Token { path: PathBuf, reason: String },
+    #[error(transparent)]
+    Keys(#[from] KeyError),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("cannot listen on {addr}: {source}")]
+    Bind { addr: std::net::SocketAddr, source: std::io::Error },
+    #[error("server: {0}")]
+    Serve(std::io::Error),
+}
+
+/// The token from `--api-token-file`, or the one generated into the data dir at first start.
+fn api_token(args: &ServeArgs) -> Result<String, StartupError> {
+    let (path, generated) = match &args.api_token_file {
+        Some(p) => (p.clone(), false),
+        None => (args.data_dir.join("api-token"), true),
+    };
+    let token_err = |reason: String| StartupError::Token { path: path.clone(), reason };
+    if generated && !path.exists() {
+        let mut raw = [0u8; 32];
+        getrandom::fill(&mut raw).map_err(|e| token_err(e.to_string()))?;
+        crate::signing::write_private(&path, hex::encode(raw).as_bytes())
+            .map_err(|e| token_err(e.to_string()))?;
+        tracing::info!(path = %path.display(), "generated an API token for writes");
+    }
+    let token = std::fs::read_to_string(&path).map_err(|e| token_err(e.to_string()))?.trim().to_string();
+    if token.len() < 16 {
+        return Err(token_err("the token must be at least 16 characters".into()));
+    }
+    tracing::info!(path = %path.display(), "API token loaded");
+    Ok(token)
+}
+
+fn create_data_dir(dir: &Path) -> Result<(), StartupError> {
+    std::fs::create_dir_all(dir).map_err(|source| StartupError::DataDir { path: dir.to_path_buf(), source })
+}
+
+/// Builds the shared state from the configuration.
+pub fn context(args: &ServeArgs) -> Result<ApiContext, StartupError> {
+    create_data_dir(&args.data_dir)?;
+    let workers = args.workers();
+    Ok(ApiContext {
+        store: Arc::new(Store::open(&args.data_dir.join("gain-tables.sqlite"))?),
+        keys: Arc::new(Keyring::open(&args.data_dir)?),
+        metrics: Arc::new(Metrics::default()),
+        token: Arc::new(api_token(args)?),
+        require_token_for_reads: args.require_token_for_reads,
+        admission: Arc::new(Semaphore::new(workers + args.synthesis_queue)),
+        workers: Arc::new(Semaphore::new(workers)),
+        cache: Arc::new(RwLock::new(Default::default())),
+    })
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending().await,
+        }
+    };
+    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
+    tracing::info!("shutting down");
+}
+
+/// Serves until a shutdown signal; in-flight requests finish first.
+pub async fn serve(args: ServeArgs) -> Result<(), StartupError> {
+    let ctx = context(&args)?;
+    tracing::info!(kid = %ctx.keys.signing_key().kid, "signing key loaded");
+    let app = app(ctx);
+    let listener = tokio::net::TcpListener::bind(args.listen)
+        .await
+        .map_err(|source| StartupError::Bind { addr: args.listen, source })?;
+    let addr = listener.local_addr().map_err(StartupError::Serve)?;
+    tracing::info!("listening on {addr}");
+    axum::serve(listener, app).with_graceful_shutdown(shutdown_signal()).await.map_err(StartupError::Serve)
+}

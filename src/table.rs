@@ -1,0 +1,236 @@
+//! The gain table: everything a controller needs to run the certified gains, and nothing it must
+//! guess. Pure data built by a pure function; signing and storage happen elsewhere.
+
+use crate::lmi::SolverSettings;
+use crate::polytope::PremiseBounds;
+use crate::spec::{SpecError, Specification, ValidSpec};
+use crate::synthesis::{Certificate, ControllerGains, ObserverGains, Synthesis};
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value};
+use sha2::{Digest, Sha256};
+use utoipa::ToSchema;
+
+/// The parts of a gain-table request that are not the synthesis specification; accepted as opaque
+/// JSON objects and kept in the canonical specification until they are given a meaning.
+const OPAQUE_PARTS: [&str; 2] = ["trajectory", "simulation"];
+
+/// A gain-table request: the synthesis [`Specification`] plus optional `trajectory` and
+/// `simulation` objects.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TableSpecification {
+    #[serde(flatten)]
+    pub specification: Specification,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub trajectory: Option<Map<String, Value>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub simulation: Option<Map<String, Value>>,
+}
+
+impl TableSpecification {
+    /// Parses strictly (unknown fields rejected, the field named): the opaque parts are split off
+    /// first because serde's `deny_unknown_fields` does not combine with `flatten`.
+    pub fn from_json(text: &str) -> Result<Self, SpecError> {
+        let mut map: Map<String, Value> = crate::spec::from_json(text)?;
+        let mut opaque = [None, None];
+        for (slot, key) in opaque.iter_mut().zip(OPAQUE_PARTS) {
+            *slot = match map.remove(key) {
+                None | Some(Value::Null) => None,
+                Some(Value::Object(o)) => Some(o),
+                Some(_) => return Err(SpecError::new(key, "must be a JSON object")),
+            };
+        }
+        let rest = serde_json::to_string(&map).expect("a JSON map serializes");
+        let [trajectory, simulation] = opaque;
+        Ok(Self { specification: crate::spec::from_json(&rest)?, trajectory, simulation })
+    }
+
+    /// The canonical form that is hashed: the parsed struct serialized by serde_json (fixed field
+    /// order; object keys of the opaque parts sorted), so formatting and key order do not matter.
+    pub fn canonical_json(&self) -> Vec<u8> {
+        serde_json::to_vec(self).expect("a specification serializes")
+    }
+
+    /// Lower-case hex SHA-256 of [`Self::canonical_json`].
+    pub fn hash(&self) -> String {
+        hex::encode(Sha256::digest(self.canonical_json()))
+    }
+}
+
+/// A table id: the first 32 hex digits (128 bits) of the specification hash, so equal
+/// specifications name the same table.
+pub fn table_id(specification_hash: &str) -> String {
+    specification_hash[..32].to_string()
+}
+
+/// Whether `id` has the shape of a table id (32 lower-case hex digits).
+pub fn is_table_id(id: &str) -> bool {
+    id.len() == 32 && id.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'))
+}
+
+/// The delay compensation a controller applies to the delayed measurements.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Predictor {
+    /// Predictor observer gain per axis; `null` when there is no delay to compensate.
+    pub gain: Option<f64>,
+    /// The constant measurement delay (s).
+    pub tau: f64,
+}
+
+impl Predictor {
+    /// The requested gain, else 1/(e tau) (critically damped for a first-order lag), none at tau = 0.
+    pub fn from_spec(spec: &Specification) -> Self {
+        let tau = spec.delay.tau;
+        let gain =
+            spec.delay.predictor_gain.or_else(|| (tau > 0.0).then(|| 1.0 / (std::f64::consts::E * tau)));
+        Self { gain, tau }
+    }
+}
+
+/// The solver that produced the gains and how it was set.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SolverInfo {
+    pub name: String,
+    pub version: String,
+    /// The early-stop and the accurate settings (each answer is re-checked whatever the settings).
+    #[schema(value_type = Object)]
+    pub settings: Value,
+}
+
+impl SolverInfo {
+    pub fn clarabel() -> Self {
+        let settings = |s: SolverSettings| serde_json::to_value(s).expect("settings serialize");
+        Self {
+            name: "clarabel".into(),
+            version: "0.11".into(),
+            settings: serde_json::json!({
+                "fast": settings(SolverSettings::FAST),
+                "accurate": settings(SolverSettings::ACCURATE),
+            }),
+        }
+    }
+}
+
+/// Where a table comes from: supplied by the caller because it involves the clock and the key.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Provenance {
+    pub service_version: String,
+    pub solver: SolverInfo,
+    pub specification_hash: String,
+    /// RFC 3339 UTC.
+    pub created_at: String,
+    /// `kid` of the key that signs the table.
+    pub key_id: String,
+}
+
+/// How rules are numbered and memberships computed, with the premise bounds they use.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Membership {
+    pub definition: String,
+    #[schema(value_type = Vec<Object>)]
+    pub premises: Vec<PremiseBounds>,
+}
+
+/// The signed gain table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct GainTable {
+    pub id: String,
+    pub rule_order: String,
+    pub membership: Membership,
+    /// PDC gains F_i (16 of 2x3, row-major, rule order) and X.
+    #[schema(value_type = Object)]
+    pub controller: ControllerGains,
+    /// TS observer gains K_i (16 of 3x3) and P.
+    #[schema(value_type = Object)]
+    pub observer: ObserverGains,
+    pub predictor: Predictor,
+    #[schema(value_type = Object)]
+    pub certificate: Certificate,
+    /// Simulation metrics, once a simulation has been run for this table.
+    #[schema(value_type = Option<Object>)]
+    pub verification: Option<Value>,
+    pub specification: TableSpecification,
+    pub provenance: Provenance,
+}
+
+impl GainTable {
+    /// Assembles a table from a certified synthesis; `spec` must be the validated form of
+    /// `request.specification`.
+    pub fn new(
+        request: TableSpecification,
+        spec: &ValidSpec,
+        synthesis: &Synthesis,
+        provenance: Provenance,
+    ) -> Self {
+        Self {
+            id: table_id(&provenance.specification_hash),
+            rule_order: synthesis.polytope.rule_order.clone(),
+            membership: Membership {
+                definition: synthesis.polytope.membership.clone(),
+                premises: synthesis.polytope.premises.clone(),
+            },
+            controller: synthesis.controller.clone(),
+            observer: synthesis.observer.clone(),
+            predictor: Predictor::from_spec(spec),
+            certificate: synthesis.certificate.clone(),
+            verification: None,
+            specification: request,
+            provenance,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PAPER: &str = include_str!("../fixtures/paper-feasible/request.json");
+
+    #[test]
+    fn formatting_and_key_order_do_not_change_the_hash() {
+        let a = TableSpecification::from_json(PAPER).unwrap();
+        let v: Value = serde_json::from_str(PAPER).unwrap();
+        let compact = serde_json::to_string(&v).unwrap();
+        let b = TableSpecification::from_json(&compact).unwrap();
+        assert_eq!(a.hash(), b.hash());
+        let with_default = PAPER
+            .replace("\"decay_rate\": 0.05,", "\"decay_rate\": 0.05, \"require_ellipsoid_in_box\": false,");
+        assert_eq!(TableSpecification::from_json(&with_default).unwrap().hash(), a.hash());
+    }
+
+    #[test]
+    fn opaque_parts_are_kept_and_hashed() {
+        let mut v: Value = serde_json::from_str(PAPER).unwrap();
+        v["trajectory"] = serde_json::json!({"b": 1, "a": [1, 2]});
+        let t = TableSpecification::from_json(&v.to_string()).unwrap();
+        assert_eq!(t.trajectory.as_ref().unwrap()["b"], 1);
+        assert_ne!(t.hash(), TableSpecification::from_json(PAPER).unwrap().hash());
+        v["simulation"] = serde_json::json!(3);
+        assert_eq!(TableSpecification::from_json(&v.to_string()).unwrap_err().field, "simulation");
+    }
+
+    #[test]
+    fn unknown_fields_are_named() {
+        let text = PAPER.replace("\"decay_rate\": 0.05,", "\"decay_rate\": 0.05, \"extra\": 1,");
+        assert!(TableSpecification::from_json(&text).unwrap_err().reason.contains("extra"));
+    }
+
+    #[test]
+    fn predictor_gain_defaults_to_one_over_e_tau() {
+        let mut s = TableSpecification::from_json(PAPER).unwrap().specification;
+        let g = Predictor::from_spec(&s).gain.unwrap();
+        assert!((g - 1.0 / (std::f64::consts::E * 0.132)).abs() < 1e-12);
+        s.delay.tau = 0.0;
+        assert_eq!(Predictor::from_spec(&s).gain, None);
+        s.delay.predictor_gain = Some(2.0);
+        assert_eq!(Predictor::from_spec(&s).gain, Some(2.0));
+    }
+
+    #[test]
+    fn ids_are_hash_prefixes() {
+        let h = TableSpecification::from_json(PAPER).unwrap().hash();
+        assert!(is_table_id(&table_id(&h)));
+        assert!(!is_table_id("../etc/passwd"));
+    }
+}

@@ -1,0 +1,116 @@
+//! Logs (tracing) and Prometheus metrics, hand-rolled from atomics: a handful of series does not
+//! justify a metrics stack.
+
+use crate::configuration::LogFormat;
+use std::collections::BTreeMap;
+use std::fmt::Write;
+use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tracing_subscriber::EnvFilter;
+
+/// Installs the global subscriber (`RUST_LOG` overrides the default `info`); logs go to stderr.
+pub fn init(format: LogFormat) {
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let _ = match format {
+        LogFormat::Compact => builder.compact().try_init(),
+        LogFormat::Json => builder.json().try_init(),
+    };
+}
+
+/// Upper bounds (seconds) of the latency histogram buckets.
+const BUCKETS: [f64; 12] = [0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.5, 1.0, 5.0, 30.0];
+
+#[derive(Default)]
+struct Histogram {
+    counts: [u64; BUCKETS.len()],
+    sum: f64,
+    count: u64,
+}
+
+/// Request counters by (method, route, status), one latency histogram, synthesis gauges.
+#[derive(Default)]
+pub struct Metrics {
+    requests: Mutex<BTreeMap<(String, String, u16), u64>>,
+    latency: Mutex<Histogram>,
+    syntheses_in_flight: AtomicI64,
+    syntheses_total: AtomicU64,
+    syntheses_rejected: AtomicU64,
+}
+
+impl Metrics {
+    pub fn record_request(&self, method: &str, route: &str, status: u16, elapsed: Duration) {
+        let key = (method.to_string(), route.to_string(), status);
+        *self.requests.lock().unwrap_or_else(|e| e.into_inner()).entry(key).or_default() += 1;
+        let secs = elapsed.as_secs_f64();
+        let mut h = self.latency.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(i) = BUCKETS.iter().position(|&b| secs <= b) {
+            h.counts[i] += 1;
+        }
+        h.sum += secs;
+        h.count += 1;
+    }
+
+    /// Counts a synthesis for as long as the guard lives.
+    pub fn synthesis_started(self: &Arc<Self>) -> InFlight {
+        self.syntheses_in_flight.fetch_add(1, Ordering::Relaxed);
+        self.syntheses_total.fetch_add(1, Ordering::Relaxed);
+        InFlight(Arc::clone(self))
+    }
+
+    pub fn synthesis_rejected(&self) {
+        self.syntheses_rejected.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// The Prometheus text exposition format.
+    pub fn render(&self) -> String {
+        let mut out = String::new();
+        out.push_str("# HELP pdc_http_requests_total HTTP requests by method, route and status.\n");
+        out.push_str("# TYPE pdc_http_requests_total counter\n");
+        for ((m, r, s), n) in self.requests.lock().unwrap_or_else(|e| e.into_inner()).iter() {
+            let _ =
+                writeln!(out, "pdc_http_requests_total{{method=\"{m}\",route=\"{r}\",status=\"{s}\"}} {n}");
+        }
+        out.push_str("# HELP pdc_http_request_duration_seconds HTTP request latency.\n");
+        out.push_str("# TYPE pdc_http_request_duration_seconds histogram\n");
+        let h = self.latency.lock().unwrap_or_else(|e| e.into_inner());
+        let mut cumulative = 0;
+        for (b, c) in BUCKETS.iter().zip(h.counts) {
+            cumulative += c;
+            let _ = writeln!(out, "pdc_http_request_duration_seconds_bucket{{le=\"{b}\"}} {cumulative}");
+        }
+        let _ = writeln!(out, "pdc_http_request_duration_seconds_bucket{{le=\"+Inf\"}} {}", h.count);
+        let _ = writeln!(out, "pdc_http_request_duration_seconds_sum {}", h.sum);
+        let _ = writeln!(out, "pdc_http_request_duration_seconds_count {}", h.count);
+        let gauge = |out: &mut String, name: &str, kind: &str, help: &str, v: String| {
+            let _ = write!(out, "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {v}\n");
+        };
+        let load = |a: &AtomicU64| a.load(Ordering::Relaxed).to_string();
+        gauge(
+            &mut out,
+            "pdc_syntheses_in_flight",
+            "gauge",
+            "Syntheses running or queued.",
+            self.syntheses_in_flight.load(Ordering::Relaxed).to_string(),
+        );
+        gauge(&mut out, "pdc_syntheses_total", "counter", "Syntheses started.", load(&self.syntheses_total));
+        gauge(
+            &mut out,
+            "pdc_syntheses_rejected_total",
+            "counter",
+            "Syntheses refused with 503.",
+            load(&self.syntheses_rejected),
+        );
+        out
+    }
+}
+
+/// Decrements the in-flight gauge on drop (also when the synthesis panics).
+pub struct InFlight(Arc<Metrics>);
+
+impl Drop for InFlight {
+    fn drop(&mut self) {
+        self.0.syntheses_in_flight.fetch_sub(1, Ordering::Relaxed);
+    }
+}
