@@ -28,3 +28,4 @@ pub fn temp_json(value: &Value) -> (tempfile::TempDir, PathBuf) {
 pub fn read_fixture(rel: &str) -> Value {
     serde_json::from_str(&std::fs::read_to_string(fixture(rel)).unwrap()).unwrap()
 }
+pub mod server;

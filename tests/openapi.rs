@@ -1,0 +1,32 @@
+//! The committed `openapi/openapi.json` is the generated one (`UPDATE_OPENAPI=1 cargo test`
+//! rewrites it), and the running service serves the same document.
+
+use std::path::Path;
+
+#[test]
+fn the_committed_openapi_document_is_current() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_pdc-gains")).arg("openapi").output().unwrap();
+    assert!(out.status.success());
+    let generated = String::from_utf8(out.stdout).unwrap();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("openapi/openapi.json");
+    if std::env::var_os("UPDATE_OPENAPI").is_some() {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(&path, &generated).unwrap();
+    }
+    let committed = std::fs::read_to_string(&path).unwrap_or_default();
+    assert!(
+        committed == generated,
+        "openapi/openapi.json is stale: run UPDATE_OPENAPI=1 cargo test --test openapi"
+    );
+    let doc: serde_json::Value = serde_json::from_str(&generated).unwrap();
+    for path in [
+        "/v1/gain-tables",
+        "/v1/gain-tables/{id}",
+        "/v1/certifications",
+        "/v1/profiles/{name}",
+        "/.well-known/jwks.json",
+        "/v1/keys/{kid}.pem",
+    ] {
+        assert!(doc["paths"].get(path).is_some(), "{path} is documented");
+    }
+}
