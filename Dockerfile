@@ -1,4 +1,5 @@
-# Multi-stage build: the same system package as scripts/setup (Debian's OpenBLAS).
+# Multi-stage build: the same system packages as scripts/setup (Debian's OpenBLAS: the -dev
+# package to link, the runtime library to run).
 FROM rust:1-bookworm AS build
 RUN apt-get update && apt-get install -y libopenblas-dev && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
@@ -7,11 +8,16 @@ RUN cargo build --release --locked
 
 FROM debian:bookworm-slim
 RUN apt-get update && apt-get install -y libopenblas0-pthread && rm -rf /var/lib/apt/lists/* \
- && useradd --system --uid 10001 --home /data pdc
+ && useradd --system --uid 10001 --home-dir /data pdc \
+ && mkdir -p /data && chown pdc /data
 COPY --from=build /src/target/release/pdc-gains /usr/local/bin/pdc-gains
 COPY fixtures /usr/share/pdc-gains/fixtures
 USER pdc
 WORKDIR /data
 VOLUME ["/data"]
+EXPOSE 8080
+# The slim image has no curl: the binary checks its own /healthz.
+HEALTHCHECK --interval=30s --timeout=5s --start-period=10s --retries=3 \
+  CMD ["pdc-gains", "healthcheck", "--addr", "127.0.0.1:8080"]
 ENTRYPOINT ["pdc-gains"]
-CMD ["synth", "/usr/share/pdc-gains/fixtures/paper-feasible/request.json"]
+CMD ["serve", "--listen", "0.0.0.0:8080", "--data-dir", "/data"]

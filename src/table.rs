@@ -16,16 +16,41 @@ const OPAQUE_PARTS: [&str; 2] = ["trajectory", "simulation"];
 
 /// A gain-table request: the synthesis [`Specification`] plus optional `trajectory` and
 /// `simulation` objects.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TableSpecification {
     #[serde(flatten)]
     pub specification: Specification,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<Object>)]
     pub trajectory: Option<Map<String, Value>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<Object>)]
     pub simulation: Option<Map<String, Value>>,
+}
+
+/// The OpenAPI schema of [`TableSpecification`], spelled out field by field: a flattened
+/// `Specification` would be an `allOf` whose `additionalProperties: false` contradicts the extra
+/// members.
+#[derive(ToSchema)]
+#[schema(as = TableSpecification)]
+#[allow(dead_code)]
+#[serde(deny_unknown_fields)]
+#[derive(Deserialize)]
+pub struct TableSpecificationDoc {
+    velocity_bounds: crate::spec::VelocityBounds,
+    error_box: crate::spec::ErrorBox,
+    /// Lemma 1's gamma: V' <= -gamma V.
+    decay_rate: f64,
+    input_limit: crate::spec::InputLimit,
+    observer: crate::spec::ObserverSpec,
+    delay: crate::spec::DelaySpec,
+    /// Also impose that the invariant ellipsoid lies inside the error box (default false).
+    #[serde(default)]
+    require_ellipsoid_in_box: bool,
+    /// Reference trajectory (opaque for now; part of the hashed specification).
+    #[schema(value_type = Option<Object>)]
+    trajectory: Option<Value>,
+    /// Simulation settings (opaque for now; part of the hashed specification).
+    #[schema(value_type = Option<Object>)]
+    simulation: Option<Value>,
 }
 
 impl TableSpecification {
@@ -150,6 +175,7 @@ pub struct GainTable {
     /// Simulation metrics, once a simulation has been run for this table.
     #[schema(value_type = Option<Object>)]
     pub verification: Option<Value>,
+    #[schema(value_type = TableSpecificationDoc)]
     pub specification: TableSpecification,
     pub provenance: Provenance,
 }

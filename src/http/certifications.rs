@@ -4,10 +4,10 @@ use super::error::{ApiError, Problem};
 use super::extract::{Body, ParseBody};
 use super::ApiContext;
 use crate::certification::{certify, CertificationRequest};
-use crate::spec::{SpecError, Specification};
+use crate::spec::SpecError;
 use axum::extract::State;
 use axum::Json;
-use serde::Serialize;
+use serde::Deserialize;
 use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
@@ -23,11 +23,19 @@ impl ParseBody for CertificationRequest {
 }
 
 /// The request as documented: the specification fields plus the gains (see [`CertificationRequest`]).
-#[derive(Serialize, ToSchema)]
+#[derive(Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(as = CertificationRequest)]
 #[allow(dead_code)]
 pub struct CertificationRequestDoc {
-    #[serde(flatten)]
-    specification: Specification,
+    velocity_bounds: crate::spec::VelocityBounds,
+    error_box: crate::spec::ErrorBox,
+    decay_rate: f64,
+    input_limit: crate::spec::InputLimit,
+    observer: crate::spec::ObserverSpec,
+    delay: crate::spec::DelaySpec,
+    #[serde(default)]
+    require_ellipsoid_in_box: bool,
     /// 16 matrices 2x3, row-major, paper's rule order.
     controller_gains: Vec<Vec<Vec<f64>>>,
     /// 16 matrices 3x3 (optional: Lemma 3 is checked only when given).

@@ -144,7 +144,7 @@ fn created(id: &str, table: &CachedTable, headers: &HeaderMap, written: Written)
 /// answers 200 with the same table).
 #[utoipa::path(
     post, path = "/v1/gain-tables", tag = "gain-tables",
-    request_body = TableSpecification,
+    request_body = crate::table::TableSpecificationDoc,
     security(("bearer" = [])),
     responses(
         (status = 201, description = "Created", body = GainTableDocument, headers(("Location" = String))),
