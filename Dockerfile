@@ -12,6 +12,8 @@ RUN apt-get update && apt-get install -y libopenblas0-pthread && rm -rf /var/lib
  && mkdir -p /data && chown pdc /data
 COPY --from=build /src/target/release/pdc-gains /usr/local/bin/pdc-gains
 COPY fixtures /usr/share/pdc-gains/fixtures
+# One BLAS thread per solve: the solver's matrices are small, and syntheses run in parallel.
+ENV OPENBLAS_NUM_THREADS=1
 USER pdc
 WORKDIR /data
 VOLUME ["/data"]

@@ -22,7 +22,8 @@ pub struct ServeArgs {
     /// Also require the token for reads (by default reads are public).
     #[arg(long, env = "PDC_GAINS_REQUIRE_TOKEN_FOR_READS")]
     pub require_token_for_reads: bool,
-    /// Syntheses run at once (default: the number of cores).
+    /// Syntheses run at once (default: one core fewer than the machine has, at least one, so that
+    /// downloads keep a core while syntheses run).
     #[arg(long, env = "PDC_GAINS_SYNTHESIS_WORKERS")]
     pub synthesis_workers: Option<usize>,
     /// Syntheses that may wait for a worker before new ones get 503.
@@ -42,7 +43,7 @@ pub enum LogFormat {
 impl ServeArgs {
     pub fn workers(&self) -> usize {
         self.synthesis_workers
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1)))
             .max(1)
     }
 }

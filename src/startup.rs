@@ -65,6 +65,7 @@ pub fn context(args: &ServeArgs) -> Result<ApiContext, StartupError> {
         admission: Arc::new(Semaphore::new(workers + args.synthesis_queue)),
         workers: Arc::new(Semaphore::new(workers)),
         cache: Arc::new(RwLock::new(Default::default())),
+        infeasible: Arc::new(RwLock::new(Default::default())),
     })
 }
 

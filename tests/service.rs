@@ -161,6 +161,9 @@ fn an_infeasible_specification_is_422_with_the_nearest_feasible_settings() {
     let sigma = p["nearest_feasible"]["sigma_squared"].as_f64().unwrap();
     assert!(sigma > 5.0 && sigma < 12.0, "{sigma}");
     assert!(p["nearest_feasible"]["decay_rate"].as_f64().unwrap() < 0.05);
+    let started = std::time::Instant::now();
+    assert_eq!(problem(server.post("/v1/gain-tables", &body), 422), p, "the answer is remembered");
+    assert!(started.elapsed() < std::time::Duration::from_secs(1));
     assert!(list_ids(&server).is_empty(), "nothing stored");
 }
 

@@ -82,7 +82,7 @@ pub fn now_rfc3339() -> String {
         .expect("the current time formats")
 }
 
-/// Runs solver work on the blocking pool behind the admission and worker semaphores, so that a
+/// Runs solver work on its own thread behind the admission and worker semaphores, so that a
 /// burst of syntheses queues briefly and then gets 503 instead of starving downloads.
 pub async fn run_blocking<T, F>(ctx: &ApiContext, work: F) -> Result<T, ApiError>
 where
@@ -96,12 +96,24 @@ where
     let in_flight = ctx.metrics.synthesis_started();
     let worker =
         Arc::clone(&ctx.workers).acquire_owned().await.map_err(|e| ApiError::Internal(e.to_string()))?;
-    let result = tokio::task::spawn_blocking(move || {
-        let _held = (admitted, worker, in_flight);
-        work()
-    })
-    .await?;
-    Ok(result)
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    std::thread::Builder::new()
+        .name("synthesis".into())
+        .spawn(move || {
+            let _held = (admitted, worker, in_flight);
+            lower_priority();
+            let _ = tx.send(work());
+        })
+        .map_err(|e| ApiError::Internal(format!("cannot start a synthesis thread: {e}")))?;
+    // A dropped sender means the work panicked.
+    rx.await.map_err(|_| ApiError::Internal("a synthesis panicked".into()))
+}
+
+/// Solver threads run at nice 10 so that, on a busy machine, downloads and health checks win the
+/// CPU (Linux: the nice value is per thread).
+fn lower_priority() {
+    // SAFETY: setpriority has no memory-safety preconditions; failure only leaves the priority.
+    let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
 }
 
 /// Signs and stores a certified table; an identical concurrent request may have won the race.
@@ -168,6 +180,9 @@ pub async fn create_table(
     if let Ok(existing) = load(&ctx, &id).await {
         return Ok(created(&id, &existing, &headers, Written::Existed));
     }
+    if let Some(answer) = ctx.known_infeasible(&hash) {
+        return Err(ApiError::Infeasible(Box::new((*answer).clone())));
+    }
     let synthesis = match run_blocking(&ctx, {
         let spec = spec.clone();
         move || synthesize(&spec)
@@ -175,7 +190,10 @@ pub async fn create_table(
     .await?
     {
         Outcome::Certified(s) => s,
-        Outcome::Infeasible(i) => return Err(ApiError::Infeasible(i)),
+        Outcome::Infeasible(i) => {
+            ctx.remember_infeasible(&hash, Arc::new((*i).clone()));
+            return Err(ApiError::Infeasible(i));
+        }
     };
     let provenance = Provenance {
         service_version: env!("CARGO_PKG_VERSION").into(),

@@ -12,6 +12,7 @@ pub mod profiles;
 use crate::configuration::BODY_LIMIT_BYTES;
 use crate::signing::Keyring;
 use crate::store::Store;
+use crate::synthesis::Infeasibility;
 use crate::telemetry::Metrics;
 use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
 use axum::http::{header, Method};
@@ -38,6 +39,18 @@ pub struct CachedTable {
     pub jws: Bytes,
 }
 
+/// Inserts, first evicting an arbitrary entry when full: evicted entries are recomputed or
+/// reloaded on demand, so which one goes does not matter for correctness.
+fn insert_bounded<V>(map: &RwLock<HashMap<String, V>>, key: &str, value: V) {
+    let mut map = map.write().unwrap_or_else(|e| e.into_inner());
+    if map.len() >= CACHE_CAPACITY {
+        if let Some(k) = map.keys().next().cloned() {
+            map.remove(&k);
+        }
+    }
+    map.insert(key.to_string(), value);
+}
+
 /// Everything a handler needs; cloned per request (all fields are shared).
 #[derive(Clone)]
 pub struct ApiContext {
@@ -51,6 +64,9 @@ pub struct ApiContext {
     /// Syntheses actually running.
     pub workers: Arc<Semaphore>,
     pub cache: Arc<RwLock<HashMap<String, Arc<CachedTable>>>>,
+    /// Infeasibility answers by specification hash: the search for the nearest feasible settings
+    /// costs many solves, and the answer for a specification never changes.
+    pub infeasible: Arc<RwLock<HashMap<String, Arc<Infeasibility>>>>,
 }
 
 impl ApiContext {
@@ -59,14 +75,15 @@ impl ApiContext {
     }
 
     pub fn remember(&self, id: &str, table: Arc<CachedTable>) {
-        let mut cache = self.cache.write().unwrap_or_else(|e| e.into_inner());
-        if cache.len() >= CACHE_CAPACITY {
-            // Any entry will do: evicted tables are reloaded from the store on demand.
-            if let Some(k) = cache.keys().next().cloned() {
-                cache.remove(&k);
-            }
-        }
-        cache.insert(id.to_string(), table);
+        insert_bounded(&self.cache, id, table);
+    }
+
+    pub fn known_infeasible(&self, hash: &str) -> Option<Arc<Infeasibility>> {
+        self.infeasible.read().unwrap_or_else(|e| e.into_inner()).get(hash).cloned()
+    }
+
+    pub fn remember_infeasible(&self, hash: &str, answer: Arc<Infeasibility>) {
+        insert_bounded(&self.infeasible, hash, answer);
     }
 
     /// Runs a blocking store call on the blocking pool.
