@@ -12,14 +12,14 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::{E, FRAC_PI_2};
 
 /// A complex number in the JSON contract.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Root {
     pub re: f64,
     pub im: f64,
 }
 
 /// Where the gain came from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum GainSource {
     Given,
@@ -30,7 +30,7 @@ pub enum GainSource {
 }
 
 /// The analysis of one axis (the same gain is used on x, y and theta).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct PredictorAnalysis {
     pub tau: f64,
     /// The gain l per axis (x, y, theta), `None` when there is no delay.

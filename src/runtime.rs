@@ -142,7 +142,9 @@ impl ObserverModel {
 }
 
 /// The sign of the predictor's correction term.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, Default)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, Default, utoipa::ToSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum PredictorSign {
     /// `+ l (y(t - tau) - y_hat(t - tau))`: stable for `0 < l tau < pi/2`.

@@ -3,28 +3,18 @@
 
 use crate::lmi::SolverSettings;
 use crate::polytope::PremiseBounds;
-use crate::spec::{SpecError, Specification, ValidSpec};
+use crate::request::SynthesisRequest;
+use crate::simulation::SimulationReport;
+use crate::spec::{Specification, ValidSpec};
 use crate::synthesis::{Certificate, ControllerGains, ObserverGains, Synthesis};
 use serde::{Deserialize, Serialize};
-use serde_json::{Map, Value};
+use serde_json::Value;
 use sha2::{Digest, Sha256};
 use utoipa::ToSchema;
 
-/// The parts of a gain-table request that are not the synthesis specification; accepted as opaque
-/// JSON objects and kept in the canonical specification until they are given a meaning.
-const OPAQUE_PARTS: [&str; 2] = ["trajectory", "simulation"];
-
-/// A gain-table request: the synthesis [`Specification`] plus optional `trajectory` and
-/// `simulation` objects.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TableSpecification {
-    #[serde(flatten)]
-    pub specification: Specification,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub trajectory: Option<Map<String, Value>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub simulation: Option<Map<String, Value>>,
-}
+/// A gain-table request: the synthesis specification plus optional `trajectory` (which may
+/// supply the velocity bounds) and `simulation` settings for the verification.
+pub type TableSpecification = SynthesisRequest;
 
 /// The OpenAPI schema of [`TableSpecification`], spelled out field by field: a flattened
 /// `Specification` would be an `allOf` whose `additionalProperties: false` contradicts the extra
@@ -35,7 +25,8 @@ pub struct TableSpecification {
 #[serde(deny_unknown_fields)]
 #[derive(Deserialize)]
 pub struct TableSpecificationDoc {
-    velocity_bounds: crate::spec::VelocityBounds,
+    /// Required unless a `trajectory` is given, whose own bounds are then used.
+    velocity_bounds: Option<crate::spec::VelocityBounds>,
     error_box: crate::spec::ErrorBox,
     /// Lemma 1's gamma: V' <= -gamma V.
     decay_rate: f64,
@@ -45,32 +36,13 @@ pub struct TableSpecificationDoc {
     /// Also impose that the invariant ellipsoid lies inside the error box (default false).
     #[serde(default)]
     require_ellipsoid_in_box: bool,
-    /// Reference trajectory (opaque for now; part of the hashed specification).
-    #[schema(value_type = Option<Object>)]
-    trajectory: Option<Value>,
-    /// Simulation settings (opaque for now; part of the hashed specification).
-    #[schema(value_type = Option<Object>)]
-    simulation: Option<Value>,
+    /// The reference the gains are verified on (default: the paper's, slowed to fit).
+    trajectory: Option<crate::trajectory::TrajectoryRequest>,
+    /// Verification settings (default: 1 ms, the paper's initial pose, slowed to fit, no noise).
+    simulation: Option<crate::simulation::SimulationSettings>,
 }
 
 impl TableSpecification {
-    /// Parses strictly (unknown fields rejected, the field named): the opaque parts are split off
-    /// first because serde's `deny_unknown_fields` does not combine with `flatten`.
-    pub fn from_json(text: &str) -> Result<Self, SpecError> {
-        let mut map: Map<String, Value> = crate::spec::from_json(text)?;
-        let mut opaque = [None, None];
-        for (slot, key) in opaque.iter_mut().zip(OPAQUE_PARTS) {
-            *slot = match map.remove(key) {
-                None | Some(Value::Null) => None,
-                Some(Value::Object(o)) => Some(o),
-                Some(_) => return Err(SpecError::new(key, "must be a JSON object")),
-            };
-        }
-        let rest = serde_json::to_string(&map).expect("a JSON map serializes");
-        let [trajectory, simulation] = opaque;
-        Ok(Self { specification: crate::spec::from_json(&rest)?, trajectory, simulation })
-    }
-
     /// The canonical form that is hashed: the parsed struct serialized by serde_json (fixed field
     /// order; object keys of the opaque parts sorted), so formatting and key order do not matter.
     pub fn canonical_json(&self) -> Vec<u8> {
@@ -101,15 +73,15 @@ pub struct Predictor {
     pub gain: Option<f64>,
     /// The constant measurement delay (s).
     pub tau: f64,
+    /// The delay analysis of this gain: `0 < l tau < pi/2`, rightmost root, tolerated delay.
+    pub analysis: crate::predictor::PredictorAnalysis,
 }
 
 impl Predictor {
-    /// The requested gain, else 1/(e tau) (critically damped for a first-order lag), none at tau = 0.
+    /// The requested gain, else 1/(e tau) (the fastest decay of the delayed loop), none at tau = 0.
     pub fn from_spec(spec: &Specification) -> Self {
-        let tau = spec.delay.tau;
-        let gain =
-            spec.delay.predictor_gain.or_else(|| (tau > 0.0).then(|| 1.0 / (std::f64::consts::E * tau)));
-        Self { gain, tau }
+        let analysis = crate::predictor::analyze(spec.delay.tau, spec.delay.predictor_gain);
+        Self { gain: analysis.gain, tau: spec.delay.tau, analysis }
     }
 }
 
@@ -172,9 +144,9 @@ pub struct GainTable {
     pub predictor: Predictor,
     #[schema(value_type = Object)]
     pub certificate: Certificate,
-    /// Simulation metrics, once a simulation has been run for this table.
-    #[schema(value_type = Option<Object>)]
-    pub verification: Option<Value>,
+    /// Closed-loop verification on the request's reference (the paper's when none was given):
+    /// metrics per case, e.g. `verification.cases.predictor.rms_position_error`.
+    pub verification: SimulationReport,
     #[schema(value_type = TableSpecificationDoc)]
     pub specification: TableSpecification,
     pub provenance: Provenance,
@@ -187,6 +159,7 @@ impl GainTable {
         request: TableSpecification,
         spec: &ValidSpec,
         synthesis: &Synthesis,
+        verification: SimulationReport,
         provenance: Provenance,
     ) -> Self {
         Self {
@@ -200,7 +173,7 @@ impl GainTable {
             observer: synthesis.observer.clone(),
             predictor: Predictor::from_spec(spec),
             certificate: synthesis.certificate.clone(),
-            verification: None,
+            verification,
             specification: request,
             provenance,
         }
@@ -226,11 +199,11 @@ mod tests {
     }
 
     #[test]
-    fn opaque_parts_are_kept_and_hashed() {
+    fn trajectory_and_simulation_are_parsed_and_hashed() {
         let mut v: Value = serde_json::from_str(PAPER).unwrap();
-        v["trajectory"] = serde_json::json!({"b": 1, "a": [1, 2]});
+        v["trajectory"] = serde_json::from_str(crate::request::PAPER_TRAJECTORY).unwrap();
         let t = TableSpecification::from_json(&v.to_string()).unwrap();
-        assert_eq!(t.trajectory.as_ref().unwrap()["b"], 1);
+        assert_eq!(t.trajectory.as_ref().unwrap().segments.len(), 2);
         assert_ne!(t.hash(), TableSpecification::from_json(PAPER).unwrap().hash());
         v["simulation"] = serde_json::json!(3);
         assert_eq!(TableSpecification::from_json(&v.to_string()).unwrap_err().field, "simulation");

@@ -3,9 +3,11 @@
 use super::error::{ApiError, Problem};
 use super::extract::{wants_jose, Body, ParseBody, Query};
 use super::{ApiContext, CachedTable};
+use crate::request::{verify, ValidRequest};
+use crate::simulation::SimulationReport;
 use crate::spec::SpecError;
 use crate::store::{StoredTable, Written};
-use crate::synthesis::{synthesize, Outcome};
+use crate::synthesis::{synthesize, Outcome, Synthesis};
 use crate::table::{is_table_id, table_id, GainTable, Provenance, SolverInfo, TableSpecification};
 use axum::extract::{Path, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
@@ -116,11 +118,32 @@ fn lower_priority() {
     let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
 }
 
+/// The solver-thread part of a table: synthesis, then verification by simulation and its plots.
+enum Verified {
+    Certified(Box<Synthesis>, Box<SimulationReport>, Option<String>),
+    Infeasible(Box<crate::synthesis::Infeasibility>),
+    Invalid(SpecError),
+}
+
+fn synthesize_and_verify(request: &ValidRequest) -> Verified {
+    match synthesize(&request.spec) {
+        Outcome::Infeasible(i) => Verified::Infeasible(i),
+        Outcome::Certified(s) => match verify(request, &s) {
+            Ok(sim) => {
+                let svg = crate::plot::report(&sim);
+                Verified::Certified(s, Box::new(sim.report), svg)
+            }
+            Err(e) => Verified::Invalid(e),
+        },
+    }
+}
+
 /// Signs and stores a certified table; an identical concurrent request may have won the race.
 async fn store_table(
     ctx: &ApiContext,
     table: GainTable,
     hash: String,
+    report_svg: Option<String>,
 ) -> Result<(Written, StoredTable), ApiError> {
     let table_json = serde_json::to_string(&table).expect("a table serializes");
     let stored = StoredTable {
@@ -129,7 +152,7 @@ async fn store_table(
         table_json,
         key_id: table.provenance.key_id.clone(),
         created_at: table.provenance.created_at.clone(),
-        report_svg: None,
+        report_svg,
     };
     let (written, stored) = ctx
         .with_store(move |s| {
@@ -174,7 +197,7 @@ pub async fn create_table(
     headers: HeaderMap,
     Body(request): Body<TableSpecification>,
 ) -> Result<Response, ApiError> {
-    let spec = request.specification.clone().validate().map_err(ApiError::InvalidInput)?;
+    let valid = request.clone().validate().map_err(ApiError::InvalidInput)?;
     let hash = request.hash();
     let id = table_id(&hash);
     if let Ok(existing) = load(&ctx, &id).await {
@@ -183,18 +206,16 @@ pub async fn create_table(
     if let Some(answer) = ctx.known_infeasible(&hash) {
         return Err(ApiError::Infeasible(Box::new((*answer).clone())));
     }
-    let synthesis = match run_blocking(&ctx, {
-        let spec = spec.clone();
-        move || synthesize(&spec)
-    })
-    .await?
-    {
-        Outcome::Certified(s) => s,
-        Outcome::Infeasible(i) => {
-            ctx.remember_infeasible(&hash, Arc::new((*i).clone()));
-            return Err(ApiError::Infeasible(i));
-        }
-    };
+    let spec = valid.spec.clone();
+    let (synthesis, verification, report_svg) =
+        match run_blocking(&ctx, move || synthesize_and_verify(&valid)).await? {
+            Verified::Certified(s, v, svg) => (s, v, svg),
+            Verified::Infeasible(i) => {
+                ctx.remember_infeasible(&hash, Arc::new((*i).clone()));
+                return Err(ApiError::Infeasible(i));
+            }
+            Verified::Invalid(e) => return Err(ApiError::InvalidInput(e)),
+        };
     let provenance = Provenance {
         service_version: env!("CARGO_PKG_VERSION").into(),
         solver: SolverInfo::clarabel(),
@@ -202,8 +223,8 @@ pub async fn create_table(
         created_at: now_rfc3339(),
         key_id: ctx.keys.signing_key().kid.clone(),
     };
-    let table = GainTable::new(request, &spec, &synthesis, provenance);
-    let (written, stored) = store_table(&ctx, table, hash).await?;
+    let table = GainTable::new(request, &spec, &synthesis, *verification, provenance);
+    let (written, stored) = store_table(&ctx, table, hash, report_svg).await?;
     let cached = Arc::new(CachedTable::from_stored(&stored)?);
     ctx.remember(&id, Arc::clone(&cached));
     tracing::info!(%id, created = written == Written::Created, "gain table stored");

@@ -8,6 +8,8 @@ pub mod gain_tables;
 pub mod keys;
 pub mod operations;
 pub mod profiles;
+pub mod simulations;
+pub mod trajectories;
 
 use crate::configuration::BODY_LIMIT_BYTES;
 use crate::signing::Keyring;
@@ -131,6 +133,8 @@ fn api_router() -> OpenApiRouter<ApiContext> {
         .merge(gain_tables::router())
         .merge(certifications::router())
         .merge(profiles::router())
+        .merge(trajectories::router())
+        .merge(simulations::router())
         .merge(keys::router())
         .merge(operations::router())
 }

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 pub const DIVERGENCE_POSITION_ERROR: f64 = 1.0;
 
 /// What one case achieved. Errors are true (not measured) tracking errors.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Metrics {
     pub rms_position_error: f64,
     pub max_position_error: f64,

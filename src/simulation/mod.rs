@@ -28,7 +28,7 @@ pub fn paper_initial_pose() -> InitialPose {
     InitialPose { x: 0.41, y: 0.68, theta: 248f64.to_radians() }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InitialPose {
     pub x: f64,
@@ -45,7 +45,7 @@ fn all_cases() -> Vec<Case> {
 }
 
 /// How to simulate: all optional, with the paper's choices as defaults.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SimulationSettings {
     /// Fixed RK4 step (s); inputs are held over a step. The delay is rounded to whole steps.
@@ -80,7 +80,7 @@ impl Default for SimulationSettings {
 
 /// A simulation request: the specification, optionally the gains (else they are synthesised),
 /// the reference trajectory and the settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SimulationRequest {
     pub specification: Specification,
@@ -104,7 +104,7 @@ pub enum SimulationError {
 }
 
 /// Per-case metrics; the gain table's `verification` block.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SimulationReport {
     pub tau: f64,
     /// The delay actually simulated: tau rounded to whole steps.
@@ -122,7 +122,7 @@ pub struct SimulationReport {
 }
 
 /// Metrics keyed by case, e.g. `cases.predictor.rms_position_error`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CaseMetrics {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ideal: Option<Metrics>,

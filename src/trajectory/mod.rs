@@ -14,7 +14,7 @@ pub const MAX_SEGMENTS: usize = 64;
 pub const MAX_SAMPLES: usize = 200_000;
 
 /// A pose with a speed: where a segment starts or ends.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Waypoint {
     pub x: f64,
@@ -24,7 +24,7 @@ pub struct Waypoint {
     pub v: f64,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentRequest {
     pub start: Waypoint,
@@ -38,7 +38,7 @@ pub struct SegmentRequest {
 }
 
 /// A trajectory request (the JSON contract).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TrajectoryRequest {
     pub segments: Vec<SegmentRequest>,
@@ -49,7 +49,7 @@ pub struct TrajectoryRequest {
 }
 
 /// One reference sample.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Sample {
     pub t: f64,
     pub x: f64,
@@ -59,7 +59,7 @@ pub struct Sample {
     pub w: f64,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SegmentSummary {
     pub length: f64,
     pub duration: f64,
@@ -68,7 +68,7 @@ pub struct SegmentSummary {
 }
 
 /// The answer: lengths, times, the velocity bounds the reference needs, and samples.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct TrajectoryReport {
     pub length: f64,
     pub duration: f64,
@@ -148,6 +148,10 @@ fn profile_error(k: usize, e: ProfileError) -> SpecError {
         ProfileError::Stalls => {
             SpecError::new(format!("segments[{k}]"), "the speed profile stalls at zero speed")
         }
+        ProfileError::Cusp => SpecError::new(
+            format!("segments[{k}]"),
+            "the curve has a cusp (zero tangent); choose other control distances",
+        ),
     }
 }
 
@@ -348,7 +352,7 @@ impl Trajectory {
 }
 
 /// How the reference sits in the polytope's velocity bounds.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct PolytopeFit {
     pub fits: bool,
     /// How far the reference's v_min lies below the polytope's (0 when inside).

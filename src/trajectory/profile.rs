@@ -45,6 +45,8 @@ pub enum ProfileError {
     EndUnreachable(f64),
     /// Zero speed on two consecutive nodes: the robot would never arrive.
     Stalls,
+    /// The curve stops and turns on the spot (zero tangent): no finite curvature.
+    Cusp,
 }
 
 /// Largest x in [lo, hi] with `x - base <= 2 ds a(x)`, where `a` decreases in x (bisection).
@@ -97,6 +99,9 @@ impl Profile {
         let eta: Vec<f64> = (0..n).map(|k| k as f64 / intervals as f64).collect();
         let points: Vec<_> = eta.iter().map(|&e| curve.at(e)).collect();
         let kappa: Vec<f64> = points.iter().map(|p| p.curvature()).collect();
+        if kappa.iter().any(|k| !k.is_finite()) {
+            return Err(ProfileError::Cusp);
+        }
         let ds: Vec<f64> = eta.windows(2).map(|w| curve.arc_length(w[0], w[1])).collect();
         let mut s = vec![0.0; n];
         for k in 1..n {

@@ -1,0 +1,49 @@
+//! `/v1/simulations`: closed-loop verification of given (or freshly synthesised) gains.
+
+use super::error::{ApiError, Problem};
+use super::extract::{Body, ParseBody};
+use super::ApiContext;
+use crate::simulation::{Plan, SimulationError, SimulationReport, SimulationRequest};
+use crate::spec::SpecError;
+use axum::extract::State;
+use axum::Json;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+pub fn router() -> OpenApiRouter<ApiContext> {
+    OpenApiRouter::new().routes(routes!(create_simulation))
+}
+
+impl ParseBody for SimulationRequest {
+    fn parse(text: &str) -> Result<Self, SpecError> {
+        crate::spec::from_json(text)
+    }
+}
+
+/// Simulate the four cases (ideal, raw delayed, TS observer, predictor) on a reference.
+#[utoipa::path(
+    post, path = "/v1/simulations", tag = "verification",
+    request_body = SimulationRequest,
+    security(("bearer" = [])),
+    responses(
+        (status = 200, description = "Metrics per case", body = SimulationReport),
+        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Missing or wrong token", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body over 1 MiB", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid request, or no gains given and the specification is infeasible", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Too many solver jobs; see Retry-After", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn create_simulation(
+    State(ctx): State<ApiContext>,
+    Body(request): Body<SimulationRequest>,
+) -> Result<Json<SimulationReport>, ApiError> {
+    let result =
+        super::gain_tables::run_blocking(&ctx, move || Plan::new(&request).map(|p| p.run().report)).await?;
+    match result {
+        Ok(report) => Ok(Json(report)),
+        Err(SimulationError::Invalid(e)) => Err(ApiError::InvalidInput(e)),
+        Err(SimulationError::Infeasible(i)) => Err(ApiError::Infeasible(i)),
+    }
+}

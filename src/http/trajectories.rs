@@ -1,0 +1,44 @@
+//! `/v1/trajectories`: plan a reference trajectory (nothing is stored).
+
+use super::error::{ApiError, Problem};
+use super::extract::{Body, ParseBody};
+use super::ApiContext;
+use crate::spec::SpecError;
+use crate::trajectory::{TrajectoryReport, TrajectoryRequest};
+use axum::extract::State;
+use axum::Json;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+pub fn router() -> OpenApiRouter<ApiContext> {
+    OpenApiRouter::new().routes(routes!(create_trajectory))
+}
+
+impl ParseBody for TrajectoryRequest {
+    fn parse(text: &str) -> Result<Self, SpecError> {
+        crate::spec::from_json(text)
+    }
+}
+
+/// Plan C^3 Bezier segments under the friction ellipse: lengths, times, bounds, samples.
+#[utoipa::path(
+    post, path = "/v1/trajectories", tag = "verification",
+    request_body = TrajectoryRequest,
+    security(("bearer" = [])),
+    responses(
+        (status = 200, description = "The planned reference", body = TrajectoryReport),
+        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Missing or wrong token", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body over 1 MiB", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid request (the field is named)", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Too many solver jobs; see Retry-After", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn create_trajectory(
+    State(ctx): State<ApiContext>,
+    Body(request): Body<TrajectoryRequest>,
+) -> Result<Json<TrajectoryReport>, ApiError> {
+    let report = super::gain_tables::run_blocking(&ctx, move || request.plan().map(|t| t.report())).await?;
+    Ok(Json(report.map_err(ApiError::InvalidInput)?))
+}
