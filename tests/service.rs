@@ -284,12 +284,23 @@ fn every_kind_of_bad_input_is_a_problem_naming_the_field() {
     let no_type =
         server.authorized(server.client.post(server.url("/v1/gain-tables"))).body(feasible()).send().unwrap();
     problem(no_type, 415);
-    let oversized = format!("{{\"pad\": \"{}\"}}", "x".repeat(2 * 1024 * 1024));
-    problem(server.post("/v1/gain-tables", &oversized), 413);
+    let oversized = format!("{{\"pad\": \"{}\"}}", "x".repeat(1024 * 1024 + 1024));
+    // The server answers before reading the whole body and then closes the connection: keep the
+    // client from reusing it.
+    let too_large = server
+        .authorized(server.client.post(server.url("/v1/gain-tables")))
+        .header("content-type", "application/json")
+        .header("connection", "close")
+        .body(oversized)
+        .send()
+        .unwrap();
+    problem(too_large, 413);
     problem(server.get("/no/such/route"), 404);
     problem(server.get("/v1/gain-tables/0123456789abcdef0123456789abcdef"), 404);
     problem(server.get("/v1/gain-tables/..%2F..%2Fetc"), 404);
-    problem(server.client.delete(server.url("/v1/gain-tables")).send().unwrap(), 405);
+    let wrong_method = server.client.delete(server.url("/v1/gain-tables")).send().unwrap();
+    assert_eq!(wrong_method.headers()["allow"], "POST,GET,HEAD");
+    problem(wrong_method, 405);
     assert_eq!(problem(server.get("/v1/gain-tables?limit=0"), 400)["field"], "limit");
     problem(server.get("/v1/gain-tables?limit=many"), 400);
     problem(server.get("/v1/keys/unknown.pem"), 404);
@@ -363,4 +374,23 @@ fn the_private_key_and_token_stay_private() {
     let docs = server.get("/docs/");
     assert_eq!(docs.status().as_u16(), 200);
     assert!(docs.text().unwrap().contains("swagger"));
+}
+
+#[test]
+fn the_healthcheck_subcommand_reports_the_service_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let addr = server.base.trim_start_matches("http://").to_string();
+    let check = |addr: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
+            .args(["healthcheck", "--addr", addr])
+            .output()
+            .unwrap()
+            .status
+            .success()
+    };
+    assert!(check(&addr));
+    assert_eq!(server.get("/readyz").status().as_u16(), 200);
+    assert!(server.stop().success());
+    assert!(!check(&addr), "a stopped service is unhealthy");
 }

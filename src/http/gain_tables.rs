@@ -60,20 +60,26 @@ impl CachedTable {
     }
 }
 
-/// The table from the cache, else from the store (then cached).
-pub async fn load(ctx: &ApiContext, id: &str) -> Result<Arc<CachedTable>, ApiError> {
+/// The table from the cache, else from the store (then cached); `None` when there is none.
+async fn find(ctx: &ApiContext, id: &str) -> Result<Option<Arc<CachedTable>>, ApiError> {
     if let Some(t) = ctx.cached(id) {
-        return Ok(t);
+        return Ok(Some(t));
     }
-    let unknown = || ApiError::NotFound(format!("no gain table {id}"));
     if !is_table_id(id) {
-        return Err(unknown());
+        return Ok(None);
     }
     let key = id.to_string();
-    let stored = ctx.with_store(move |s| s.table(&key)).await?.ok_or_else(unknown)?;
+    let Some(stored) = ctx.with_store(move |s| s.table(&key)).await? else {
+        return Ok(None);
+    };
     let cached = Arc::new(CachedTable::from_stored(&stored)?);
     ctx.remember(id, Arc::clone(&cached));
-    Ok(cached)
+    Ok(Some(cached))
+}
+
+/// Like [`find`], with 404 for an unknown id.
+pub async fn load(ctx: &ApiContext, id: &str) -> Result<Arc<CachedTable>, ApiError> {
+    find(ctx, id).await?.ok_or_else(|| ApiError::NotFound(format!("no gain table {id}")))
 }
 
 pub fn now_rfc3339() -> String {
@@ -159,8 +165,13 @@ fn created(id: &str, table: &CachedTable, headers: &HeaderMap, written: Written)
     request_body = crate::table::TableSpecificationDoc,
     security(("bearer" = [])),
     responses(
-        (status = 201, description = "Created", body = GainTableDocument, headers(("Location" = String))),
-        (status = 200, description = "The table of this specification already exists", body = GainTableDocument),
+        (status = 201, description = "Created", body = GainTableDocument, headers(("Location" = String)),
+            links(
+                ("GetTable" = (operation_id = "get_table", parameters(("id" = "$response.body#/id")))),
+                ("GetReport" = (operation_id = "get_report", parameters(("id" = "$response.body#/id")))),
+            )),
+        (status = 200, description = "The table of this specification already exists", body = GainTableDocument,
+            headers(("Location" = String))),
         (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or wrong token", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over 1 MiB", body = Problem, content_type = "application/problem+json"),
@@ -177,7 +188,7 @@ pub async fn create_table(
     let spec = request.specification.clone().validate().map_err(ApiError::InvalidInput)?;
     let hash = request.hash();
     let id = table_id(&hash);
-    if let Ok(existing) = load(&ctx, &id).await {
+    if let Some(existing) = find(&ctx, &id).await? {
         return Ok(created(&id, &existing, &headers, Written::Existed));
     }
     if let Some(answer) = ctx.known_infeasible(&hash) {
