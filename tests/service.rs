@@ -124,8 +124,10 @@ fn a_table_is_created_signed_and_survives_kill_9_restart_and_key_rotation() {
     assert_eq!(again.status().as_u16(), 200);
     assert_eq!(again.text().unwrap(), created);
     assert_eq!(list_ids(&server), std::slice::from_ref(&id));
-    let report = problem(server.get(&format!("/v1/gain-tables/{id}/report.svg")), 404);
-    assert!(report["detail"].as_str().unwrap().contains("no report yet"));
+    let report = server.get(&format!("/v1/gain-tables/{id}/report.svg"));
+    assert_eq!(report.status().as_u16(), 200);
+    let unknown = problem(server.get("/v1/gain-tables/0123456789abcdef0123456789abcdef/report.svg"), 404);
+    assert!(unknown["detail"].as_str().unwrap().contains("no gain table"));
     python_verify(&server, &id);
     assert!(server.stop().success(), "graceful shutdown on SIGTERM");
 
@@ -142,12 +144,13 @@ fn a_table_is_created_signed_and_survives_kill_9_restart_and_key_rotation() {
     assert_eq!(server.get(&format!("/v1/gain-tables/{id}")).text().unwrap(), created, "restart keeps tables");
     python_verify(&server, &id);
     let other =
-        with(read_fixture("paper-feasible/request.json"), |v| v["trajectory"] = json!({"kind": "circle"}));
+        with(read_fixture("paper-feasible/request.json"), |v| v["simulation"] = json!({"step": 0.002}));
     let (other_id, other_doc) = create(&server, &other);
     assert_ne!(other_id, id);
     let other_doc: Value = serde_json::from_str(&other_doc).unwrap();
     assert_eq!(other_doc["table"]["provenance"]["key_id"], new_kid.as_str());
-    assert_eq!(other_doc["table"]["specification"]["trajectory"]["kind"], "circle");
+    assert_eq!(other_doc["table"]["specification"]["simulation"]["step"], 0.002);
+    assert_eq!(other_doc["table"]["verification"]["step"], 0.002);
     python_verify(&server, &other_id);
 }
 
@@ -284,12 +287,23 @@ fn every_kind_of_bad_input_is_a_problem_naming_the_field() {
     let no_type =
         server.authorized(server.client.post(server.url("/v1/gain-tables"))).body(feasible()).send().unwrap();
     problem(no_type, 415);
-    let oversized = format!("{{\"pad\": \"{}\"}}", "x".repeat(2 * 1024 * 1024));
-    problem(server.post("/v1/gain-tables", &oversized), 413);
+    let oversized = format!("{{\"pad\": \"{}\"}}", "x".repeat(1024 * 1024 + 1024));
+    // The server answers before reading the whole body and then closes the connection: keep the
+    // client from reusing it.
+    let too_large = server
+        .authorized(server.client.post(server.url("/v1/gain-tables")))
+        .header("content-type", "application/json")
+        .header("connection", "close")
+        .body(oversized)
+        .send()
+        .unwrap();
+    problem(too_large, 413);
     problem(server.get("/no/such/route"), 404);
     problem(server.get("/v1/gain-tables/0123456789abcdef0123456789abcdef"), 404);
     problem(server.get("/v1/gain-tables/..%2F..%2Fetc"), 404);
-    problem(server.client.delete(server.url("/v1/gain-tables")).send().unwrap(), 405);
+    let wrong_method = server.client.delete(server.url("/v1/gain-tables")).send().unwrap();
+    assert_eq!(wrong_method.headers()["allow"], "POST,GET,HEAD");
+    problem(wrong_method, 405);
     assert_eq!(problem(server.get("/v1/gain-tables?limit=0"), 400)["field"], "limit");
     problem(server.get("/v1/gain-tables?limit=many"), 400);
     problem(server.get("/v1/keys/unknown.pem"), 404);
@@ -363,4 +377,23 @@ fn the_private_key_and_token_stay_private() {
     let docs = server.get("/docs/");
     assert_eq!(docs.status().as_u16(), 200);
     assert!(docs.text().unwrap().contains("swagger"));
+}
+
+#[test]
+fn the_healthcheck_subcommand_reports_the_service_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let addr = server.base.trim_start_matches("http://").to_string();
+    let check = |addr: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
+            .args(["healthcheck", "--addr", addr])
+            .output()
+            .unwrap()
+            .status
+            .success()
+    };
+    assert!(check(&addr));
+    assert_eq!(server.get("/readyz").status().as_u16(), 200);
+    assert!(server.stop().success());
+    assert!(!check(&addr), "a stopped service is unhealthy");
 }
