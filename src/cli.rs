@@ -49,6 +49,31 @@ pub enum Command {
     },
     /// Print the OpenAPI document.
     Openapi,
+    /// Verify a signed table offline: the JWS against pinned keys, the certificate from the
+    /// table's own matrices, and its expiry; prints a JSON report, exit 0 only when all hold.
+    Verify {
+        /// The compact JWS, or the `GET /v1/gain-tables/{id}` JSON document.
+        table: PathBuf,
+        /// The pinned JWKS (e.g. a copy of /.well-known/jwks.json shipped with the robot).
+        #[arg(long, required_unless_present = "key", conflicts_with = "key")]
+        jwks: Option<PathBuf>,
+        /// A pinned SPKI PEM public key (e.g. /v1/keys/{kid}.pem).
+        #[arg(long)]
+        key: Option<PathBuf>,
+        /// Accept a table past its `not_after` (still reported).
+        #[arg(long)]
+        allow_expired: bool,
+    },
+    /// Export a table (the compact JWS or the GET document) as a ROS 2 parameter file or C header.
+    Export {
+        table: PathBuf,
+        /// ros2, c-header or json (the table itself).
+        #[arg(long)]
+        format: String,
+        /// ROS 2 node name.
+        #[arg(long, default_value = crate::export::DEFAULT_NODE)]
+        node: String,
+    },
     /// Exit 0 when the service at ADDR answers /healthz (for container health checks).
     Healthcheck {
         #[arg(long, env = "PDC_GAINS_LISTEN", default_value = "127.0.0.1:8080")]
@@ -146,7 +171,83 @@ pub fn run(cli: Cli) -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Healthcheck { addr } => healthcheck(addr),
+        Command::Verify { table, jwks, key, allow_expired } => {
+            verify_table(&table, jwks.as_deref(), key.as_deref(), allow_expired)
+        }
+        Command::Export { table, format, node } => export_table(&table, &format, &node),
     }
+}
+
+fn verify_table(table: &Path, jwks: Option<&Path>, key: Option<&Path>, allow_expired: bool) -> ExitCode {
+    let keys = match (jwks, key) {
+        (Some(path), _) => read_text(path).and_then(|t| {
+            crate::verify::keys_from_jwks(&t).map_err(|e| SpecError::new(path.display().to_string(), e))
+        }),
+        (None, Some(path)) => read_text(path).and_then(|t| {
+            crate::verify::key_from_pem(&t)
+                .map(|k| vec![k])
+                .map_err(|e| SpecError::new(path.display().to_string(), e))
+        }),
+        (None, None) => Err(SpecError::new("--jwks", "give --jwks JWKS.json or --key KEY.pem")),
+    };
+    let keys = match keys {
+        Ok(k) => k,
+        Err(e) => return bad_input(e),
+    };
+    let jws = match read_text(table).and_then(|t| {
+        crate::verify::jws_from_input(&t).map_err(|e| SpecError::new(table.display().to_string(), e))
+    }) {
+        Ok(j) => j,
+        Err(e) => return bad_input(e),
+    };
+    let report = crate::verify::verify(&jws, &keys, time::OffsetDateTime::now_utc(), allow_expired);
+    print_json(&report);
+    if report.accepted {
+        ExitCode::SUCCESS
+    } else {
+        eprintln!("rejected: {}", report.reasons.join("; "));
+        ExitCode::from(1)
+    }
+}
+
+/// The table inside a compact JWS or a GET document, parsed without verifying (use `verify`).
+fn read_table(path: &Path) -> Result<crate::table::GainTable, SpecError> {
+    let name = || path.display().to_string();
+    let text = read_text(path)?;
+    let value: serde_json::Value = if text.trim_start().starts_with('{') {
+        let doc: serde_json::Value = from_json(&text)?;
+        doc.get("table").cloned().unwrap_or(doc)
+    } else {
+        use base64::Engine;
+        let payload =
+            text.trim().split('.').nth(1).ok_or_else(|| SpecError::new(name(), "not a compact JWS"))?;
+        let bytes = base64::engine::general_purpose::URL_SAFE_NO_PAD
+            .decode(payload)
+            .map_err(|e| SpecError::new(name(), format!("the JWS payload is not base64url: {e}")))?;
+        serde_json::from_slice(&bytes).map_err(|e| SpecError::new(name(), e.to_string()))?
+    };
+    serde_json::from_value(value).map_err(|e| SpecError::new(name(), format!("not a gain table: {e}")))
+}
+
+fn export_table(path: &Path, format: &str, node: &str) -> ExitCode {
+    use crate::export::{c_header, ros2_params, validate_node_name, Format};
+    let format = match Format::parse(format) {
+        Ok(f) => f,
+        Err(e) => return bad_input(SpecError::new("--format", e)),
+    };
+    if let Err(e) = validate_node_name(node) {
+        return bad_input(SpecError::new("--node", e));
+    }
+    let table = match read_table(path) {
+        Ok(t) => t,
+        Err(e) => return bad_input(e),
+    };
+    match format {
+        Format::Json => print_json(&table),
+        Format::Ros2 => print!("{}", ros2_params(&table, node)),
+        Format::CHeader => print!("{}", c_header(&table)),
+    }
+    ExitCode::SUCCESS
 }
 
 /// The OpenAPI document as committed in `openapi/openapi.json`.

@@ -19,6 +19,15 @@ pub struct SynthesisRequest {
     pub trajectory: Option<TrajectoryRequest>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub simulation: Option<SimulationSettings>,
+    /// RFC 3339 instant after which robots refuse the table (signed and hashed with the rest).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub not_after: Option<String>,
+}
+
+/// Parses an RFC 3339 instant (`2027-01-01T00:00:00Z`), naming `field` when it is not one.
+pub fn parse_rfc3339(field: &str, text: &str) -> Result<time::OffsetDateTime, SpecError> {
+    time::OffsetDateTime::parse(text, &time::format_description::well_known::Rfc3339)
+        .map_err(|e| SpecError::new(field, format!("must be an RFC 3339 date-time ({e})")))
 }
 
 /// A parsed and validated request.
@@ -50,6 +59,14 @@ impl SynthesisRequest {
             map.remove("trajectory").filter(|v| !v.is_null()).map(|v| nested("trajectory", v)).transpose()?;
         let simulation: Option<SimulationSettings> =
             map.remove("simulation").filter(|v| !v.is_null()).map(|v| nested("simulation", v)).transpose()?;
+        let not_after = match map.remove("not_after") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(serde_json::Value::String(t)) => {
+                parse_rfc3339("not_after", &t)?;
+                Some(t)
+            }
+            Some(_) => return Err(SpecError::new("not_after", "must be an RFC 3339 date-time string")),
+        };
         if !map.contains_key("velocity_bounds") {
             if let Some(t) = &trajectory {
                 let bounds = t
@@ -60,7 +77,7 @@ impl SynthesisRequest {
             }
         }
         let specification = crate::spec::from_json(&serde_json::Value::Object(map).to_string())?;
-        Ok(Self { specification, trajectory, simulation })
+        Ok(Self { specification, trajectory, simulation, not_after })
     }
 
     pub fn validate(self) -> Result<ValidRequest, SpecError> {

@@ -82,7 +82,7 @@ impl Key {
 }
 
 /// RFC 7638 JWK thumbprint: base64url SHA-256 of the required members in lexicographic order.
-fn thumbprint(key: &VerifyingKey) -> String {
+pub fn thumbprint(key: &VerifyingKey) -> String {
     let x = URL_SAFE_NO_PAD.encode(key.to_bytes());
     let canonical = format!(r#"{{"crv":"Ed25519","kty":"OKP","x":"{x}"}}"#);
     URL_SAFE_NO_PAD.encode(Sha256::digest(canonical.as_bytes()))

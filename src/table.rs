@@ -40,6 +40,9 @@ pub struct TableSpecificationDoc {
     trajectory: Option<crate::trajectory::TrajectoryRequest>,
     /// Verification settings (default: 1 ms, the paper's initial pose, slowed to fit, no noise).
     simulation: Option<crate::simulation::SimulationSettings>,
+    /// RFC 3339 instant after which robots refuse the table (part of the hash and of the table).
+    #[schema(format = DateTime)]
+    not_after: Option<String>,
 }
 
 impl TableSpecification {
@@ -150,6 +153,9 @@ pub struct GainTable {
     #[schema(value_type = TableSpecificationDoc)]
     pub specification: TableSpecification,
     pub provenance: Provenance,
+    /// RFC 3339 instant after which robots refuse the table (copied from the request).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub not_after: Option<String>,
 }
 
 impl GainTable {
@@ -174,6 +180,7 @@ impl GainTable {
             predictor: Predictor::from_spec(spec),
             certificate: synthesis.certificate.clone(),
             verification,
+            not_after: request.not_after.clone(),
             specification: request,
             provenance,
         }
@@ -207,6 +214,19 @@ mod tests {
         assert_ne!(t.hash(), TableSpecification::from_json(PAPER).unwrap().hash());
         v["simulation"] = serde_json::json!(3);
         assert_eq!(TableSpecification::from_json(&v.to_string()).unwrap_err().field, "simulation");
+    }
+
+    #[test]
+    fn not_after_is_validated_and_hashed() {
+        let mut v: Value = serde_json::from_str(PAPER).unwrap();
+        v["not_after"] = serde_json::json!("2027-01-01T00:00:00Z");
+        let t = TableSpecification::from_json(&v.to_string()).unwrap();
+        assert_eq!(t.not_after.as_deref(), Some("2027-01-01T00:00:00Z"));
+        assert_ne!(t.hash(), TableSpecification::from_json(PAPER).unwrap().hash());
+        v["not_after"] = serde_json::json!("next year");
+        assert_eq!(TableSpecification::from_json(&v.to_string()).unwrap_err().field, "not_after");
+        v["not_after"] = serde_json::json!(5);
+        assert_eq!(TableSpecification::from_json(&v.to_string()).unwrap_err().field, "not_after");
     }
 
     #[test]

@@ -242,13 +242,95 @@ pub async fn create_table(
     Ok(created(&id, &cached, &headers, written))
 }
 
-/// A signed gain table; `Accept: application/jose` gives the compact JWS alone.
+/// Export formats of `GET /v1/gain-tables/{id}`.
+#[derive(ToSchema)]
+#[schema(rename_all = "kebab-case")]
+#[allow(dead_code)]
+pub enum ExportFormat {
+    Json,
+    Ros2,
+    CHeader,
+}
+
+#[derive(Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ExportParams {
+    /// `json` (default: the document, or the JWS under `Accept: application/jose`), `ros2` (a
+    /// ROS 2 parameter file) or `c-header` (a C header of `static const double` arrays).
+    #[param(value_type = Option<ExportFormat>)]
+    pub format: Option<String>,
+    /// ROS 2 node name for `format=ros2` (default `pdc_controller`).
+    #[param(pattern = "^[A-Za-z_][A-Za-z0-9_]{0,254}$", max_length = 255)]
+    pub node: Option<String>,
+}
+
+/// The table of a cached document, parsed for an export.
+fn parsed_table(cached: &CachedTable) -> Result<GainTable, ApiError> {
+    #[derive(Deserialize)]
+    struct Doc {
+        table: GainTable,
+    }
+    serde_json::from_slice::<Doc>(&cached.document)
+        .map(|d| d.table)
+        .map_err(|e| ApiError::Internal(format!("a stored table does not parse: {e}")))
+}
+
+/// The response for `format` (validated first, so a bad parameter is 400 even for unknown ids).
+pub async fn respond_in_format(
+    ctx: &ApiContext,
+    id: &str,
+    params: ExportParams,
+    headers: &HeaderMap,
+) -> Result<Response, ApiError> {
+    use crate::export::{c_header, ros2_params, validate_node_name, Format, DEFAULT_NODE};
+    let format = params
+        .format
+        .as_deref()
+        .map(Format::parse)
+        .transpose()
+        .map_err(|e| ApiError::InvalidParameter(SpecError::new("format", e)))?
+        .unwrap_or(Format::Json);
+    let node = params.node.unwrap_or_else(|| DEFAULT_NODE.to_string());
+    validate_node_name(&node).map_err(|e| ApiError::InvalidParameter(SpecError::new("node", e)))?;
+    let cached = load(ctx, id).await?;
+    let (content_type, body, extension) = match format {
+        Format::Json => return Ok(cached.respond(StatusCode::OK, headers)),
+        Format::Ros2 => ("application/yaml", ros2_params(&parsed_table(&cached)?, &node), "yaml"),
+        Format::CHeader => ("text/x-c; charset=utf-8", c_header(&parsed_table(&cached)?), "h"),
+    };
+    let table_id = cached_id(&cached, id);
+    let disposition =
+        HeaderValue::from_str(&format!("inline; filename=\"pdc_gains_{table_id}.{extension}\""))
+            .expect("ids are ASCII");
+    Ok((
+        [
+            (header::CONTENT_TYPE, HeaderValue::from_static(content_type)),
+            (header::CONTENT_DISPOSITION, disposition),
+        ],
+        body,
+    )
+        .into_response())
+}
+
+/// The table id of a cached document (a profile name resolves to it).
+fn cached_id(cached: &CachedTable, fallback: &str) -> String {
+    #[derive(Deserialize)]
+    struct Doc {
+        id: String,
+    }
+    serde_json::from_slice::<Doc>(&cached.document).map(|d| d.id).unwrap_or_else(|_| fallback.to_string())
+}
+
+/// A signed gain table; `Accept: application/jose` gives the compact JWS alone, `format=ros2` a
+/// ROS 2 parameter file, `format=c-header` a C header.
 #[utoipa::path(
     get, path = "/v1/gain-tables/{id}", tag = "gain-tables",
-    params(("id" = String, Path, description = "Table id (32 hex digits)")),
+    params(("id" = String, Path, description = "Table id (32 hex digits)"), ExportParams),
     responses(
-        (status = 200, description = "The table and its JWS (or the JWS alone under Accept: application/jose)",
-            content((GainTableDocument = "application/json"), (String = "application/jose"))),
+        (status = 200, description = "The table and its JWS (or the JWS alone under Accept: application/jose; a ROS 2 parameter file for format=ros2; a C header for format=c-header)",
+            content((GainTableDocument = "application/json"), (String = "application/jose"),
+                (String = "application/yaml"), (String = "text/x-c"))),
+        (status = 400, description = "Unknown format or bad node name", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Token required for reads", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "Unknown table", body = Problem, content_type = "application/problem+json"),
     )
@@ -256,9 +338,10 @@ pub async fn create_table(
 pub async fn get_table(
     State(ctx): State<ApiContext>,
     Path(id): Path<String>,
+    Query(params): Query<ExportParams>,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    Ok(load(&ctx, &id).await?.respond(StatusCode::OK, &headers))
+    respond_in_format(&ctx, &id, params, &headers).await
 }
 
 #[derive(Deserialize, IntoParams)]

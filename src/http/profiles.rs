@@ -1,8 +1,9 @@
 //! `/v1/profiles/{name}`: a named pointer to a table, so robots can follow a profile.
 
 use super::error::{ApiError, Problem};
+use super::extract::Query;
 use super::extract::{Body, ParseBody};
-use super::gain_tables::{load, GainTableDocument};
+use super::gain_tables::{respond_in_format, ExportParams, GainTableDocument};
 use super::ApiContext;
 use crate::spec::SpecError;
 use crate::store::Written;
@@ -89,14 +90,15 @@ pub async fn put_profile(
 }
 
 /// The table a profile points at (same body as `GET /v1/gain-tables/{id}`; honours
-/// `Accept: application/jose`).
+/// `Accept: application/jose` and `format`).
 #[utoipa::path(
     get, path = "/v1/profiles/{name}/gain-table", tag = "profiles",
-    params(("name" = String, Path, description = "Profile name")),
+    params(("name" = String, Path, description = "Profile name"), ExportParams),
     responses(
-        (status = 200, description = "The table and its JWS (or the JWS alone under Accept: application/jose)",
-            content((GainTableDocument = "application/json"), (String = "application/jose"))),
-        (status = 400, description = "Bad name", body = Problem, content_type = "application/problem+json"),
+        (status = 200, description = "The table and its JWS (or the JWS alone under Accept: application/jose; a ROS 2 parameter file for format=ros2; a C header for format=c-header)",
+            content((GainTableDocument = "application/json"), (String = "application/jose"),
+                (String = "application/yaml"), (String = "text/x-c"))),
+        (status = 400, description = "Bad name, unknown format or bad node name", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Token required for reads", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "Unknown profile", body = Problem, content_type = "application/problem+json"),
     )
@@ -104,6 +106,7 @@ pub async fn put_profile(
 pub async fn get_profile_table(
     State(ctx): State<ApiContext>,
     Path(name): Path<String>,
+    Query(params): Query<ExportParams>,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
     valid_name(&name)?;
@@ -112,5 +115,5 @@ pub async fn get_profile_table(
         .with_store(move |s| s.profile(&n))
         .await?
         .ok_or_else(|| ApiError::NotFound(format!("no profile {name}")))?;
-    Ok(load(&ctx, &id).await?.respond(StatusCode::OK, &headers))
+    respond_in_format(&ctx, &id, params, &headers).await
 }
