@@ -349,3 +349,133 @@ fn check_expiry(table: &GainTable, now: OffsetDateTime, allow_expired: bool, che
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::signing::Keyring;
+    use crate::synthesis::{synthesize, Outcome};
+    use crate::table::Provenance;
+    use ed25519_dalek::{Signer, SigningKey};
+    use std::sync::OnceLock;
+
+    const PAPER: &str = include_str!("../fixtures/paper-feasible/request.json");
+
+    /// A certified table of the paper's feasible case expiring at 2030-01-01, as JSON.
+    fn table_json() -> &'static str {
+        static TABLE: OnceLock<String> = OnceLock::new();
+        TABLE.get_or_init(|| {
+            let mut v: serde_json::Value = serde_json::from_str(PAPER).unwrap();
+            v["not_after"] = serde_json::json!("2030-01-01T00:00:00Z");
+            let request = TableSpecification::from_json(&v.to_string()).unwrap();
+            let valid = request.clone().validate().unwrap();
+            let Outcome::Certified(s) = synthesize(&valid.spec) else { panic!("feasible") };
+            let sim = crate::request::verify(&valid, &s).unwrap();
+            let provenance = Provenance {
+                service_version: "test".into(),
+                solver: crate::table::SolverInfo::clarabel(),
+                specification_hash: request.hash(),
+                created_at: "2026-01-01T00:00:00Z".into(),
+                key_id: "k".into(),
+            };
+            let table = GainTable::new(request, &valid.spec, &s, sim.report, provenance);
+            serde_json::to_string(&table).unwrap()
+        })
+    }
+
+    fn at(text: &str) -> OffsetDateTime {
+        crate::request::parse_rfc3339("now", text).unwrap()
+    }
+
+    fn signed(payload: &str, alg: &str, seed: u8) -> (String, PinnedKey) {
+        let key = SigningKey::from_bytes(&[seed; 32]);
+        let kid = crate::signing::thumbprint(&key.verifying_key());
+        let header = serde_json::json!({"alg": alg, "kid": kid}).to_string();
+        let input = format!("{}.{}", URL_SAFE_NO_PAD.encode(header), URL_SAFE_NO_PAD.encode(payload));
+        let sig = URL_SAFE_NO_PAD.encode(key.sign(input.as_bytes()).to_bytes());
+        (format!("{input}.{sig}"), PinnedKey { kid, key: key.verifying_key() })
+    }
+
+    fn failed(report: &VerifyReport) -> Vec<&'static str> {
+        report.checks.iter().filter(|c| !c.holds).map(|c| c.name).collect()
+    }
+
+    const NOW: &str = "2027-06-01T00:00:00Z";
+
+    #[test]
+    fn a_fresh_table_is_accepted_with_either_algorithm_name() {
+        for alg in ["EdDSA", "Ed25519"] {
+            let (jws, key) = signed(table_json(), alg, 1);
+            let r = verify(&jws, &[key], at(NOW), false);
+            assert!(r.accepted, "{r:?}");
+            assert_eq!(r.not_after.as_deref(), Some("2030-01-01T00:00:00Z"));
+        }
+    }
+
+    #[test]
+    fn keyring_signatures_verify_against_its_jwks_and_pem() {
+        let dir = tempfile::tempdir().unwrap();
+        let keys = Keyring::open(dir.path()).unwrap();
+        let jws = keys.sign(table_json().as_bytes());
+        let jwks = keys_from_jwks(&serde_json::to_string(&keys.jwks()).unwrap()).unwrap();
+        assert!(verify(&jws, &jwks, at(NOW), false).accepted);
+        let pem = key_from_pem(&keys.signing_key().public_pem()).unwrap();
+        assert_eq!(pem.kid, keys.signing_key().kid);
+        assert!(verify(&jws, &[pem], at(NOW), false).accepted);
+        let doc = serde_json::json!({"id": "x", "table": {}, "jws": jws}).to_string();
+        assert_eq!(jws_from_input(&doc).unwrap(), jws);
+        assert_eq!(jws_from_input(&format!("{jws}\n")).unwrap(), jws);
+    }
+
+    #[test]
+    fn unknown_keys_bad_algorithms_and_altered_bytes_are_rejected() {
+        let (jws, key) = signed(table_json(), "EdDSA", 1);
+        let (_, other) = signed(table_json(), "EdDSA", 2);
+        let r = verify(&jws, std::slice::from_ref(&other), at(NOW), false);
+        assert_eq!(failed(&r), ["key"]);
+        assert!(r.reasons[0].contains("unknown key"));
+        // A pinned kid with a different key behind it: the signature fails.
+        let impostor = PinnedKey { kid: key.kid.clone(), key: other.key };
+        assert_eq!(failed(&verify(&jws, &[impostor], at(NOW), false)), ["signature"]);
+        let (none, _) = signed(table_json(), "none", 1);
+        assert_eq!(failed(&verify(&none, std::slice::from_ref(&key), at(NOW), false)), ["algorithm"]);
+        for part in [1, 2] {
+            let mut parts: Vec<String> = jws.split('.').map(str::to_string).collect();
+            let mut bytes = URL_SAFE_NO_PAD.decode(&parts[part]).unwrap();
+            bytes[7] ^= 0x20;
+            parts[part] = URL_SAFE_NO_PAD.encode(bytes);
+            let r = verify(&parts.join("."), std::slice::from_ref(&key), at(NOW), false);
+            assert_eq!(failed(&r), ["signature"], "part {part}");
+        }
+        assert_eq!(failed(&verify("a.b", &[key], at(NOW), false)), ["format"]);
+    }
+
+    #[test]
+    fn edited_gains_fail_the_certificate_even_when_signed() {
+        let mut t: serde_json::Value = serde_json::from_str(table_json()).unwrap();
+        t["controller"]["gains"][4][1][1] = serde_json::json!(40.0);
+        t["observer"]["gains"][0][0][0] = serde_json::json!(-5.0);
+        let (jws, key) = signed(&t.to_string(), "EdDSA", 1);
+        let r = verify(&jws, &[key], at(NOW), false);
+        assert_eq!(failed(&r), ["controller_certificate", "observer_certificate"], "{r:?}");
+    }
+
+    #[test]
+    fn an_edited_specification_breaks_the_identity() {
+        let mut t: serde_json::Value = serde_json::from_str(table_json()).unwrap();
+        t["not_after"] = serde_json::json!("2100-01-01T00:00:00Z");
+        let (jws, key) = signed(&t.to_string(), "EdDSA", 1);
+        assert_eq!(failed(&verify(&jws, &[key], at(NOW), false)), ["identity"]);
+    }
+
+    #[test]
+    fn expiry_is_checked_against_now() {
+        let (jws, key) = signed(table_json(), "EdDSA", 1);
+        let keys = [key];
+        assert!(verify(&jws, &keys, at("2030-01-01T00:00:00Z"), false).accepted, "valid up to not_after");
+        let r = verify(&jws, &keys, at("2030-01-01T00:00:01Z"), false);
+        assert_eq!(failed(&r), ["expiry"]);
+        assert!(r.reasons[0].contains("expired at 2030-01-01T00:00:00Z"));
+        assert!(verify(&jws, &keys, at("2030-01-01T00:00:01Z"), true).accepted);
+    }
+}
