@@ -88,6 +88,12 @@ pub enum KeysCommand {
         #[arg(long, env = "PDC_GAINS_DATA_DIR", default_value = "./data")]
         data_dir: PathBuf,
     },
+    /// Print the JWKS of every key in the data directory, including one added by `rotate` that
+    /// signs only from the next start: ship it to robots before restarting the service.
+    Jwks {
+        #[arg(long, env = "PDC_GAINS_DATA_DIR", default_value = "./data")]
+        data_dir: PathBuf,
+    },
 }
 
 fn read_text(path: &Path) -> Result<String, SpecError> {
@@ -158,6 +164,22 @@ pub fn run(cli: Cli) -> ExitCode {
                 Ok(kid) => {
                     println!("{kid}");
                     eprintln!("new signing key {kid}; restart the service to sign with it");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Keys { command: KeysCommand::Jwks { data_dir } } => {
+            if !data_dir.join("keys").is_dir() {
+                eprintln!("error: {}: no keys directory", data_dir.display());
+                return ExitCode::from(2);
+            }
+            match crate::signing::Keyring::open(&data_dir) {
+                Ok(keys) => {
+                    print_json(&keys.jwks());
                     ExitCode::SUCCESS
                 }
                 Err(e) => {

@@ -177,9 +177,39 @@ fn robot_side_verification_exports_and_reference_client() {
 
     exports(&server, id, table, w, &jws_file);
 
-    if !python() {
-        return;
+    if python() {
+        reference_client(
+            &server,
+            id,
+            table,
+            w,
+            &jws_file,
+            &jwks_file,
+            &wrong_jwks,
+            &payload_file,
+            &signature_file,
+            &edited_file,
+            &expired_file,
+        );
     }
+    key_rotation(server, &jws_file, &jwks_file);
+}
+
+/// The Python client: start-up from the profile, u against the Rust runtime, the same rejections.
+#[allow(clippy::too_many_arguments)]
+fn reference_client(
+    server: &Server,
+    id: &str,
+    table: &Value,
+    w: &Path,
+    jws_file: &Path,
+    jwks_file: &Path,
+    wrong_jwks: &Path,
+    payload_file: &Path,
+    signature_file: &Path,
+    edited_file: &Path,
+    expired_file: &Path,
+) {
     // The Python client: start-up from the profile, then the same rejections.
     let put =
         server.send_json(reqwest::Method::PUT, "/v1/profiles/robot-1", &json!({"table_id": id}).to_string());
@@ -260,15 +290,40 @@ fn robot_side_verification_exports_and_reference_client() {
         let refs: Vec<&str> = args.iter().map(String::as_str).collect();
         assert_client_rejects(&refs, reason);
     };
-    run(with(&jws_file, &wrong_jwks, &[]), "unknown key");
-    run(with(&payload_file, &jwks_file, &[]), "signature");
-    run(with(&signature_file, &jwks_file, &[]), "signature");
-    run(with(&edited_file, &jwks_file, &[]), "certificate: Lemma");
-    run(with(&expired_file, &jwks_file, &[]), "expired");
-    let args = with(&expired_file, &jwks_file, &["--allow-expired"]);
+    run(with(jws_file, wrong_jwks, &[]), "unknown key");
+    run(with(payload_file, jwks_file, &[]), "signature");
+    run(with(signature_file, jwks_file, &[]), "signature");
+    run(with(edited_file, jwks_file, &[]), "certificate: Lemma");
+    run(with(expired_file, jwks_file, &[]), "expired");
+    let args = with(expired_file, jwks_file, &["--allow-expired"]);
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
     let (code, out, stderr) = client(&refs);
     assert_eq!(code, 0, "{out} {stderr}");
+}
+
+/// After `keys rotate`, `keys jwks` lists the old and the new key before the service signs with
+/// the new one; the old table keeps verifying with that JWKS, and the JWKS served after the
+/// restart is the same.
+fn key_rotation(server: Server, jws_file: &Path, old_jwks: &Path) {
+    let data_dir = server.data_dir.clone();
+    let data = data_dir.to_str().unwrap();
+    let (code, _, stderr) = run_cli(&["keys", "rotate", "--data-dir", data]);
+    assert_eq!(code, 0, "{stderr}");
+    let (code, jwks, stderr) = run_cli(&["keys", "jwks", "--data-dir", data]);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(jwks["keys"].as_array().unwrap().len(), 2);
+    let new_jwks = write(jws_file.parent().unwrap(), "rotated-jwks.json", &jwks.to_string());
+    let (code, report, _) = verify(jws_file, &["--jwks", new_jwks.to_str().unwrap()], &[]);
+    assert_eq!(code, 0, "old tables verify with the rotated JWKS: {report}");
+    server.stop();
+    let server = Server::start(&data_dir, &[]);
+    let served: Value = server.get("/.well-known/jwks.json").json().unwrap();
+    assert_eq!(served, jwks, "the JWKS shipped before the restart is the one served after it");
+    let fresh = create(&server, &request("2099-01-01T00:00:00Z"));
+    let jws = write(jws_file.parent().unwrap(), "rotated.jws", fresh["jws"].as_str().unwrap());
+    assert_rejected(verify(&jws, &["--jwks", old_jwks.to_str().unwrap()], &[]), "unknown key");
+    let (code, report, _) = verify(&jws, &["--jwks", new_jwks.to_str().unwrap()], &[]);
+    assert_eq!(code, 0, "{report}");
 }
 
 /// The ROS 2 parameter file and the C header, over HTTP and offline.
