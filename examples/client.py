@@ -292,16 +292,24 @@ def main(argv):
         ap.error("--base needs --profile")
     if args.cases is None and (args.v_r is None or args.w_r is None or args.e is None):
         ap.error("give --v-r, --w-r and --e, or --cases")
-    keys = load_jwks(args.jwks)
-    if args.base:
-        token = fetch(args.base, args.profile)
-    else:
-        with open(args.table) as fh:
-            token = fh.read().strip()
-        if token.startswith("{"):
-            token = json.loads(token)["jws"]
     try:
+        keys = load_jwks(args.jwks)
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        print(f"error: --jwks {args.jwks}: {e}", file=sys.stderr)
+        return 2
+    try:
+        if args.base:
+            token = fetch(args.base, args.profile)
+        else:
+            with open(args.table) as fh:
+                token = fh.read().strip()
+            if token.startswith("{"):
+                token = json.loads(token)["jws"]
         kid, table = verified_table(token, keys, args.allow_expired)
+    except (requests.RequestException, OSError, ValueError, KeyError) as e:
+        print(json.dumps({"accepted": False, "reason": f"input: cannot get or read the table: {e}"}))
+        print(f"rejected: cannot get or read the table: {e}", file=sys.stderr)
+        return 1
     except Rejected as e:
         print(json.dumps({"accepted": False, "reason": str(e)}))
         print(f"rejected: {e}", file=sys.stderr)
