@@ -128,6 +128,8 @@ fn robot_side_verification_exports_and_reference_client() {
     assert_eq!(table["not_after"], FUTURE);
     assert_eq!(table["specification"]["not_after"], FUTURE);
     assert_ne!(expired["id"], fresh["id"], "not_after is part of the content hash");
+    let bad = problem(server.post("/v1/gain-tables", &request("tomorrow")), 422);
+    assert_eq!(bad["field"], "not_after");
 
     let jwks = server.get("/.well-known/jwks.json").text().unwrap();
     let jwks_file = write(w, "jwks.json", &jwks);

@@ -257,7 +257,7 @@ pub enum ExportFormat {
 pub struct ExportParams {
     /// `json` (default: the document, or the JWS under `Accept: application/jose`), `ros2` (a
     /// ROS 2 parameter file) or `c-header` (a C header of `static const double` arrays).
-    #[param(value_type = Option<ExportFormat>)]
+    #[param(value_type = Option<ExportFormat>, inline)]
     pub format: Option<String>,
     /// ROS 2 node name for `format=ros2` (default `pdc_controller`).
     #[param(pattern = "^[A-Za-z_][A-Za-z0-9_]{0,254}$", max_length = 255)]
