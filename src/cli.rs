@@ -128,7 +128,7 @@ pub fn run(cli: Cli) -> ExitCode {
             let outcome = synthesize(&request.spec);
             let mut json = serde_json::to_value(&outcome).expect("outcomes serialize");
             if let Outcome::Certified(s) = &outcome {
-                match verify(&request, s) {
+                match verify(&request, s, 2) {
                     Ok(sim) => {
                         json["verification"] = serde_json::to_value(&sim.report).expect("reports serialize")
                     }

@@ -99,10 +99,15 @@ impl SynthesisRequest {
     }
 }
 
-/// Verifies certified gains by simulating the request's reference with them.
-pub fn verify(request: &ValidRequest, synthesis: &Synthesis) -> Result<Simulation, SpecError> {
+/// Verifies certified gains by simulating the request's reference with them, on `threads`
+/// threads (see [`Plan::run_on`]).
+pub fn verify(
+    request: &ValidRequest,
+    synthesis: &Synthesis,
+    threads: usize,
+) -> Result<Simulation, SpecError> {
     let (f, k) =
         crate::certification::gains_from_rows(&synthesis.controller.gains, Some(&synthesis.observer.gains))?;
     let plan = Plan::for_gains(&request.spec, f, k, request.trajectory.clone(), request.simulation.clone())?;
-    Ok(plan.run())
+    Ok(plan.run_on(threads))
 }

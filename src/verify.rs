@@ -370,7 +370,7 @@ mod tests {
             let request = TableSpecification::from_json(&v.to_string()).unwrap();
             let valid = request.clone().validate().unwrap();
             let Outcome::Certified(s) = synthesize(&valid.spec) else { panic!("feasible") };
-            let sim = crate::request::verify(&valid, &s).unwrap();
+            let sim = crate::request::verify(&valid, &s, 2).unwrap();
             let provenance = Provenance {
                 service_version: "test".into(),
                 solver: crate::table::SolverInfo::clarabel(),

@@ -87,6 +87,18 @@ fn seeded_noise_is_reproducible() {
     assert_ne!(run(&req).cases.ts_observer.unwrap(), a);
 }
 
+/// The service runs the cases on one thread, the CLI on two: the cases are independent (each
+/// has its own seeded noise), so the report must be identical bit for bit.
+#[test]
+fn the_thread_count_changes_no_result() {
+    let plan = Plan::new(&paper()).unwrap();
+    let two = serde_json::to_value(plan.run_on(2).report).unwrap();
+    for threads in [1, 4] {
+        assert_eq!(serde_json::to_value(plan.run_on(threads).report).unwrap(), two, "{threads} threads");
+    }
+    assert!(two["cases"]["predictor"]["rms_position_error"].as_f64().unwrap() > 0.0);
+}
+
 #[test]
 fn bad_simulations_name_the_field_and_allocate_nothing_large() {
     type Mutation = fn(&mut SimulationRequest);

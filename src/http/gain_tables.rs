@@ -117,11 +117,27 @@ where
     rx.await.map_err(|_| ApiError::Internal("a synthesis panicked".into()))
 }
 
-/// Solver threads run at nice 10 so that, on a busy machine, downloads and health checks win the
-/// CPU (Linux: the nice value is per thread).
+/// Threads one synthesis (or simulation) uses: its own. `--synthesis-workers` counts cores, so a
+/// synthesis must not fan out onto the cores it leaves to downloads.
+pub const SOLVER_THREADS: usize = 1;
+
+/// Solver threads run under `SCHED_IDLE` (Linux; the policy is per thread and inherited by the
+/// threads they start): they get a core only when no download, health check or store write wants
+/// it, and a waking request handler preempts them at once. Measured with `scripts/bench-http` on
+/// 2 cores, p99 of downloads while syntheses run: nice 10, 6.5-8 ms; `SCHED_IDLE`, under 5 ms.
+/// Syntheses are not starved for good: the class still gets a small share, and the admission
+/// queue answers 503 before work piles up. Elsewhere, or if the call fails, nice 19.
 fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: sched_setscheduler reads `param` only; pid 0 is the calling thread.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0 {
+            return;
+        }
+    }
     // SAFETY: setpriority has no memory-safety preconditions; failure only leaves the priority.
-    let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
+    let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
 }
 
 /// The solver-thread part of a table: synthesis, then verification by simulation and its plots.
@@ -134,7 +150,7 @@ enum Verified {
 fn synthesize_and_verify(request: &ValidRequest) -> Verified {
     match synthesize(&request.spec) {
         Outcome::Infeasible(i) => Verified::Infeasible(i),
-        Outcome::Certified(s) => match verify(request, &s) {
+        Outcome::Certified(s) => match verify(request, &s, SOLVER_THREADS) {
             Ok(sim) => {
                 let svg = crate::plot::report(&sim);
                 Verified::Certified(s, Box::new(sim.report), svg)

@@ -39,8 +39,10 @@ pub async fn create_simulation(
     State(ctx): State<ApiContext>,
     Body(request): Body<SimulationRequest>,
 ) -> Result<Json<SimulationReport>, ApiError> {
-    let result =
-        super::gain_tables::run_blocking(&ctx, move || Plan::new(&request).map(|p| p.run().report)).await?;
+    let result = super::gain_tables::run_blocking(&ctx, move || {
+        Plan::new(&request).map(|p| p.run_on(super::gain_tables::SOLVER_THREADS).report)
+    })
+    .await?;
     match result {
         Ok(report) => Ok(Json(report)),
         Err(SimulationError::Invalid(e)) => Err(ApiError::InvalidInput(e)),

@@ -296,8 +296,15 @@ impl Plan {
         Ok((fit, slow_down, trajectory))
     }
 
-    /// Runs the requested cases (on two threads: they are independent).
+    /// Runs the requested cases on two threads (they are independent).
     pub fn run(&self) -> Simulation {
+        self.run_on(2)
+    }
+
+    /// Runs the requested cases on `threads` threads (at least one: the caller's). The service
+    /// runs them on its synthesis thread alone, so that a synthesis never takes more cores than
+    /// `--synthesis-workers` grants and downloads keep theirs.
+    pub fn run_on(&self, threads: usize) -> Simulation {
         let dt = self.settings.step;
         let references = &self.references;
         let p = &self.settings.initial_pose;
@@ -317,7 +324,7 @@ impl Plan {
             error_box: [eb.x, eb.y, eb.theta],
             trace_every: (references.len() / MAX_TRACE_POINTS).max(1),
         };
-        let results = run_cases(&lp, &self.settings.cases);
+        let results = run_cases(&lp, &self.settings.cases, threads);
         let mut metrics = CaseMetrics::default();
         let mut traces = Vec::new();
         for (case, (m, t)) in results {
@@ -343,9 +350,10 @@ impl Plan {
     }
 }
 
-/// Runs the cases on two threads, each taking the next case from a queue ordered by expected
-/// cost (observer cases first), so that the two threads finish close together.
-fn run_cases(lp: &Loop, cases: &[Case]) -> Vec<(Case, (Metrics, Vec<TracePoint>))> {
+/// Runs the cases on `threads` threads (the caller's and `threads - 1` more), each taking the
+/// next case from a queue ordered by expected cost (observer cases first), so that the threads
+/// finish close together.
+fn run_cases(lp: &Loop, cases: &[Case], threads: usize) -> Vec<(Case, (Metrics, Vec<TracePoint>))> {
     let cost = |c: &Case| match c {
         Case::TsObserver => 0,
         Case::Predictor => 1,
@@ -364,9 +372,11 @@ fn run_cases(lp: &Loop, cases: &[Case]) -> Vec<(Case, (Metrics, Vec<TracePoint>)
         }
     };
     let mut all = std::thread::scope(|scope| {
-        let other = scope.spawn(work);
+        let others: Vec<_> = (1..threads.min(cases.len())).map(|_| scope.spawn(work)).collect();
         let mut mine = work();
-        mine.extend(other.join().expect("a simulation case does not panic"));
+        for other in others {
+            mine.extend(other.join().expect("a simulation case does not panic"));
+        }
         mine
     });
     all.sort_by_key(|(order, ..)| *order);
