@@ -26,10 +26,5 @@ function request()
   }, body)
 end
 
-function done(summary, latency, requests)
-  local e = summary.errors
-  io.write(string.format("SUMMARY %.1f %.3f %.3f %d %d\n",
-    summary.requests / (summary.duration / 1e6),
-    latency:percentile(50) / 1000, latency:percentile(99) / 1000,
-    e.status, e.connect + e.read + e.write + e.timeout))
-end
+-- The summary line of scripts/bench/summary.lua (run from the repository root).
+dofile("scripts/bench/summary.lua")
