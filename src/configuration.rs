@@ -29,9 +29,22 @@ pub struct ServeArgs {
     /// Syntheses that may wait for a worker before new ones get 503.
     #[arg(long, env = "PDC_GAINS_SYNTHESIS_QUEUE", default_value_t = 4)]
     pub synthesis_queue: usize,
+    /// Scheduling of solver threads: `idle` (Linux SCHED_IDLE: any request handler preempts
+    /// them, so downloads stay fast while syntheses run, but syntheses crawl on a machine busy
+    /// with other work), `low` (nice 10) or `normal`.
+    #[arg(long, env = "PDC_GAINS_SOLVER_PRIORITY", value_enum, default_value_t = SolverPriority::Idle)]
+    pub solver_priority: SolverPriority,
     /// Log format.
     #[arg(long, env = "PDC_GAINS_LOG_FORMAT", value_enum, default_value_t = LogFormat::Compact)]
     pub log_format: LogFormat,
+}
+
+/// How solver threads are scheduled against request handlers (see `http::solver_threads`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SolverPriority {
+    Idle,
+    Low,
+    Normal,
 }
 
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]

@@ -64,6 +64,7 @@ pub fn context(args: &ServeArgs) -> Result<ApiContext, StartupError> {
         require_token_for_reads: args.require_token_for_reads,
         admission: Arc::new(Semaphore::new(workers + args.synthesis_queue)),
         workers: Arc::new(Semaphore::new(workers)),
+        solver_priority: args.solver_priority,
         cache: Arc::new(RwLock::new(Default::default())),
         infeasible: Arc::new(RwLock::new(Default::default())),
     })

@@ -62,6 +62,6 @@ pub async fn create_certification(
     Body(request): Body<CertificationRequest>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
     let valid = request.validate().map_err(ApiError::InvalidInput)?;
-    let report = super::gain_tables::run_blocking(&ctx, move || certify(&valid)).await?;
+    let report = super::solver_threads::run_blocking(&ctx, move || certify(&valid)).await?;
     Ok(Json(serde_json::to_value(report).expect("a report serializes")))
 }

@@ -2,6 +2,7 @@
 
 use super::error::{ApiError, Problem};
 use super::extract::{wants_jose, Body, ParseBody, Query};
+use super::solver_threads::{run_blocking, SOLVER_THREADS};
 use super::{ApiContext, CachedTable};
 use crate::request::{verify, ValidRequest};
 use crate::simulation::SimulationReport;
@@ -88,56 +89,6 @@ pub fn now_rfc3339() -> String {
     time::OffsetDateTime::now_utc()
         .format(&time::format_description::well_known::Rfc3339)
         .expect("the current time formats")
-}
-
-/// Runs solver work on its own thread behind the admission and worker semaphores, so that a
-/// burst of syntheses queues briefly and then gets 503 instead of starving downloads.
-pub async fn run_blocking<T, F>(ctx: &ApiContext, work: F) -> Result<T, ApiError>
-where
-    T: Send + 'static,
-    F: FnOnce() -> T + Send + 'static,
-{
-    let Ok(admitted) = Arc::clone(&ctx.admission).try_acquire_owned() else {
-        ctx.metrics.synthesis_rejected();
-        return Err(ApiError::Overloaded { retry_after_secs: 5 });
-    };
-    let in_flight = ctx.metrics.synthesis_started();
-    let worker =
-        Arc::clone(&ctx.workers).acquire_owned().await.map_err(|e| ApiError::Internal(e.to_string()))?;
-    let (tx, rx) = tokio::sync::oneshot::channel();
-    std::thread::Builder::new()
-        .name("synthesis".into())
-        .spawn(move || {
-            let _held = (admitted, worker, in_flight);
-            lower_priority();
-            let _ = tx.send(work());
-        })
-        .map_err(|e| ApiError::Internal(format!("cannot start a synthesis thread: {e}")))?;
-    // A dropped sender means the work panicked.
-    rx.await.map_err(|_| ApiError::Internal("a synthesis panicked".into()))
-}
-
-/// Threads one synthesis (or simulation) uses: its own. `--synthesis-workers` counts cores, so a
-/// synthesis must not fan out onto the cores it leaves to downloads.
-pub const SOLVER_THREADS: usize = 1;
-
-/// Solver threads run under `SCHED_IDLE` (Linux; the policy is per thread and inherited by the
-/// threads they start): they get a core only when no download, health check or store write wants
-/// it, and a waking request handler preempts them at once. Measured with `scripts/bench-http` on
-/// 2 cores, p99 of downloads while syntheses run: nice 10, 6.5-8 ms; `SCHED_IDLE`, under 5 ms.
-/// Syntheses are not starved for good: the class still gets a small share, and the admission
-/// queue answers 503 before work piles up. Elsewhere, or if the call fails, nice 19.
-fn lower_priority() {
-    #[cfg(target_os = "linux")]
-    {
-        let param = libc::sched_param { sched_priority: 0 };
-        // SAFETY: sched_setscheduler reads `param` only; pid 0 is the calling thread.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0 {
-            return;
-        }
-    }
-    // SAFETY: setpriority has no memory-safety preconditions; failure only leaves the priority.
-    let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
 }
 
 /// The solver-thread part of a table: synthesis, then verification by simulation and its plots.

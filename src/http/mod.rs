@@ -9,9 +9,10 @@ pub mod keys;
 pub mod operations;
 pub mod profiles;
 pub mod simulations;
+pub mod solver_threads;
 pub mod trajectories;
 
-use crate::configuration::BODY_LIMIT_BYTES;
+use crate::configuration::{SolverPriority, BODY_LIMIT_BYTES};
 use crate::signing::Keyring;
 use crate::store::Store;
 use crate::synthesis::Infeasibility;
@@ -65,6 +66,8 @@ pub struct ApiContext {
     pub admission: Arc<Semaphore>,
     /// Syntheses actually running.
     pub workers: Arc<Semaphore>,
+    /// Scheduling of the solver threads.
+    pub solver_priority: SolverPriority,
     pub cache: Arc<RwLock<HashMap<String, Arc<CachedTable>>>>,
     /// Infeasibility answers by specification hash: the search for the nearest feasible settings
     /// costs many solves, and the answer for a specification never changes.

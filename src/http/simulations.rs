@@ -39,8 +39,8 @@ pub async fn create_simulation(
     State(ctx): State<ApiContext>,
     Body(request): Body<SimulationRequest>,
 ) -> Result<Json<SimulationReport>, ApiError> {
-    let result = super::gain_tables::run_blocking(&ctx, move || {
-        Plan::new(&request).map(|p| p.run_on(super::gain_tables::SOLVER_THREADS).report)
+    let result = super::solver_threads::run_blocking(&ctx, move || {
+        Plan::new(&request).map(|p| p.run_on(super::solver_threads::SOLVER_THREADS).report)
     })
     .await?;
     match result {

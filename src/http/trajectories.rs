@@ -39,6 +39,7 @@ pub async fn create_trajectory(
     State(ctx): State<ApiContext>,
     Body(request): Body<TrajectoryRequest>,
 ) -> Result<Json<TrajectoryReport>, ApiError> {
-    let report = super::gain_tables::run_blocking(&ctx, move || request.plan().map(|t| t.report())).await?;
+    let report =
+        super::solver_threads::run_blocking(&ctx, move || request.plan().map(|t| t.report())).await?;
     Ok(Json(report.map_err(ApiError::InvalidInput)?))
 }
