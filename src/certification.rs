@@ -47,8 +47,11 @@ impl CertificationRequest {
         };
         let controller_gains = gains("controller_gains", controller)?;
         let observer_gains = observer.map(|v| gains("observer_gains", v)).transpose()?;
-        let rest = serde_json::to_string(&map).expect("a JSON map serializes");
-        Ok(Self { specification: crate::spec::from_json(&rest)?, controller_gains, observer_gains })
+        let specification = crate::spec::specification_from_value(
+            serde_json::Value::Object(map),
+            &["controller_gains", "observer_gains"],
+        )?;
+        Ok(Self { specification, controller_gains, observer_gains })
     }
 
     pub fn validate(self) -> Result<ValidCertification, SpecError> {

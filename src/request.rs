@@ -41,7 +41,7 @@ pub struct ValidRequest {
 }
 
 fn nested<T: serde::de::DeserializeOwned>(key: &str, value: serde_json::Value) -> Result<T, SpecError> {
-    crate::spec::from_json::<T>(&value.to_string()).map_err(|e| {
+    crate::spec::from_value::<T>(value).map_err(|e| {
         SpecError::new(
             if e.field.is_empty() { key.to_string() } else { format!("{key}.{}", e.field) },
             e.reason,
@@ -76,7 +76,10 @@ impl SynthesisRequest {
                 map.insert("velocity_bounds".into(), serde_json::to_value(bounds).expect("bounds serialize"));
             }
         }
-        let specification = crate::spec::from_json(&serde_json::Value::Object(map).to_string())?;
+        let specification = crate::spec::specification_from_value(
+            serde_json::Value::Object(map),
+            &["trajectory", "simulation", "not_after"],
+        )?;
         Ok(Self { specification, trajectory, simulation, not_after })
     }
 

@@ -185,6 +185,33 @@ pub fn from_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, SpecEr
     })
 }
 
+/// Parses an already-parsed JSON value into `T`, naming the field of any error. Requests with
+/// optional parts are split into values first; parsing a value (rather than its re-serialized
+/// text) keeps line and column numbers, which would point into text the client never sent, out
+/// of the reason.
+pub fn from_value<T: serde::de::DeserializeOwned>(value: serde_json::Value) -> Result<T, SpecError> {
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let field = if path == "." { String::new() } else { path };
+        SpecError::new(field, e.into_inner().to_string())
+    })
+}
+
+/// [`from_value`] for the specification part of a request whose other top-level fields are
+/// `parts`: an unknown field's reason lists those too, not only the specification's.
+pub fn specification_from_value<T: serde::de::DeserializeOwned>(
+    value: serde_json::Value,
+    parts: &[&str],
+) -> Result<T, SpecError> {
+    from_value(value).map_err(|mut e| {
+        if !e.field.contains(['.', '[']) && e.reason.starts_with("unknown field") {
+            let listed: Vec<String> = parts.iter().map(|p| format!("`{p}`")).collect();
+            e.reason = format!("{}, or one of {}", e.reason, listed.join(", "));
+        }
+        e
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -58,3 +58,24 @@ fn synth_verifies_certified_gains_by_simulation() {
     let (code, out, _) = run_cli(&["synth", fixture("paper/request.json").to_str().unwrap()]);
     assert_eq!((code, out.get("verification")), (1, None));
 }
+
+/// The specification part is parsed after the optional parts are split off: its errors must
+/// still name the field, list every accepted top-level field for an unknown one, and carry no
+/// line or column (those would point into text the client never sent).
+#[test]
+fn errors_of_the_specification_part_name_the_field_and_every_accepted_field() {
+    let mut req = read_fixture("paper-feasible/request.json");
+    req["bogus"] = json!(1);
+    req["simulation"] = json!({"step": 0.001});
+    let err = SynthesisRequest::from_json(&req.to_string()).unwrap_err();
+    assert_eq!(err.field, "bogus");
+    for accepted in ["velocity_bounds", "delay", "trajectory", "simulation", "not_after"] {
+        assert!(err.reason.contains(&format!("`{accepted}`")), "{accepted} missing: {err}");
+    }
+    let mut req = read_fixture("paper-feasible/request.json");
+    req["decay_rate"] = json!("fast");
+    req["trajectory"] = read_fixture("trajectory/paper-1.73m.json");
+    let err = SynthesisRequest::from_json(&req.to_string()).unwrap_err();
+    assert_eq!(err.field, "decay_rate");
+    assert!(err.reason.contains("invalid type") && !err.reason.contains("line"), "{err}");
+}
