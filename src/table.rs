@@ -148,7 +148,7 @@ pub struct GainTable {
     #[schema(value_type = Object)]
     pub certificate: Certificate,
     /// Closed-loop verification on the request's reference (the paper's when none was given):
-    /// metrics per case, e.g. `verification.cases.predictor.rms_position_error`.
+    /// metrics per case, e.g. `verification.predictor.rms_position_error`.
     pub verification: SimulationReport,
     #[schema(value_type = TableSpecificationDoc)]
     pub specification: TableSpecification,

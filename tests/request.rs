@@ -50,7 +50,7 @@ fn synth_verifies_certified_gains_by_simulation() {
     assert_eq!(code, 0, "{err}");
     let v = &out["verification"];
     for case in ["ideal", "raw_delayed", "ts_observer", "predictor"] {
-        assert!(v["cases"][case]["rms_position_error"].as_f64().is_some(), "{case}");
+        assert!(v[case]["rms_position_error"].as_f64().is_some(), "{case}");
     }
     // Bounds taken from the trajectory fit it exactly: no slow-down.
     assert_eq!(v["fit"]["fits"], true);

@@ -19,12 +19,9 @@ fn tables_carry_their_verification_and_serve_its_report() {
     let table = &doc["table"];
     let v = &table["verification"];
     for case in ["ideal", "raw_delayed", "ts_observer", "predictor"] {
-        assert!(v["cases"][case]["rms_position_error"].as_f64().unwrap() >= 0.0, "{case}");
+        assert!(v[case]["rms_position_error"].as_f64().unwrap() >= 0.0, "{case}");
     }
-    assert!(
-        v["cases"]["predictor"]["rms_position_error"].as_f64()
-            < v["cases"]["ts_observer"]["rms_position_error"].as_f64()
-    );
+    assert!(v["predictor"]["rms_position_error"].as_f64() < v["ts_observer"]["rms_position_error"].as_f64());
     assert_eq!(table["predictor"]["analysis"]["stable"], true);
     assert_eq!(table["specification"]["trajectory"]["segments"].as_array().unwrap().len(), 2);
 
@@ -57,8 +54,8 @@ fn trajectories_and_simulations_are_planned_and_run() {
     let response = server.post("/v1/simulations", &sim);
     assert_eq!(response.status().as_u16(), 200);
     let report: Value = response.json().unwrap();
-    assert_eq!(report["cases"]["raw_delayed"]["diverged"], true);
-    assert_eq!(report["cases"]["predictor"]["diverged"], false);
+    assert_eq!(report["raw_delayed"]["diverged"], true);
+    assert_eq!(report["predictor"]["diverged"], false);
 
     let mut bad: Value = serde_json::from_str(&sim).unwrap();
     bad["simulation"]["step"] = Value::from(0.0);

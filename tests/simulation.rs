@@ -59,7 +59,7 @@ fn the_printed_sign_and_a_too_large_gain_diverge() {
     req.simulation.cases = vec![Case::Predictor];
     req.specification.delay.predictor_gain = Some(2.0 / 0.132); // l tau = 2 > pi/2
     let report = run(&req);
-    assert!(!report.predictor.stable);
+    assert!(!report.predictor_analysis.stable);
     assert!(report.cases.predictor.unwrap().diverged);
 }
 
@@ -96,7 +96,7 @@ fn the_thread_count_changes_no_result() {
     for threads in [1, 4] {
         assert_eq!(serde_json::to_value(plan.run_on(threads).report).unwrap(), two, "{threads} threads");
     }
-    assert!(two["cases"]["predictor"]["rms_position_error"].as_f64().unwrap() > 0.0);
+    assert!(two["predictor"]["rms_position_error"].as_f64().unwrap() > 0.0);
 }
 
 #[test]
@@ -134,7 +134,7 @@ fn the_cli_writes_the_figures() {
         dir.path().to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
-    assert!(out["cases"]["predictor"]["rms_position_error"].as_f64().is_some());
+    assert!(out["predictor"]["rms_position_error"].as_f64().is_some());
     for name in ["report.svg", "path-predictor.svg", "velocities-ts_observer.svg", "errors-raw_delayed.svg"] {
         let svg = std::fs::read_to_string(dir.path().join(name)).unwrap();
         assert!(svg.starts_with("<svg") && svg.contains("<polyline"), "{name}");

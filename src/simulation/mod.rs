@@ -103,14 +103,18 @@ pub enum SimulationError {
     Infeasible(Box<Infeasibility>),
 }
 
-/// Per-case metrics; the gain table's `verification` block.
+/// Per-case metrics and the settings they were obtained with; the gain table's `verification`
+/// block. The cases sit at the top level (`verification.predictor.rms_position_error`, as the
+/// service's contract names them).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SimulationReport {
     pub tau: f64,
     /// The delay actually simulated: tau rounded to whole steps.
     pub simulated_delay: f64,
     pub step: f64,
-    pub predictor: PredictorAnalysis,
+    /// The predictor observer's delay analysis (gain used, tolerated delay); its simulated
+    /// metrics are `predictor`.
+    pub predictor_analysis: PredictorAnalysis,
     pub predictor_sign: PredictorSign,
     pub fit: PolytopeFit,
     /// The slow-down factor applied to the reference (1 when none).
@@ -118,10 +122,11 @@ pub struct SimulationReport {
     pub duration: f64,
     pub initial_pose: InitialPose,
     pub noise: Option<Noise>,
+    #[serde(flatten)]
     pub cases: CaseMetrics,
 }
 
-/// Metrics keyed by case, e.g. `cases.predictor.rms_position_error`.
+/// Metrics keyed by case, e.g. `predictor.rms_position_error`; only the cases simulated.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CaseMetrics {
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -336,7 +341,7 @@ impl Plan {
                 tau: self.spec.delay.tau,
                 simulated_delay: self.delay_steps as f64 * dt,
                 step: dt,
-                predictor: self.predictor.clone(),
+                predictor_analysis: self.predictor.clone(),
                 predictor_sign: self.settings.predictor_sign,
                 fit: self.fit.clone(),
                 slow_down: self.slow_down,
