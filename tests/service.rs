@@ -55,10 +55,11 @@ fn raw_table(document: &str) -> &str {
 }
 
 fn python_verify(server: &Server, id: &str) {
-    if std::process::Command::new("python3").arg("--version").output().is_err() {
-        eprintln!("SKIPPED the Python JWS verifier: python3 is not installed");
-        return;
-    }
+    // No skip: the independent verifier is part of the acceptance, and `.ci/run` installs it.
+    assert!(
+        std::process::Command::new("python3").arg("--version").output().is_ok(),
+        "python3 is needed for the independent JWS verifier (scripts/setup installs its packages)"
+    );
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/verify_jws.py");
     let out = std::process::Command::new("python3").arg(script).arg(&server.base).arg(id).output().unwrap();
     assert!(
@@ -224,6 +225,8 @@ fn writes_need_the_token_and_a_refused_write_changes_nothing() {
         (Method::POST, "/v1/gain-tables"),
         (Method::POST, "/v1/certifications"),
         (Method::PUT, "/v1/profiles/p"),
+        (Method::POST, "/v1/trajectories"),
+        (Method::POST, "/v1/simulations"),
     ];
     for (method, path) in attempts {
         for token in [None, Some("wrong-token-wrong-token")] {
@@ -242,6 +245,17 @@ fn writes_need_the_token_and_a_refused_write_changes_nothing() {
     }
     assert!(list_ids(&server).is_empty(), "nothing was created");
     problem(server.get("/v1/profiles/p/gain-table"), 404);
+    // The scheme is case-insensitive: a lower-case `bearer` with the right token is let through
+    // (to a 404 for the unknown table, not a 401).
+    let lower = server
+        .client
+        .put(server.url("/v1/profiles/p"))
+        .header("authorization", format!("bearer {}", server.token()))
+        .header("content-type", "application/json")
+        .body(json!({"table_id": "0123456789abcdef0123456789abcdef"}).to_string())
+        .send()
+        .unwrap();
+    assert_ne!(lower.status().as_u16(), 401);
     drop(server);
 
     let server = Server::start(dir.path(), &["--require-token-for-reads"]);
@@ -308,8 +322,17 @@ fn every_kind_of_bad_input_is_a_problem_naming_the_field() {
     assert_eq!(wrong_method.headers()["allow"], "POST,GET,HEAD");
     problem(wrong_method, 405);
     assert_eq!(problem(server.get("/v1/gain-tables?limit=0"), 400)["field"], "limit");
-    problem(server.get("/v1/gain-tables?limit=many"), 400);
+    assert_eq!(problem(server.get("/v1/gain-tables?limit=many"), 400)["field"], "limit");
+    assert_eq!(problem(server.get("/v1/gain-tables/x?format=pdf"), 400)["field"], "format");
+    // Not UTF-8 in a path parameter: problem+json naming it, not axum's plain text.
+    assert_eq!(problem(server.get("/v1/gain-tables/%FF"), 400)["field"], "id");
+    assert_eq!(problem(server.get("/v1/profiles/%C3%28/gain-table"), 400)["field"], "name");
     problem(server.get("/v1/keys/unknown.pem"), 404);
+    // An invented method is a 405 and is counted as OTHER, so clients cannot grow the metrics.
+    let invented = reqwest::Method::from_bytes(b"FOO123").unwrap();
+    problem(server.client.request(invented, server.url("/healthz")).send().unwrap(), 405);
+    let metrics = server.get("/metrics").text().unwrap();
+    assert!(metrics.contains("method=\"OTHER\"") && !metrics.contains("FOO123"), "{metrics}");
     assert!(list_ids(&server).is_empty());
 }
 

@@ -2,7 +2,8 @@
 
 use super::error::ApiError;
 use crate::spec::SpecError;
-use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::path::ErrorKind;
+use axum::extract::rejection::{BytesRejection, PathRejection};
 use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::request::Parts;
 use axum::http::{header, StatusCode};
@@ -57,17 +58,48 @@ impl<S: Send + Sync, T: ParseBody> FromRequest<S> for Body<T> {
     }
 }
 
-/// Query parameters whose errors are problem+json naming the parameter.
+/// Query parameters whose errors are problem+json naming the parameter (`limit`, not `query`:
+/// serde's own message for `?limit=many` does not say which parameter it was).
 pub struct Query<T>(pub T);
 
 impl<S: Send + Sync, T: DeserializeOwned> FromRequestParts<S> for Query<T> {
     type Rejection = ApiError;
 
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
+        let query = parts.uri.query().unwrap_or("");
+        let de = serde_urlencoded::Deserializer::new(form_urlencoded::parse(query.as_bytes()));
+        serde_path_to_error::deserialize(de).map(Query).map_err(|e| {
+            let path = e.path().to_string();
+            let field = if path == "." { "query".to_string() } else { path };
+            ApiError::InvalidParameter(SpecError::new(field, e.into_inner().to_string()))
+        })
+    }
+}
+
+/// Path parameters whose errors (e.g. `%FF`, not UTF-8) are problem+json naming the parameter,
+/// not axum's plain-text rejection.
+pub struct Path<T>(pub T);
+
+impl<S: Send + Sync, T: DeserializeOwned + Send> FromRequestParts<S> for Path<T> {
+    type Rejection = ApiError;
+
     async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Self::Rejection> {
-        axum::extract::Query::<T>::from_request_parts(parts, state)
-            .await
-            .map(|q| Query(q.0))
-            .map_err(|e: QueryRejection| ApiError::InvalidParameter(SpecError::new("query", e.body_text())))
+        axum::extract::Path::<T>::from_request_parts(parts, state).await.map(|p| Path(p.0)).map_err(|e| {
+            let field = match &e {
+                PathRejection::FailedToDeserializePathParams(d) => path_key(d.kind()),
+                _ => None,
+            };
+            ApiError::InvalidParameter(SpecError::new(field.unwrap_or("path"), e.body_text()))
+        })
+    }
+}
+
+fn path_key(kind: &ErrorKind) -> Option<&str> {
+    match kind {
+        ErrorKind::InvalidUtf8InPathParam { key }
+        | ErrorKind::ParseErrorAtKey { key, .. }
+        | ErrorKind::DeserializeError { key, .. } => Some(key),
+        _ => None,
     }
 }
 

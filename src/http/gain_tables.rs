@@ -1,7 +1,7 @@
 //! `/v1/gain-tables`: synthesize, certify, sign and store; fetch; list; report.
 
 use super::error::{ApiError, Problem};
-use super::extract::{wants_jose, Body, ParseBody, Query};
+use super::extract::{wants_jose, Body, ParseBody, Path, Query};
 use super::solver_threads::{run_blocking, SOLVER_THREADS};
 use super::{ApiContext, CachedTable};
 use crate::request::{verify, ValidRequest};
@@ -10,7 +10,7 @@ use crate::spec::SpecError;
 use crate::store::{StoredTable, Written};
 use crate::synthesis::{synthesize, Outcome, Synthesis};
 use crate::table::{is_table_id, table_id, GainTable, Provenance, SolverInfo, TableSpecification};
-use axum::extract::{Path, State};
+use axum::extract::State;
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};

@@ -1,9 +1,10 @@
 //! Public keys: the JWKS and each key as SPKI PEM. Private keys have no route.
 
 use super::error::{ApiError, Problem};
+use super::extract::Path;
 use super::ApiContext;
 use crate::signing::Jwks;
-use axum::extract::{Path, State};
+use axum::extract::State;
 use axum::http::{header, HeaderValue};
 use axum::response::{IntoResponse, Response};
 use axum::Json;

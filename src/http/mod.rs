@@ -106,8 +106,10 @@ impl ApiContext {
             .headers()
             .get(header::AUTHORIZATION)
             .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "))
-            .unwrap_or("");
+            .and_then(|v| v.split_once(' '))
+            // The auth scheme is case-insensitive (RFC 9110, section 11.1).
+            .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
+            .map_or("", |(_, token)| token.trim());
         bool::from(presented.as_bytes().ct_eq(self.token.as_bytes()))
     }
 }
@@ -157,14 +159,40 @@ async fn authorize(State(ctx): State<ApiContext>, request: Request, next: Next) 
     next.run(request).await
 }
 
-/// Counts requests by route template (never by raw path, which would be unbounded).
+/// Counts requests by method and route template (never by raw path or an invented method, which
+/// would make the label set unbounded), and logs every error response (4xx at info, 5xx at
+/// error): successes are counted, not logged, since downloads run at tens of thousands a second.
 async fn observe(State(ctx): State<ApiContext>, request: Request, next: Next) -> Response {
     let started = Instant::now();
-    let method = request.method().to_string();
+    let method = method_label(request.method());
     let route = request.extensions().get::<MatchedPath>().map_or("unmatched", |p| p.as_str()).to_string();
     let response = next.run(request).await;
-    ctx.metrics.record_request(&method, &route, response.status().as_u16(), started.elapsed());
+    let status = response.status().as_u16();
+    let elapsed = started.elapsed();
+    ctx.metrics.record_request(method, &route, status, elapsed);
+    let ms = elapsed.as_secs_f64() * 1e3;
+    if status >= 500 {
+        tracing::error!(method, route, status, ms, "request failed");
+    } else if status >= 400 {
+        tracing::info!(method, route, status, ms, "request refused");
+    }
     response
+}
+
+/// The standard methods by name, any other as `OTHER`.
+fn method_label(method: &Method) -> &'static str {
+    static KNOWN: [Method; 9] = [
+        Method::GET,
+        Method::HEAD,
+        Method::POST,
+        Method::PUT,
+        Method::DELETE,
+        Method::PATCH,
+        Method::OPTIONS,
+        Method::TRACE,
+        Method::CONNECT,
+    ];
+    KNOWN.iter().find(|m| *m == method).map_or("OTHER", |m| m.as_str())
 }
 
 async fn not_found() -> ApiError {

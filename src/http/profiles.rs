@@ -2,13 +2,13 @@
 
 use super::error::{ApiError, Problem};
 use super::extract::Query;
-use super::extract::{Body, ParseBody};
+use super::extract::{Body, ParseBody, Path};
 use super::gain_tables::{respond_in_format, ExportParams, GainTableDocument};
 use super::ApiContext;
 use crate::spec::SpecError;
 use crate::store::Written;
 use crate::table::is_table_id;
-use axum::extract::{Path, State};
+use axum::extract::State;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
