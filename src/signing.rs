@@ -174,12 +174,34 @@ fn add_key(dir: &Path) -> Result<String, KeyError> {
     Ok(key.kid)
 }
 
-/// Creates `path` with mode 0600 from the start (no window where it is world-readable) and fails
-/// if it exists.
+/// Creates `path` with mode 0600 from the start (no window where it is world-readable), fails
+/// if it exists, and makes it appear whole or not at all: the contents go to `NAME.partial`,
+/// synced, then are hard-linked to `path` (atomic, and unlike rename never replaces an existing
+/// file) and the directory is synced. A `kill -9` mid-write leaves only a `.partial` file, which
+/// the next attempt discards, instead of an empty key or token that would stop every start.
 pub fn write_private(path: &Path, contents: &[u8]) -> Result<(), KeyError> {
-    let mut file =
-        std::fs::OpenOptions::new().write(true).create_new(true).mode(0o600).open(path).map_err(io(path))?;
-    file.write_all(contents).and_then(|_| file.sync_all()).map_err(io(path))
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = PathBuf::from(partial);
+    match std::fs::remove_file(&partial) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io(&partial)(e)),
+        _ => {}
+    }
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(&partial)
+        .map_err(io(&partial))?;
+    file.write_all(contents).and_then(|_| file.sync_all()).map_err(io(&partial))?;
+    drop(file);
+    let linked = std::fs::hard_link(&partial, path).map_err(io(path));
+    let _ = std::fs::remove_file(&partial);
+    linked?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::File::open(dir).and_then(|d| d.sync_all()).map_err(io(dir))?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -196,6 +218,20 @@ mod tests {
         let key = keyring.get(header["kid"].as_str().unwrap()).unwrap();
         let sig = Signature::from_slice(&URL_SAFE_NO_PAD.decode(sig).unwrap()).unwrap();
         key.verifying_key().verify(input.as_bytes(), &sig).is_ok()
+    }
+
+    #[test]
+    fn private_files_appear_whole_and_are_never_replaced() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("secret");
+        // What a write killed half-way leaves behind is discarded, not trusted.
+        std::fs::write(dir.path().join("secret.partial"), b"").unwrap();
+        write_private(&path, b"first").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"first");
+        assert_eq!(std::fs::metadata(&path).unwrap().permissions().mode() & 0o777, 0o600);
+        assert!(!dir.path().join("secret.partial").exists());
+        assert!(write_private(&path, b"second").is_err(), "an existing file is never replaced");
+        assert_eq!(std::fs::read(&path).unwrap(), b"first");
     }
 
     #[test]
