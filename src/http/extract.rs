@@ -46,15 +46,20 @@ pub fn parse_text<T: ParseBody>(bytes: &[u8]) -> Result<T, ApiError> {
     T::parse(text).map_err(ApiError::InvalidInput)
 }
 
-impl<S: Send + Sync, T: ParseBody> FromRequest<S> for Body<T> {
+impl<S: Send + Sync, T: ParseBody + Send + 'static> FromRequest<S> for Body<T> {
     type Rejection = ApiError;
 
+    /// Parses on the blocking pool: a body may be up to 1 MiB, and a specification without
+    /// `velocity_bounds` plans its trajectory to find them (up to ~0.2 s for 64 segments),
+    /// which must not hold up the async workers that serve downloads.
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
         if !is_json(&req) {
             return Err(ApiError::UnsupportedMediaType);
         }
         let bytes = Bytes::from_request(req, state).await.map_err(body_error)?;
-        parse_text(&bytes).map(Body)
+        tokio::task::spawn_blocking(move || parse_text(&bytes).map(Body))
+            .await
+            .map_err(|e| ApiError::Internal(format!("parsing a body panicked: {e}")))?
     }
 }
 

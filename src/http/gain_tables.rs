@@ -4,9 +4,9 @@ use super::error::{ApiError, Problem};
 use super::extract::{wants_jose, Body, ParseBody, Path, Query};
 use super::solver_threads::{run_blocking, SOLVER_THREADS};
 use super::{ApiContext, CachedTable};
-use crate::request::{verify, ValidRequest};
+use crate::request::verify;
 use crate::simulation::SimulationReport;
-use crate::spec::SpecError;
+use crate::spec::{SpecError, ValidSpec};
 use crate::store::{StoredTable, Written};
 use crate::synthesis::{synthesize, Outcome, Synthesis};
 use crate::table::{is_table_id, table_id, GainTable, Provenance, SolverInfo, TableSpecification};
@@ -93,18 +93,25 @@ pub fn now_rfc3339() -> String {
 
 /// The solver-thread part of a table: synthesis, then verification by simulation and its plots.
 enum Verified {
-    Certified(Box<Synthesis>, Box<SimulationReport>, Option<String>),
+    Certified(Box<ValidSpec>, Box<Synthesis>, Box<SimulationReport>, Option<String>),
     Infeasible(Box<crate::synthesis::Infeasibility>),
     Invalid(SpecError),
 }
 
-fn synthesize_and_verify(request: &ValidRequest) -> Verified {
+/// Validation too runs here, not on the async workers: it plans the verification trajectory
+/// (the paper's when none is given: ~6 ms; a 64-segment one: ~0.2 s), which would stall every
+/// download sharing the worker.
+fn validate_synthesize_and_verify(request: TableSpecification) -> Verified {
+    let request = match request.validate() {
+        Ok(r) => r,
+        Err(e) => return Verified::Invalid(e),
+    };
     match synthesize(&request.spec) {
         Outcome::Infeasible(i) => Verified::Infeasible(i),
-        Outcome::Certified(s) => match verify(request, &s, SOLVER_THREADS) {
+        Outcome::Certified(s) => match verify(&request, &s, SOLVER_THREADS) {
             Ok(sim) => {
                 let svg = crate::plot::report(&sim);
-                Verified::Certified(s, Box::new(sim.report), svg)
+                Verified::Certified(Box::new(request.spec), s, Box::new(sim.report), svg)
             }
             Err(e) => Verified::Invalid(e),
         },
@@ -175,7 +182,10 @@ pub async fn create_table(
     headers: HeaderMap,
     Body(request): Body<TableSpecification>,
 ) -> Result<Response, ApiError> {
-    let valid = request.clone().validate().map_err(ApiError::InvalidInput)?;
+    // The specification's own fields are checked here (microseconds), so that bad input is 422
+    // even when the synthesis queue is full; the trajectory and simulation parts are checked on
+    // the solver thread, where they are planned.
+    request.specification.clone().validate().map_err(ApiError::InvalidInput)?;
     let hash = request.hash();
     let id = table_id(&hash);
     if let Some(existing) = find(&ctx, &id).await? {
@@ -184,10 +194,10 @@ pub async fn create_table(
     if let Some(answer) = ctx.known_infeasible(&hash) {
         return Err(ApiError::Infeasible(Box::new((*answer).clone())));
     }
-    let spec = valid.spec.clone();
-    let (synthesis, verification, report_svg) =
-        match run_blocking(&ctx, move || synthesize_and_verify(&valid)).await? {
-            Verified::Certified(s, v, svg) => (s, v, svg),
+    let to_solve = request.clone();
+    let (spec, synthesis, verification, report_svg) =
+        match run_blocking(&ctx, move || validate_synthesize_and_verify(to_solve)).await? {
+            Verified::Certified(spec, s, v, svg) => (spec, s, v, svg),
             Verified::Infeasible(i) => {
                 ctx.remember_infeasible(&hash, Arc::new((*i).clone()));
                 return Err(ApiError::Infeasible(i));
