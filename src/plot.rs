@@ -41,12 +41,34 @@ fn chart(area: &Area, title: &str, x_label: &str, y_label: &str, series: &[Serie
     c.configure_mesh().x_desc(x_label).y_desc(y_label).light_line_style(WHITE.mix(0.0)).draw()?;
     for (label, color, points) in series {
         let color = *color;
-        c.draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))?
+        let points = distinct_pixels(points, |p| c.backend_coord(p));
+        c.draw_series(LineSeries::new(points, color.stroke_width(2)))?
             .label(*label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
     }
     c.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
     Ok(())
+}
+
+/// The points that land on a pixel other than the previous kept one's, plus the last: the same
+/// picture at the rendered resolution, with a fraction of the vertices (a 4000-sample trace on a
+/// 500-pixel-wide chart otherwise writes 4000 vertices per line; the report was 1.9 MB).
+fn distinct_pixels(points: &[(f64, f64)], pixel: impl Fn(&(f64, f64)) -> (i32, i32)) -> Vec<(f64, f64)> {
+    let mut kept: Vec<(f64, f64)> = Vec::with_capacity(points.len());
+    let mut last = None;
+    for p in points {
+        let at = pixel(p);
+        if last != Some(at) {
+            kept.push(*p);
+            last = Some(at);
+        }
+    }
+    if let (Some(end), Some(kept_end)) = (points.last(), kept.last()) {
+        if end != kept_end {
+            kept.push(*end);
+        }
+    }
+    kept
 }
 
 fn path(area: &Area, case: Case, trace: &[TracePoint]) -> Result<()> {
@@ -134,4 +156,25 @@ pub fn report(sim: &Simulation) -> Option<String> {
         Ok(())
     })
     .ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::distinct_pixels;
+
+    /// Pixels of a 100-pixel-wide chart over x in [0, 1) and y in [0, 1).
+    fn pixel(p: &(f64, f64)) -> (i32, i32) {
+        ((p.0 * 100.0) as i32, (p.1 * 100.0) as i32)
+    }
+
+    #[test]
+    fn every_pixel_of_the_line_survives_and_vertices_shrink() {
+        let points: Vec<(f64, f64)> = (0..4000).map(|i| i as f64 / 4000.0).map(|x| (x, x * x)).collect();
+        let kept = distinct_pixels(&points, pixel);
+        let pixels = |v: &[(f64, f64)]| v.iter().map(pixel).collect::<std::collections::BTreeSet<_>>();
+        assert_eq!(pixels(&kept), pixels(&points), "the same pixels are visited");
+        assert!(kept.len() < points.len() / 10, "{} vertices", kept.len());
+        assert_eq!((kept[0], kept.last()), (points[0], points.last()), "end points kept");
+        assert!(kept.windows(2).all(|w| w[0].0 < w[1].0), "order kept");
+    }
 }
