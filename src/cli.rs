@@ -4,7 +4,7 @@
 //! Exit codes: 0 feasible / holds, 1 infeasible / fails, 2 bad input (reason on stderr).
 
 use crate::certification::{certify, CertificationRequest};
-use crate::request::{verify, SynthesisRequest};
+use crate::request::{failed_case, verify, SynthesisRequest};
 use crate::simulation::{Plan, Simulation, SimulationError, SimulationRequest};
 use crate::spec::{from_json, SpecError};
 use crate::synthesis::{synthesize, Outcome};
@@ -127,16 +127,22 @@ pub fn run(cli: Cli) -> ExitCode {
             };
             let outcome = synthesize(&request.spec);
             let mut json = serde_json::to_value(&outcome).expect("outcomes serialize");
+            let mut verified = true;
             if let Outcome::Certified(s) = &outcome {
                 match verify(&request, s, 2) {
                     Ok(sim) => {
+                        if let Some((case, m)) = failed_case(&request.spec, &sim.report) {
+                            verified = false;
+                            json["verification_failed"] =
+                                serde_json::json!({"case": case.name(), "diverged_at": m.diverged_at});
+                        }
                         json["verification"] = serde_json::to_value(&sim.report).expect("reports serialize")
                     }
                     Err(e) => return bad_input(e),
                 }
             }
             print_json(&json);
-            ExitCode::from(if matches!(outcome, Outcome::Certified(_)) { 0 } else { 1 })
+            ExitCode::from(if matches!(outcome, Outcome::Certified(_)) && verified { 0 } else { 1 })
         }
         Command::Certify { gains } => {
             let request = match read_text(&gains)

@@ -1,7 +1,9 @@
 //! A synthesis request as clients send it: the specification, optionally with a reference
 //! trajectory (which may supply the velocity bounds) and simulation settings for verification.
 
-use crate::simulation::{Plan, Simulation, SimulationSettings};
+use crate::simulation::cases::Case;
+use crate::simulation::metrics::Metrics;
+use crate::simulation::{Plan, Simulation, SimulationReport, SimulationSettings};
 use crate::spec::{SpecError, Specification, ValidSpec};
 use crate::synthesis::Synthesis;
 use crate::trajectory::{Trajectory, TrajectoryRequest};
@@ -83,8 +85,31 @@ impl SynthesisRequest {
         Ok(Self { specification, trajectory, simulation, not_after })
     }
 
+    /// The checks that need no planning (microseconds): the specification's fields, and that the
+    /// predictor observer a table would prescribe is stable (`0 < l tau < pi/2`). A table is for
+    /// robots to run, so an unstable predictor is refused here; `POST /v1/simulations` still
+    /// simulates one, to show it diverge.
+    pub fn check_fields(&self) -> Result<ValidSpec, SpecError> {
+        let spec = self.specification.clone().validate()?;
+        let delay = &self.specification.delay;
+        let analysis = crate::predictor::analyze(delay.tau, delay.predictor_gain);
+        if let (false, Some(l)) = (analysis.stable, analysis.gain) {
+            return Err(SpecError::new(
+                "delay.predictor_gain",
+                format!(
+                    "l tau = {:.4} is not below pi/2: the predictor observer is unstable for tau = {} s \
+                     (gains below {:.4} are stable)",
+                    l * delay.tau,
+                    delay.tau,
+                    std::f64::consts::FRAC_PI_2 / delay.tau
+                ),
+            ));
+        }
+        Ok(spec)
+    }
+
     pub fn validate(self) -> Result<ValidRequest, SpecError> {
-        let spec = self.specification.validate()?;
+        let spec = self.check_fields()?;
         let trajectory_given = self.trajectory.is_some();
         let trajectory_request = match self.trajectory {
             Some(t) => t,
@@ -100,6 +125,29 @@ impl SynthesisRequest {
         Plan::check(&spec, &trajectory, &simulation)?;
         Ok(ValidRequest { spec, trajectory, trajectory_given, simulation })
     }
+}
+
+/// The case a table prescribes to robots: the predictor observer when there is a delay to
+/// compensate, else the TS observer.
+pub fn prescribed_case(spec: &Specification) -> Case {
+    if spec.delay.tau > 0.0 {
+        Case::Predictor
+    } else {
+        Case::TsObserver
+    }
+}
+
+/// The verification's verdict: the prescribed case, when it was simulated and diverged. Such
+/// gains are certified but not fit to run (e.g. the reference leaves the polytope with the
+/// slow-down turned off), so no table is signed. Other cases may diverge: raw delayed feedback
+/// is the baseline the observers are compared with.
+pub fn failed_case(spec: &Specification, report: &SimulationReport) -> Option<(Case, Metrics)> {
+    let case = prescribed_case(spec);
+    let metrics = match case {
+        Case::Predictor => report.cases.predictor.as_ref(),
+        _ => report.cases.ts_observer.as_ref(),
+    }?;
+    metrics.diverged.then(|| (case, metrics.clone()))
 }
 
 /// Verifies certified gains by simulating the request's reference with them, on `threads`

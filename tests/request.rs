@@ -79,3 +79,26 @@ fn errors_of_the_specification_part_name_the_field_and_every_accepted_field() {
     assert_eq!(err.field, "decay_rate");
     assert!(err.reason.contains("invalid type") && !err.reason.contains("line"), "{err}");
 }
+
+/// `synth` exits 1 when certified gains fail the verification (the prescribed predictor case
+/// diverges with Eq. 22's printed sign and noisy measurements), and 2 for an unstable
+/// predictor gain, which is refused before any synthesis.
+#[test]
+fn the_cli_refuses_gains_that_fail_verification_and_unstable_predictors() {
+    let mut req = read_fixture("paper-feasible/request.json");
+    req["simulation"] = json!({
+        "predictor_sign": "printed",
+        "noise": {"position_std": 0.002, "heading_std": 0.01, "seed": 1}
+    });
+    let (_dir, path) = temp_json(&req);
+    let (code, out, err) = run_cli(&["synth", path.to_str().unwrap()]);
+    assert_eq!(code, 1, "{err}");
+    assert_eq!(out["verification_failed"]["case"], "predictor");
+    assert_eq!(out["verification"]["predictor"]["diverged"], true);
+    let mut req = read_fixture("paper-feasible/request.json");
+    req["delay"]["predictor_gain"] = json!(20.0);
+    let (_dir, path) = temp_json(&req);
+    let (code, _, err) = run_cli(&["synth", path.to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert!(err.contains("delay.predictor_gain"), "{err}");
+}

@@ -168,9 +168,36 @@ fn an_infeasible_specification_is_422_with_the_nearest_feasible_settings() {
     let sigma = p["nearest_feasible"]["sigma_squared"].as_f64().unwrap();
     assert!(sigma > 5.0 && sigma < 12.0, "{sigma}");
     assert!(p["nearest_feasible"]["decay_rate"].as_f64().unwrap() < 0.05);
-    let started = std::time::Instant::now();
+    // Remembered, not searched again: the same answer, and no synthesis started for it.
+    let syntheses = || {
+        let metrics = server.get("/metrics").text().unwrap();
+        metrics.lines().find_map(|l| l.strip_prefix("pdc_syntheses_total ")).unwrap().to_string()
+    };
+    let before = syntheses();
     assert_eq!(problem(server.post("/v1/gain-tables", &body), 422), p, "the answer is remembered");
-    assert!(started.elapsed() < std::time::Duration::from_secs(1));
+    assert_eq!(syntheses(), before);
+    assert!(list_ids(&server).is_empty(), "nothing stored");
+}
+
+#[test]
+fn certified_gains_that_fail_verification_or_an_unstable_predictor_are_not_signed() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let base = read_fixture("paper-feasible/request.json");
+    // l tau = 20 x 0.132 = 2.64 > pi/2: refused before any synthesis, naming the field.
+    let unstable = with(base.clone(), |v| v["delay"]["predictor_gain"] = json!(20.0));
+    let p = problem(server.post("/v1/gain-tables", &unstable), 422);
+    assert_eq!(p["field"], "delay.predictor_gain");
+    assert!(p["detail"].as_str().unwrap().contains("pi/2"), "{p}");
+    // Eq. 22 as printed (the wrong sign) makes the prescribed predictor case diverge once the
+    // measurements are noisy (without noise its estimate stays exact): the gains are certified,
+    // but no table is signed, and the failed verification is returned.
+    let noise = json!({"position_std": 0.002, "heading_std": 0.01, "seed": 1});
+    let printed = with(base, |v| v["simulation"] = json!({"predictor_sign": "printed", "noise": noise}));
+    let p = problem(server.post("/v1/gain-tables", &printed), 422);
+    assert_eq!(p["type"], "urn:pdc-gains:problem:verification-failed");
+    assert_eq!(p["verification"]["predictor"]["diverged"], true);
+    assert!(p["detail"].as_str().unwrap().contains("predictor case diverged"), "{p}");
     assert!(list_ids(&server).is_empty(), "nothing stored");
 }
 

@@ -1,6 +1,7 @@
 //! The one error type of the HTTP layer, rendered as RFC 9457 problem+json. Every failure a
 //! handler can meet is mapped to a status here and nowhere else.
 
+use crate::simulation::SimulationReport;
 use crate::spec::SpecError;
 use crate::store::StoreError;
 use crate::synthesis::{FailedCondition, Infeasibility, NearestFeasible};
@@ -34,6 +35,9 @@ pub enum ApiError {
     MethodNotAllowed,
     #[error("the specification has no certified gains")]
     Infeasible(Box<Infeasibility>),
+    /// Certified, but the case the table prescribes diverged in the verification: not signed.
+    #[error("the gains are certified, but the {case} case diverged at t = {at:.3} s in the verification by simulation, so no table was signed (see `verification`)")]
+    VerificationFailed { case: &'static str, at: f64, report: Box<SimulationReport> },
     #[error("too many syntheses are running or queued; retry later")]
     Overloaded { retry_after_secs: u64 },
     #[error("internal error")]
@@ -70,13 +74,18 @@ pub struct Problem {
     /// The closest feasible settings, `null` where none exists (infeasible specifications).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub nearest_feasible: Option<NearestFeasible>,
+    /// The verification that failed (certified gains whose prescribed case diverged).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub verification: Option<Box<SimulationReport>>,
 }
 
 impl ApiError {
     fn status(&self) -> StatusCode {
         match self {
             Self::MalformedJson(_) | Self::InvalidParameter(_) => StatusCode::BAD_REQUEST,
-            Self::InvalidInput(_) | Self::Infeasible(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            Self::InvalidInput(_) | Self::Infeasible(_) | Self::VerificationFailed { .. } => {
+                StatusCode::UNPROCESSABLE_ENTITY
+            }
             Self::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             Self::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
             Self::Unauthorized => StatusCode::UNAUTHORIZED,
@@ -98,6 +107,7 @@ impl ApiError {
             Self::NotFound(_) => "not-found",
             Self::MethodNotAllowed => "method-not-allowed",
             Self::Infeasible(_) => "infeasible",
+            Self::VerificationFailed { .. } => "verification-failed",
             Self::Overloaded { .. } => "overloaded",
             Self::Internal(_) => "internal",
         }
@@ -110,6 +120,10 @@ impl ApiError {
             Self::MalformedJson(_) => (Some(String::new()), None, None),
             Self::Infeasible(i) => (None, Some(i.failed.clone()), Some(i.nearest_feasible.clone())),
             _ => (None, None, None),
+        };
+        let verification = match self {
+            Self::VerificationFailed { report, .. } => Some(report.clone()),
+            _ => None,
         };
         let detail = match self {
             // Internal details go to the log, not to the client.
@@ -124,6 +138,7 @@ impl ApiError {
             field,
             failed,
             nearest_feasible,
+            verification,
         }
     }
 }

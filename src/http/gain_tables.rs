@@ -4,7 +4,7 @@ use super::error::{ApiError, Problem};
 use super::extract::{wants_jose, Body, ParseBody, Path, Query};
 use super::solver_threads::{run_blocking, SOLVER_THREADS};
 use super::{ApiContext, CachedTable};
-use crate::request::verify;
+use crate::request::{failed_case, verify};
 use crate::simulation::SimulationReport;
 use crate::spec::{SpecError, ValidSpec};
 use crate::store::{StoredTable, Written};
@@ -96,6 +96,12 @@ enum Verified {
     Certified(Box<ValidSpec>, Box<Synthesis>, Box<SimulationReport>, Option<String>),
     Infeasible(Box<crate::synthesis::Infeasibility>),
     Invalid(SpecError),
+    /// Certified, but the prescribed case diverged in the verification.
+    Unverified {
+        case: &'static str,
+        at: f64,
+        report: Box<SimulationReport>,
+    },
 }
 
 /// Validation too runs here, not on the async workers: it plans the verification trajectory
@@ -109,10 +115,17 @@ fn validate_synthesize_and_verify(request: TableSpecification) -> Verified {
     match synthesize(&request.spec) {
         Outcome::Infeasible(i) => Verified::Infeasible(i),
         Outcome::Certified(s) => match verify(&request, &s, SOLVER_THREADS) {
-            Ok(sim) => {
-                let svg = crate::plot::report(&sim);
-                Verified::Certified(Box::new(request.spec), s, Box::new(sim.report), svg)
-            }
+            Ok(sim) => match failed_case(&request.spec, &sim.report) {
+                Some((case, m)) => Verified::Unverified {
+                    case: case.name(),
+                    at: m.diverged_at.unwrap_or(m.simulated_time),
+                    report: Box::new(sim.report),
+                },
+                None => {
+                    let svg = crate::plot::report(&sim);
+                    Verified::Certified(Box::new(request.spec), s, Box::new(sim.report), svg)
+                }
+            },
             Err(e) => Verified::Invalid(e),
         },
     }
@@ -173,7 +186,7 @@ fn created(id: &str, table: &CachedTable, headers: &HeaderMap, written: Written)
         (status = 401, description = "Missing or wrong token", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over 1 MiB", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid or infeasible specification (`failed`, `nearest_feasible`)", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid or infeasible specification (`failed`, `nearest_feasible`), or certified gains whose prescribed case diverged in the verification (`verification`)", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "Too many syntheses; see Retry-After", body = Problem, content_type = "application/problem+json"),
     )
 )]
@@ -182,10 +195,10 @@ pub async fn create_table(
     headers: HeaderMap,
     Body(request): Body<TableSpecification>,
 ) -> Result<Response, ApiError> {
-    // The specification's own fields are checked here (microseconds), so that bad input is 422
+    // The fields are checked here (microseconds), so that bad input is 422
     // even when the synthesis queue is full; the trajectory and simulation parts are checked on
     // the solver thread, where they are planned.
-    request.specification.clone().validate().map_err(ApiError::InvalidInput)?;
+    request.check_fields().map_err(ApiError::InvalidInput)?;
     let hash = request.hash();
     let id = table_id(&hash);
     if let Some(existing) = find(&ctx, &id).await? {
@@ -203,6 +216,9 @@ pub async fn create_table(
                 return Err(ApiError::Infeasible(i));
             }
             Verified::Invalid(e) => return Err(ApiError::InvalidInput(e)),
+            Verified::Unverified { case, at, report } => {
+                return Err(ApiError::VerificationFailed { case, at, report })
+            }
         };
     let provenance = Provenance {
         service_version: env!("CARGO_PKG_VERSION").into(),
