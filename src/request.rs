@@ -85,10 +85,11 @@ impl SynthesisRequest {
         Ok(Self { specification, trajectory, simulation, not_after })
     }
 
-    /// The checks that need no planning (microseconds): the specification's fields, and that the
-    /// predictor observer a table would prescribe is stable (`0 < l tau < pi/2`). A table is for
-    /// robots to run, so an unstable predictor is refused here; `POST /v1/simulations` still
-    /// simulates one, to show it diverge.
+    /// The checks that need no planning (microseconds): the specification's fields, that the
+    /// predictor observer a table would prescribe is stable (`0 < l tau < pi/2`), and that the
+    /// verification simulates the case the table prescribes. A table is for robots to run, so an
+    /// unstable predictor is refused here; `POST /v1/simulations` still simulates one, to show it
+    /// diverge.
     pub fn check_fields(&self) -> Result<ValidSpec, SpecError> {
         let spec = self.specification.clone().validate()?;
         let delay = &self.specification.delay;
@@ -102,6 +103,17 @@ impl SynthesisRequest {
                     l * delay.tau,
                     delay.tau,
                     std::f64::consts::FRAC_PI_2 / delay.tau
+                ),
+            ));
+        }
+        let prescribed = prescribed_case(&self.specification);
+        // The default settings simulate every case.
+        if !self.simulation.as_ref().is_none_or(|s| s.cases.contains(&prescribed)) {
+            return Err(SpecError::new(
+                "simulation.cases",
+                format!(
+                    "must include `{}`: the verification must cover the case the table prescribes to robots",
+                    prescribed.name()
                 ),
             ));
         }

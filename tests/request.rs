@@ -102,3 +102,19 @@ fn the_cli_refuses_gains_that_fail_verification_and_unstable_predictors() {
     assert_eq!(code, 2);
     assert!(err.contains("delay.predictor_gain"), "{err}");
 }
+
+/// A table's verification must simulate the case the table prescribes (the predictor when
+/// tau > 0, else the TS observer); leaving it out is a field error, not an unverified table.
+#[test]
+fn the_verification_must_cover_the_prescribed_case() {
+    let mut req = read_fixture("paper-feasible/request.json");
+    req["simulation"] = json!({"cases": ["ideal", "ts_observer"]});
+    let err = SynthesisRequest::from_json(&req.to_string()).unwrap().check_fields().unwrap_err();
+    assert_eq!(err.field, "simulation.cases");
+    assert!(err.reason.contains("`predictor`"), "{err}");
+    req["delay"]["tau"] = json!(0.0);
+    assert!(SynthesisRequest::from_json(&req.to_string()).unwrap().check_fields().is_ok(), "no delay");
+    req["simulation"] = json!({"cases": ["ideal"]});
+    let err = SynthesisRequest::from_json(&req.to_string()).unwrap().check_fields().unwrap_err();
+    assert!(err.reason.contains("`ts_observer`"), "{err}");
+}
