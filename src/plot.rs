@@ -143,7 +143,13 @@ pub fn figures(sim: &Simulation) -> Vec<(String, String)> {
     out
 }
 
-/// All panels in one figure: a row per case, columns path, velocities, errors.
+/// Largest `report.svg` kept: at most four cases (each once) of pixel-thinned lines stay far
+/// below it (the paper's case: ~0.42 MB), so only a pathological trace reaches it, and then no
+/// report is better than one that costs the store and every reader megabytes.
+pub const MAX_REPORT_BYTES: usize = 4 * 1024 * 1024;
+
+/// All panels in one figure: a row per case, columns path, velocities, errors; `None` when it
+/// cannot be drawn or would exceed [`MAX_REPORT_BYTES`].
 pub fn report(sim: &Simulation) -> Option<String> {
     let rows = sim.traces.len().max(1);
     render(1500, 380 * rows as u32, |area| {
@@ -156,6 +162,7 @@ pub fn report(sim: &Simulation) -> Option<String> {
         Ok(())
     })
     .ok()
+    .filter(|svg| svg.len() <= MAX_REPORT_BYTES)
 }
 
 #[cfg(test)]

@@ -51,17 +51,43 @@ fn nested<T: serde::de::DeserializeOwned>(key: &str, value: serde_json::Value) -
     })
 }
 
-impl SynthesisRequest {
-    /// Parses JSON strictly (unknown fields are rejected: the optional parts are split off and the
-    /// rest is parsed as a [`Specification`]). When `velocity_bounds` is absent and a trajectory is
-    /// given, the trajectory's own bounds are used.
+/// A synthesis request as received, before anything is planned: making one costs only the JSON
+/// parse. When `velocity_bounds` is absent they come from the trajectory, which must be planned
+/// first (a 64-segment one takes ~0.2 s): the service does that on a solver thread, after
+/// admission, never while parsing.
+#[derive(Clone, Debug)]
+pub struct UnplannedRequest {
+    /// The specification's fields as sent (`velocity_bounds` possibly absent).
+    fields: serde_json::Map<String, serde_json::Value>,
+    trajectory: Option<TrajectoryRequest>,
+    simulation: Option<SimulationSettings>,
+    not_after: Option<String>,
+}
+
+/// The top-level members of a request besides the specification's own.
+const PARTS: [&str; 3] = ["trajectory", "simulation", "not_after"];
+
+/// Bounds that pass validation, standing in for the ones a trajectory will supply, so that every
+/// other field can be checked before planning. Only [`UnplannedRequest::check`] uses them.
+fn placeholder_bounds() -> serde_json::Value {
+    serde_json::json!({"v_min": 1.0, "v_max": 1.0, "w_max": 1.0})
+}
+
+impl UnplannedRequest {
+    /// Parses JSON strictly (unknown fields are rejected) without planning anything.
     pub fn from_json(text: &str) -> Result<Self, SpecError> {
-        let mut map: serde_json::Map<String, serde_json::Value> = crate::spec::from_json(text)?;
-        let trajectory: Option<TrajectoryRequest> =
-            map.remove("trajectory").filter(|v| !v.is_null()).map(|v| nested("trajectory", v)).transpose()?;
-        let simulation: Option<SimulationSettings> =
-            map.remove("simulation").filter(|v| !v.is_null()).map(|v| nested("simulation", v)).transpose()?;
-        let not_after = match map.remove("not_after") {
+        let mut fields: serde_json::Map<String, serde_json::Value> = crate::spec::from_json(text)?;
+        let trajectory: Option<TrajectoryRequest> = fields
+            .remove("trajectory")
+            .filter(|v| !v.is_null())
+            .map(|v| nested("trajectory", v))
+            .transpose()?;
+        let simulation: Option<SimulationSettings> = fields
+            .remove("simulation")
+            .filter(|v| !v.is_null())
+            .map(|v| nested("simulation", v))
+            .transpose()?;
+        let not_after = match fields.remove("not_after") {
             None | Some(serde_json::Value::Null) => None,
             Some(serde_json::Value::String(t)) => {
                 parse_rfc3339("not_after", &t)?;
@@ -69,20 +95,101 @@ impl SynthesisRequest {
             }
             Some(_) => return Err(SpecError::new("not_after", "must be an RFC 3339 date-time string")),
         };
-        if !map.contains_key("velocity_bounds") {
-            if let Some(t) = &trajectory {
-                let bounds = t
-                    .plan()
-                    .map_err(|e| SpecError::new(format!("trajectory.{}", e.field), e.reason))?
-                    .bounds();
-                map.insert("velocity_bounds".into(), serde_json::to_value(bounds).expect("bounds serialize"));
-            }
+        Ok(Self { fields, trajectory, simulation, not_after })
+    }
+
+    /// Whether the velocity bounds must come from planning the trajectory.
+    pub fn needs_planning(&self) -> bool {
+        !self.fields.contains_key("velocity_bounds") && self.trajectory.is_some()
+    }
+
+    /// Every check that needs no planning (microseconds): the specification's fields (all but
+    /// the bounds a trajectory will supply), the predictor's stability, the simulation settings
+    /// (each case at most once) and the trajectory's shape.
+    pub fn check(&self) -> Result<(), SpecError> {
+        let mut fields = self.fields.clone();
+        if self.needs_planning() {
+            fields.insert("velocity_bounds".into(), placeholder_bounds());
         }
-        let specification = crate::spec::specification_from_value(
-            serde_json::Value::Object(map),
-            &["trajectory", "simulation", "not_after"],
-        )?;
-        Ok(Self { specification, trajectory, simulation, not_after })
+        let specification: Specification =
+            crate::spec::specification_from_value(serde_json::Value::Object(fields), &PARTS)?;
+        if let Some(t) = &self.trajectory {
+            t.check().map_err(|e| SpecError::new(format!("trajectory.{}", e.field), e.reason))?;
+        }
+        if let Some(s) = &self.simulation {
+            s.check()?;
+        }
+        let request = SynthesisRequest {
+            specification,
+            trajectory: None,
+            simulation: self.simulation.clone(),
+            not_after: None,
+        };
+        request.check_fields().map(|_| ())
+    }
+
+    /// The request with its velocity bounds, when they were given (no planning needed).
+    pub fn with_given_bounds(&self) -> Option<Result<SynthesisRequest, SpecError>> {
+        (!self.needs_planning()).then(|| self.clone().complete(None))
+    }
+
+    /// The request with its velocity bounds, planning the trajectory when they come from it; the
+    /// planned trajectory is returned too, so that the verification does not plan it again.
+    pub fn plan(self) -> Result<(SynthesisRequest, Option<Trajectory>), SpecError> {
+        if !self.needs_planning() {
+            return self.complete(None).map(|r| (r, None));
+        }
+        let planned = self
+            .trajectory
+            .as_ref()
+            .expect("needs_planning implies a trajectory")
+            .plan()
+            .map_err(|e| SpecError::new(format!("trajectory.{}", e.field), e.reason))?;
+        let request = self.complete(Some(&planned))?;
+        Ok((request, Some(planned)))
+    }
+
+    fn complete(mut self, planned: Option<&Trajectory>) -> Result<SynthesisRequest, SpecError> {
+        if let Some(t) = planned {
+            let bounds = serde_json::to_value(t.bounds()).expect("bounds serialize");
+            self.fields.insert("velocity_bounds".into(), bounds);
+        }
+        let specification =
+            crate::spec::specification_from_value(serde_json::Value::Object(self.fields), &PARTS)?;
+        Ok(SynthesisRequest {
+            specification,
+            trajectory: self.trajectory,
+            simulation: self.simulation,
+            not_after: self.not_after,
+        })
+    }
+
+    /// Lower-case hex SHA-256 of the request as received (its canonical form, bounds absent
+    /// included): identical requests share one synthesis before their table hash is known.
+    pub fn hash(&self) -> String {
+        #[derive(Serialize)]
+        struct Canonical<'a> {
+            fields: &'a serde_json::Map<String, serde_json::Value>,
+            trajectory: &'a Option<TrajectoryRequest>,
+            simulation: &'a Option<SimulationSettings>,
+            not_after: &'a Option<String>,
+        }
+        let canonical = Canonical {
+            fields: &self.fields,
+            trajectory: &self.trajectory,
+            simulation: &self.simulation,
+            not_after: &self.not_after,
+        };
+        use sha2::Digest;
+        hex::encode(sha2::Sha256::digest(serde_json::to_vec(&canonical).expect("a request serializes")))
+    }
+}
+
+impl SynthesisRequest {
+    /// Parses JSON strictly and plans the trajectory when it must supply the velocity bounds
+    /// (see [`UnplannedRequest`] for the parse alone).
+    pub fn from_json(text: &str) -> Result<Self, SpecError> {
+        UnplannedRequest::from_json(text)?.plan().map(|(request, _)| request)
     }
 
     /// The checks that need no planning (microseconds): the specification's fields, that the
@@ -121,15 +228,21 @@ impl SynthesisRequest {
     }
 
     pub fn validate(self) -> Result<ValidRequest, SpecError> {
+        self.validate_planned(None)
+    }
+
+    /// [`Self::validate`], reusing the trajectory when it has been planned already (by
+    /// [`UnplannedRequest::plan`]).
+    pub fn validate_planned(self, planned: Option<Trajectory>) -> Result<ValidRequest, SpecError> {
         let spec = self.check_fields()?;
         let trajectory_given = self.trajectory.is_some();
-        let trajectory_request = match self.trajectory {
-            Some(t) => t,
-            None => crate::spec::from_json(PAPER_TRAJECTORY).expect("the embedded trajectory parses"),
+        let trajectory = match (planned, self.trajectory) {
+            (Some(t), Some(_)) => t,
+            (_, Some(t)) => {
+                t.plan().map_err(|e| SpecError::new(format!("trajectory.{}", e.field), e.reason))?
+            }
+            (_, None) => paper_trajectory(),
         };
-        let trajectory = trajectory_request
-            .plan()
-            .map_err(|e| SpecError::new(format!("trajectory.{}", e.field), e.reason))?;
         let simulation = self
             .simulation
             .unwrap_or_else(|| SimulationSettings { slow_down_to_fit: true, ..Default::default() });
@@ -137,6 +250,13 @@ impl SynthesisRequest {
         Plan::check(&spec, &trajectory, &simulation)?;
         Ok(ValidRequest { spec, trajectory, trajectory_given, simulation })
     }
+}
+
+/// The paper's reference, planned (~6 ms).
+fn paper_trajectory() -> Trajectory {
+    let request: TrajectoryRequest =
+        crate::spec::from_json(PAPER_TRAJECTORY).expect("the embedded trajectory parses");
+    request.plan().expect("the embedded trajectory plans")
 }
 
 /// The case a table prescribes to robots: the predictor observer when there is a delay to
@@ -173,4 +293,88 @@ pub fn verify(
         crate::certification::gains_from_rows(&synthesis.controller.gains, Some(&synthesis.observer.gains))?;
     let plan = Plan::for_gains(&request.spec, f, k, request.trajectory.clone(), request.simulation.clone())?;
     Ok(plan.run_on(threads))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::{json, Value};
+
+    fn feasible() -> Value {
+        serde_json::from_str(include_str!("../fixtures/paper-feasible/request.json")).unwrap()
+    }
+
+    /// The feasible request with its bounds left to the paper's trajectory.
+    fn unplanned() -> Value {
+        let mut v = feasible();
+        v.as_object_mut().unwrap().remove("velocity_bounds");
+        v["trajectory"] = serde_json::from_str(PAPER_TRAJECTORY).unwrap();
+        v
+    }
+
+    #[test]
+    fn planning_after_parsing_gives_the_table_hash_of_the_bounds_spelled_out() {
+        let received = UnplannedRequest::from_json(&unplanned().to_string()).unwrap();
+        assert!(received.needs_planning());
+        assert!(received.with_given_bounds().is_none());
+        let (planned, trajectory) = received.clone().plan().unwrap();
+        let trajectory = trajectory.expect("the trajectory was planned");
+        assert_eq!(planned.specification.velocity_bounds, trajectory.bounds());
+        // The same request with those bounds written out: the same table, so ids stay stable.
+        let mut spelled = unplanned();
+        spelled["velocity_bounds"] = serde_json::to_value(trajectory.bounds()).unwrap();
+        let given = UnplannedRequest::from_json(&spelled.to_string()).unwrap();
+        assert!(!given.needs_planning());
+        assert_eq!(given.with_given_bounds().unwrap().unwrap().hash(), planned.hash());
+        assert_ne!(given.hash(), received.hash(), "as received, the two requests differ");
+        // The validated request reuses the planned trajectory: same samples as planning again.
+        let valid = planned.clone().validate_planned(Some(trajectory)).unwrap();
+        let again = planned.validate().unwrap();
+        assert_eq!(valid.trajectory.duration(), again.trajectory.duration());
+    }
+
+    #[test]
+    fn checks_before_planning_name_the_field_and_never_the_missing_bounds() {
+        let cases: Vec<(fn(&mut Value), &str)> = vec![
+            (|v| v["decay_rate"] = json!(-1.0), "decay_rate"),
+            (|v| v["error_box"]["theta"] = json!(4.0), "error_box.theta"),
+            (|v| v["delay"]["predictor_gain"] = json!(100.0), "delay.predictor_gain"),
+            (
+                |v| v["simulation"] = json!({"cases": ["predictor", "ideal", "predictor"]}),
+                "simulation.cases[2]",
+            ),
+            (|v| v["simulation"] = json!({"cases": ["ideal"]}), "simulation.cases"),
+            (|v| v["trajectory"]["segments"][1]["start"]["x"] = json!(9.0), "trajectory.segments[1].start"),
+            (
+                |v| v["trajectory"]["max_radial_acceleration"] = json!(0.0),
+                "trajectory.max_radial_acceleration",
+            ),
+        ];
+        for (mutate, field) in cases {
+            let mut v = unplanned();
+            mutate(&mut v);
+            let err = UnplannedRequest::from_json(&v.to_string()).unwrap().check().unwrap_err();
+            assert_eq!(err.field, field, "{err}");
+        }
+        assert!(UnplannedRequest::from_json(&unplanned().to_string()).unwrap().check().is_ok());
+        // An unknown field is still named, with the request's other parts listed.
+        let mut v = unplanned();
+        v["extra"] = json!(1);
+        let err = UnplannedRequest::from_json(&v.to_string()).unwrap().check().unwrap_err();
+        assert!(err.reason.contains("extra") && err.reason.contains("`trajectory`"), "{err}");
+    }
+
+    #[test]
+    fn bounds_from_the_trajectory_are_validated_after_planning() {
+        // A straight reference turns at no rate: w_max = 0 is no polytope, found only by planning.
+        let mut v = unplanned();
+        v["trajectory"] = json!({"segments": [{"start": {"x": 0.0, "y": 0.0, "theta": 0.0, "v": 0.1},
+                                               "end": {"x": 1.0, "y": 0.0, "theta": 0.0, "v": 0.1}}],
+                                 "max_tangential_acceleration": 0.5, "max_radial_acceleration": 1.0,
+                                 "sample_period": 0.01});
+        let received = UnplannedRequest::from_json(&v.to_string()).unwrap();
+        assert!(received.check().is_ok());
+        let (planned, _) = received.plan().unwrap();
+        assert_eq!(planned.check_fields().unwrap_err().field, "velocity_bounds.w_max");
+    }
 }

@@ -67,6 +67,8 @@ pub fn context(args: &ServeArgs) -> Result<ApiContext, StartupError> {
         solver_priority: args.solver_priority,
         cache: Arc::new(RwLock::new(Default::default())),
         infeasible: Arc::new(RwLock::new(Default::default())),
+        planned: Default::default(),
+        tables_in_flight: Default::default(),
     })
 }
 

@@ -13,7 +13,8 @@ use utoipa::ToSchema;
 
 pub const PROBLEM_JSON: &str = "application/problem+json";
 
-#[derive(Debug, Error)]
+/// Clone: one outcome answers every identical request in flight (see `single_flight`).
+#[derive(Clone, Debug, Error)]
 pub enum ApiError {
     #[error("the body is not valid JSON: {0}")]
     MalformedJson(String),

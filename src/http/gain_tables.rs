@@ -2,14 +2,16 @@
 
 use super::error::{ApiError, Problem};
 use super::extract::{wants_jose, Body, ParseBody, Path, Query};
-use super::solver_threads::{run_blocking, SOLVER_THREADS};
+use super::single_flight::{Lead, Role};
+use super::solver_threads::{admit, Admission, SOLVER_THREADS};
 use super::{ApiContext, CachedTable};
-use crate::request::{failed_case, verify};
+use crate::request::{failed_case, verify, UnplannedRequest};
 use crate::simulation::SimulationReport;
 use crate::spec::{SpecError, ValidSpec};
 use crate::store::{StoredTable, Written};
 use crate::synthesis::{synthesize, Outcome, Synthesis};
 use crate::table::{is_table_id, table_id, GainTable, Provenance, SolverInfo, TableSpecification};
+use crate::trajectory::Trajectory;
 use axum::extract::State;
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -27,9 +29,10 @@ pub fn router() -> OpenApiRouter<ApiContext> {
         .routes(routes!(get_report))
 }
 
-impl ParseBody for TableSpecification {
+/// Parsing alone: planning the trajectory is admitted work (see [`create_table`]).
+impl ParseBody for UnplannedRequest {
     fn parse(text: &str) -> Result<Self, SpecError> {
-        TableSpecification::from_json(text)
+        UnplannedRequest::from_json(text)
     }
 }
 
@@ -105,10 +108,10 @@ enum Verified {
 }
 
 /// Validation too runs here, not on the async workers: it plans the verification trajectory
-/// (the paper's when none is given: ~6 ms; a 64-segment one: ~0.2 s), which would stall every
-/// download sharing the worker.
-fn validate_synthesize_and_verify(request: TableSpecification) -> Verified {
-    let request = match request.validate() {
+/// (the paper's when none is given: ~6 ms; a 64-segment one: ~0.2 s) unless `planned` already
+/// holds it, which would stall every download sharing the worker.
+fn validate_synthesize_and_verify(request: TableSpecification, planned: Option<Trajectory>) -> Verified {
+    let request = match request.validate_planned(planned) {
         Ok(r) => r,
         Err(e) => return Verified::Invalid(e),
     };
@@ -123,6 +126,12 @@ fn validate_synthesize_and_verify(request: TableSpecification) -> Verified {
                 },
                 None => {
                     let svg = crate::plot::report(&sim);
+                    if svg.is_none() {
+                        tracing::warn!(
+                            limit = crate::plot::MAX_REPORT_BYTES,
+                            "no report.svg kept: it could not be drawn within the size limit"
+                        );
+                    }
                     Verified::Certified(Box::new(request.spec), s, Box::new(sim.report), svg)
                 }
             },
@@ -160,16 +169,19 @@ async fn store_table(
     Ok((written, stored))
 }
 
-fn created(id: &str, table: &CachedTable, headers: &HeaderMap, written: Written) -> Response {
-    let status = if written == Written::Created { StatusCode::CREATED } else { StatusCode::OK };
-    let mut response = table.respond(status, headers);
-    let location = HeaderValue::from_str(&format!("/v1/gain-tables/{id}")).expect("ids are ASCII");
+/// 201 for the request that created the table, 200 for any other (it existed, or another
+/// identical request in flight made it).
+fn created(made: &MadeTable, headers: &HeaderMap, leader: bool) -> Response {
+    let status =
+        if leader && made.written == Written::Created { StatusCode::CREATED } else { StatusCode::OK };
+    let mut response = made.table.respond(status, headers);
+    let location = HeaderValue::from_str(&format!("/v1/gain-tables/{}", made.id)).expect("ids are ASCII");
     response.headers_mut().insert(header::LOCATION, location);
     response
 }
 
 /// Synthesize, certify, sign and store a gain table (content-addressed: the same specification
-/// answers 200 with the same table).
+/// answers 200 with the same table; identical requests in flight share one synthesis).
 #[utoipa::path(
     post, path = "/v1/gain-tables", tag = "gain-tables",
     request_body = crate::table::TableSpecificationDoc,
@@ -193,23 +205,98 @@ fn created(id: &str, table: &CachedTable, headers: &HeaderMap, written: Written)
 pub async fn create_table(
     State(ctx): State<ApiContext>,
     headers: HeaderMap,
-    Body(request): Body<TableSpecification>,
+    Body(request): Body<UnplannedRequest>,
 ) -> Result<Response, ApiError> {
-    // The fields are checked here (microseconds), so that bad input is 422
-    // even when the synthesis queue is full; the trajectory and simulation parts are checked on
-    // the solver thread, where they are planned.
-    request.check_fields().map_err(ApiError::InvalidInput)?;
+    // Every check that needs no planning runs here (microseconds), so that bad input is 422
+    // even when the synthesis queue is full; planning and everything after it is admitted work.
+    request.check().map_err(ApiError::InvalidInput)?;
+    let key = request.hash();
+    let hash = match request.with_given_bounds() {
+        Some(r) => Some(r.map_err(ApiError::InvalidInput)?.hash()),
+        None => ctx.planned_hash(&key),
+    };
+    if let Some(hash) = hash {
+        if let Some(made) = known(&ctx, &hash).await? {
+            return Ok(created(&made, &headers, false));
+        }
+    }
+    let (outcome, leader) = match ctx.tables_in_flight.follow(&key) {
+        Some(outcome) => (outcome, false),
+        None => {
+            let admission = admit(&ctx)?;
+            match ctx.tables_in_flight.lead(&key) {
+                Role::Follower(outcome) => (outcome, false),
+                Role::Leader(lead) => {
+                    let outcome = lead.outcome();
+                    // Detached: a client that disconnects does not cancel its synthesis; the
+                    // table is stored (or the refusal remembered) for the next identical request.
+                    tokio::spawn(make_table(ctx.clone(), request, key, admission, lead));
+                    (outcome, true)
+                }
+            }
+        }
+    };
+    let made = outcome.wait().await.map_err(|e| ApiError::Internal(e.to_string()))??;
+    Ok(created(&made, &headers, leader))
+}
+
+/// A table made (or found) for a request.
+#[derive(Clone)]
+pub struct MadeTable {
+    id: String,
+    table: Arc<CachedTable>,
+    written: Written,
+}
+
+/// The answer already known for a specification hash: its stored table, or its infeasibility.
+async fn known(ctx: &ApiContext, hash: &str) -> Result<Option<MadeTable>, ApiError> {
+    let id = table_id(hash);
+    if let Some(table) = find(ctx, &id).await? {
+        return Ok(Some(MadeTable { id, table, written: Written::Existed }));
+    }
+    match ctx.known_infeasible(hash) {
+        Some(answer) => Err(ApiError::Infeasible(Box::new((*answer).clone()))),
+        None => Ok(None),
+    }
+}
+
+/// Leads one table's job to its end and publishes the outcome to every request waiting for it.
+async fn make_table(
+    ctx: ApiContext,
+    request: UnplannedRequest,
+    key: String,
+    admission: Admission,
+    lead: Lead<Result<MadeTable, ApiError>>,
+) {
+    let outcome = plan_synthesize_and_store(&ctx, request, &key, &admission).await;
+    drop(admission);
+    lead.finish(outcome);
+}
+
+/// The admitted part of `POST /v1/gain-tables`: planning (when the trajectory supplies the
+/// velocity bounds), synthesis and verification on solver threads, then signing and storing.
+async fn plan_synthesize_and_store(
+    ctx: &ApiContext,
+    request: UnplannedRequest,
+    key: &str,
+    admission: &Admission,
+) -> Result<MadeTable, ApiError> {
+    let (request, planned) = if request.needs_planning() {
+        let (request, planned) =
+            admission.run(ctx, move || request.plan()).await?.map_err(ApiError::InvalidInput)?;
+        let hash = request.hash();
+        ctx.remember_planned(key, &hash);
+        if let Some(made) = known(ctx, &hash).await? {
+            return Ok(made);
+        }
+        (request, planned)
+    } else {
+        (request.plan().map_err(ApiError::InvalidInput)?.0, None)
+    };
     let hash = request.hash();
-    let id = table_id(&hash);
-    if let Some(existing) = find(&ctx, &id).await? {
-        return Ok(created(&id, &existing, &headers, Written::Existed));
-    }
-    if let Some(answer) = ctx.known_infeasible(&hash) {
-        return Err(ApiError::Infeasible(Box::new((*answer).clone())));
-    }
     let to_solve = request.clone();
     let (spec, synthesis, verification, report_svg) =
-        match run_blocking(&ctx, move || validate_synthesize_and_verify(to_solve)).await? {
+        match admission.run(ctx, move || validate_synthesize_and_verify(to_solve, planned)).await? {
             Verified::Certified(spec, s, v, svg) => (spec, s, v, svg),
             Verified::Infeasible(i) => {
                 ctx.remember_infeasible(&hash, Arc::new((*i).clone()));
@@ -228,11 +315,12 @@ pub async fn create_table(
         key_id: ctx.keys.signing_key().kid.clone(),
     };
     let table = GainTable::new(request, &spec, &synthesis, *verification, provenance);
-    let (written, stored) = store_table(&ctx, table, hash, report_svg).await?;
+    let id = table.id.clone();
+    let (written, stored) = store_table(ctx, table, hash, report_svg).await?;
     let cached = Arc::new(CachedTable::from_stored(&stored)?);
     ctx.remember(&id, Arc::clone(&cached));
     tracing::info!(%id, created = written == Written::Created, "gain table stored");
-    Ok(created(&id, &cached, &headers, written))
+    Ok(MadeTable { id, table: cached, written })
 }
 
 /// Export formats of `GET /v1/gain-tables/{id}`.

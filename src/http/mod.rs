@@ -9,6 +9,7 @@ pub mod keys;
 pub mod operations;
 pub mod profiles;
 pub mod simulations;
+pub mod single_flight;
 pub mod solver_threads;
 pub mod trajectories;
 
@@ -24,6 +25,7 @@ use axum::response::{IntoResponse, Response};
 use axum::Router;
 use bytes::Bytes;
 use error::ApiError;
+use single_flight::SingleFlight;
 use std::collections::HashMap;
 use std::sync::{Arc, RwLock};
 use std::time::Instant;
@@ -72,6 +74,11 @@ pub struct ApiContext {
     /// Infeasibility answers by specification hash: the search for the nearest feasible settings
     /// costs many solves, and the answer for a specification never changes.
     pub infeasible: Arc<RwLock<HashMap<String, Arc<Infeasibility>>>>,
+    /// Table hashes by the hash of the request as received, for requests whose trajectory
+    /// supplies the velocity bounds: a repeat finds its table without planning again.
+    pub planned: Arc<RwLock<HashMap<String, String>>>,
+    /// `POST /v1/gain-tables` jobs in flight, by the hash of the request as received.
+    pub tables_in_flight: Arc<SingleFlight<Result<gain_tables::MadeTable, ApiError>>>,
 }
 
 impl ApiContext {
@@ -89,6 +96,14 @@ impl ApiContext {
 
     pub fn remember_infeasible(&self, hash: &str, answer: Arc<Infeasibility>) {
         insert_bounded(&self.infeasible, hash, answer);
+    }
+
+    pub fn planned_hash(&self, request_hash: &str) -> Option<String> {
+        self.planned.read().unwrap_or_else(|e| e.into_inner()).get(request_hash).cloned()
+    }
+
+    pub fn remember_planned(&self, request_hash: &str, table_hash: &str) {
+        insert_bounded(&self.planned, request_hash, table_hash.to_string());
     }
 
     /// Runs a blocking store call on the blocking pool.

@@ -4,38 +4,66 @@
 use super::error::ApiError;
 use super::ApiContext;
 use crate::configuration::SolverPriority;
+use crate::telemetry::InFlight;
 use std::sync::Arc;
+use tokio::sync::OwnedSemaphorePermit;
 
 /// Threads one synthesis (or simulation) uses: its own. `--synthesis-workers` counts cores, so a
 /// synthesis must not fan out onto the cores it leaves to downloads.
 pub const SOLVER_THREADS: usize = 1;
 
-/// Runs solver work on its own thread behind the admission and worker semaphores, so that a
-/// burst of syntheses queues briefly and then gets 503 instead of starving downloads.
+/// A job's place among the admitted ones (`--synthesis-workers` running plus
+/// `--synthesis-queue` waiting): taken before any work that can cost more than a millisecond,
+/// held until the job's last step ends. None left means 503 at once, so a burst queues briefly
+/// and then gets 503 instead of starving downloads.
+pub struct Admission {
+    /// Shared with the solver thread, so that a job whose awaiting task is dropped still holds
+    /// its place until its thread ends.
+    permit: Arc<(OwnedSemaphorePermit, InFlight)>,
+}
+
+/// Admits a job, or refuses it with 503 and `Retry-After`.
+pub fn admit(ctx: &ApiContext) -> Result<Admission, ApiError> {
+    let Ok(permit) = Arc::clone(&ctx.admission).try_acquire_owned() else {
+        ctx.metrics.synthesis_rejected();
+        return Err(ApiError::Overloaded { retry_after_secs: 5 });
+    };
+    Ok(Admission { permit: Arc::new((permit, ctx.metrics.synthesis_started())) })
+}
+
+impl Admission {
+    /// Runs one step of the admitted job on a solver thread of its own, at solver priority,
+    /// once a worker is free.
+    pub async fn run<T, F>(&self, ctx: &ApiContext, work: F) -> Result<T, ApiError>
+    where
+        T: Send + 'static,
+        F: FnOnce() -> T + Send + 'static,
+    {
+        let worker =
+            Arc::clone(&ctx.workers).acquire_owned().await.map_err(|e| ApiError::Internal(e.to_string()))?;
+        let priority = ctx.solver_priority;
+        let admitted = Arc::clone(&self.permit);
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        std::thread::Builder::new()
+            .name("synthesis".into())
+            .spawn(move || {
+                let _held = (admitted, worker);
+                lower_priority(priority);
+                let _ = tx.send(work());
+            })
+            .map_err(|e| ApiError::Internal(format!("cannot start a synthesis thread: {e}")))?;
+        // A dropped sender means the work panicked.
+        rx.await.map_err(|_| ApiError::Internal("a synthesis panicked".into()))
+    }
+}
+
+/// Admits a one-step job and runs it (see [`admit`] and [`Admission::run`]).
 pub async fn run_blocking<T, F>(ctx: &ApiContext, work: F) -> Result<T, ApiError>
 where
     T: Send + 'static,
     F: FnOnce() -> T + Send + 'static,
 {
-    let Ok(admitted) = Arc::clone(&ctx.admission).try_acquire_owned() else {
-        ctx.metrics.synthesis_rejected();
-        return Err(ApiError::Overloaded { retry_after_secs: 5 });
-    };
-    let in_flight = ctx.metrics.synthesis_started();
-    let worker =
-        Arc::clone(&ctx.workers).acquire_owned().await.map_err(|e| ApiError::Internal(e.to_string()))?;
-    let priority = ctx.solver_priority;
-    let (tx, rx) = tokio::sync::oneshot::channel();
-    std::thread::Builder::new()
-        .name("synthesis".into())
-        .spawn(move || {
-            let _held = (admitted, worker, in_flight);
-            lower_priority(priority);
-            let _ = tx.send(work());
-        })
-        .map_err(|e| ApiError::Internal(format!("cannot start a synthesis thread: {e}")))?;
-    // A dropped sender means the work panicked.
-    rx.await.map_err(|_| ApiError::Internal("a synthesis panicked".into()))
+    admit(ctx)?.run(ctx, work).await
 }
 
 /// Lowers the calling thread's priority (Linux: policy and nice value are per thread, and the

@@ -194,7 +194,32 @@ fn check_settings(s: &SimulationSettings) -> Result<(), SpecError> {
     if s.cases.is_empty() {
         return Err(SpecError::new("simulation.cases", "must name at least one case"));
     }
+    distinct_cases(&s.cases)
+}
+
+/// Each case at most once: a repeat would be simulated and drawn again for nothing, so a request
+/// of a few kilobytes could ask for minutes of work and a report of hundreds of megabytes.
+fn distinct_cases(cases: &[Case]) -> Result<(), SpecError> {
+    for (i, case) in cases.iter().enumerate() {
+        if let Some(first) = cases[..i].iter().position(|c| c == case) {
+            return Err(SpecError::new(
+                format!("simulation.cases[{i}]"),
+                format!(
+                    "repeats `{}` (already at simulation.cases[{first}]): each case at most once",
+                    case.name()
+                ),
+            ));
+        }
+    }
     Ok(())
+}
+
+impl SimulationSettings {
+    /// The checks that need no trajectory (microseconds): a request can be refused before it is
+    /// admitted to the solver threads.
+    pub fn check(&self) -> Result<(), SpecError> {
+        check_settings(self)
+    }
 }
 
 impl Plan {

@@ -162,7 +162,8 @@ fn same_angle(a: f64, b: f64) -> bool {
 }
 
 impl TrajectoryRequest {
-    fn validate(&self) -> Result<(), SpecError> {
+    /// The shape checks (counts, signs, joins), without planning: microseconds.
+    pub fn check(&self) -> Result<(), SpecError> {
         if self.segments.is_empty() {
             return Err(SpecError::new("segments", "must hold at least one segment"));
         }
@@ -212,7 +213,7 @@ impl TrajectoryRequest {
 
     /// Plans the trajectory on a grid of `intervals` per segment (for convergence studies).
     pub fn plan_with(&self, intervals: usize) -> Result<Trajectory, SpecError> {
-        self.validate()?;
+        self.check()?;
         let limits =
             Limits { tangential: self.max_tangential_acceleration, radial: self.max_radial_acceleration };
         let (mut curves, mut profiles, mut starts, mut summaries) = (vec![], vec![], vec![], vec![]);
