@@ -49,22 +49,25 @@ pub enum ProfileError {
     Cusp,
 }
 
-/// Largest x in [lo, hi] with `x - base <= 2 ds a(x)`, where `a` decreases in x (bisection).
-fn largest_within(base: f64, lo: f64, hi: f64, ds: f64, a: impl Fn(f64) -> f64) -> f64 {
-    let ok = |x: f64| x - base <= 2.0 * ds * a(x);
-    if ok(hi) {
-        return hi;
-    }
-    let (mut lo, mut hi) = (lo, hi);
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if ok(mid) {
-            lo = mid;
-        } else {
-            hi = mid;
+impl Limits {
+    /// Largest speed^2 `x` in `[base, hi]` reachable from speed^2 `base` over `ds` on curvature
+    /// `kappa`: `x - base <= 2 ds a_t sqrt(1 - (x |kappa| / a_r)^2)`.
+    ///
+    /// Closed form, not a search: with `c = 2 ds a_t` and `q = |kappa| / a_r`, the left side
+    /// minus the right increases in `x` on `[base, 1/q]`, from at most 0 to at least 0, so the
+    /// answer is its root there, the larger root of the squared equation
+    /// `(1 + c^2 q^2) x^2 - 2 base x + base^2 - c^2 = 0`. (A 60-step bisection at every node took
+    /// 85% of planning: ~1 s for 64 segments.) Past `1/q` the ellipse leaves no tangential
+    /// acceleration, so from `q base >= 1` nothing above `base` is reachable.
+    fn largest_reachable(&self, base: f64, hi: f64, ds: f64, kappa: f64) -> f64 {
+        let (c, q) = (2.0 * ds * self.tangential, kappa.abs() / self.radial);
+        if q * base >= 1.0 {
+            return base;
         }
+        let a = 1.0 + c * c * q * q;
+        let root = (base + c * (a - q * q * base * base).max(0.0).sqrt()) / a;
+        root.clamp(base, hi)
     }
-    lo
 }
 
 /// One pass over the nodes in `order`, starting from speed^2 `v2_start`, never above `cap`.
@@ -78,11 +81,7 @@ fn pass(cap: &[f64], kappa: &[f64], ds: &[f64], limits: &Limits, v2_start: f64, 
         let step = ds[a.min(b)];
         let base = v2[a];
         let reach = (base + 2.0 * step * limits.available(base, kappa[a])).min(cap[b]);
-        v2[b] = if reach <= base {
-            reach
-        } else {
-            largest_within(base, base, reach, step, |x| limits.available(x, kappa[b]))
-        };
+        v2[b] = if reach <= base { reach } else { limits.largest_reachable(base, reach, step, kappa[b]) };
     }
     v2
 }
@@ -161,5 +160,48 @@ impl Profile {
         let frac = if ds > 0.0 { ds_t / ds } else { 0.0 };
         let eta = self.eta[k] + frac * (self.eta[k + 1] - self.eta[k]);
         (eta, v, accel)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The closed form against a plain bisection of the inequality (the former method), on
+    /// random speeds, steps and curvatures: they agree to 1e-12 relative, and the answer
+    /// satisfies the ellipse within rounding.
+    #[test]
+    fn closed_form_reach_equals_the_bisection() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let bisect = |l: &Limits, base: f64, hi: f64, ds: f64, kappa: f64| {
+            let ok = |x: f64| x - base <= 2.0 * ds * l.available(x, kappa);
+            if ok(hi) {
+                return hi;
+            }
+            let (mut lo, mut hi) = (base, hi);
+            for _ in 0..200 {
+                let mid = 0.5 * (lo + hi);
+                if ok(mid) {
+                    lo = mid
+                } else {
+                    hi = mid
+                }
+            }
+            lo
+        };
+        for _ in 0..20_000 {
+            let l = Limits { tangential: rng.random_range(0.05..3.0), radial: rng.random_range(0.05..3.0) };
+            let kappa: f64 = if rng.random_bool(0.1) { 0.0 } else { rng.random_range(-20.0..20.0) };
+            let ds = 10f64.powf(rng.random_range(-6.0..-1.0));
+            let base = rng.random_range(0.0..1.5) * l.radial / kappa.abs().max(0.5);
+            let hi = base + 2.0 * ds * l.available(base, kappa) * rng.random_range(0.5..2.0);
+            if hi <= base {
+                continue;
+            }
+            let (fast, slow) = (l.largest_reachable(base, hi, ds, kappa), bisect(&l, base, hi, ds, kappa));
+            assert!((fast - slow).abs() <= 1e-12 * (1.0 + slow), "{fast} vs {slow}");
+            assert!(fast - base <= 2.0 * ds * l.available(fast, kappa) + 1e-12 * (1.0 + fast));
+        }
     }
 }
