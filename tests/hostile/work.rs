@@ -139,6 +139,12 @@ fn planning_waits_for_admission() {
     let mut health = health;
     health.sort();
     let p99 = health[(health.len() * 99 / 100).min(health.len() - 1)];
+    let median = health[health.len() / 2];
+    eprintln!(
+        "120 planned POSTs: {created} created, {refused} refused, slowest answer {slowest:?}; \
+         /healthz median {median:?}, p99 {p99:?} over {} probes",
+        health.len()
+    );
     assert!(health.len() >= 20, "{} probes", health.len());
     assert!(p99 < Duration::from_millis(50), "healthz p99 {p99:?} over {} probes", health.len());
 }
