@@ -83,13 +83,18 @@ pub enum Command {
 
 #[derive(Subcommand, Debug)]
 pub enum KeysCommand {
-    /// Add a key that signs from the next start on; old keys stay in the JWKS.
+    /// Add a key that signs from the next start on; old keys stay in the JWKS. Refuses, as the
+    /// next start would, when the keys directory or a key file has insecure permissions.
     Rotate {
         #[arg(long, env = "PDC_GAINS_DATA_DIR", default_value = "./data")]
         data_dir: PathBuf,
+        /// Rotate anyway (each insecure file logged as a warning).
+        #[arg(long, env = "PDC_GAINS_ALLOW_INSECURE_PERMISSIONS")]
+        allow_insecure_permissions: bool,
     },
     /// Print the JWKS of every key in the data directory, including one added by `rotate` that
-    /// signs only from the next start: ship it to robots before restarting the service.
+    /// signs only from the next start: ship it to robots before restarting the service. Never
+    /// generates a key; insecure permissions are warned about (only public keys are printed).
     Jwks {
         #[arg(long, env = "PDC_GAINS_DATA_DIR", default_value = "./data")]
         data_dir: PathBuf,
@@ -165,8 +170,26 @@ pub fn run(cli: Cli) -> ExitCode {
         },
         Command::Simulate { request, plots } => simulate(&request, plots.as_deref()),
         Command::Serve(args) => serve(args),
-        Command::Keys { command: KeysCommand::Rotate { data_dir } } => {
-            match crate::signing::rotate(&data_dir) {
+        Command::Keys { command } => keys(command),
+        Command::Openapi => {
+            println!("{}", openapi_json());
+            ExitCode::SUCCESS
+        }
+        Command::Healthcheck { addr } => healthcheck(addr),
+        Command::Verify { table, jwks, key, allow_expired } => {
+            verify_table(&table, jwks.as_deref(), key.as_deref(), allow_expired)
+        }
+        Command::Export { table, format, node } => export_table(&table, &format, &node),
+    }
+}
+
+/// `keys rotate` and `keys jwks`; their permission warnings go to stderr like the service's.
+fn keys(command: KeysCommand) -> ExitCode {
+    use crate::signing::{rotate, Keyring, Permissions};
+    crate::telemetry::init(crate::configuration::LogFormat::Compact);
+    match command {
+        KeysCommand::Rotate { data_dir, allow_insecure_permissions } => {
+            match rotate(&data_dir, Permissions::allowing_insecure(allow_insecure_permissions)) {
                 Ok(kid) => {
                     println!("{kid}");
                     eprintln!("new signing key {kid}; restart the service to sign with it");
@@ -178,12 +201,12 @@ pub fn run(cli: Cli) -> ExitCode {
                 }
             }
         }
-        Command::Keys { command: KeysCommand::Jwks { data_dir } } => {
+        KeysCommand::Jwks { data_dir } => {
             if !data_dir.join("keys").is_dir() {
                 eprintln!("error: {}: no keys directory", data_dir.display());
                 return ExitCode::from(2);
             }
-            match crate::signing::Keyring::open(&data_dir) {
+            match Keyring::load(&data_dir, Permissions::Warn) {
                 Ok(keys) => {
                     print_json(&keys.jwks());
                     ExitCode::SUCCESS
@@ -194,15 +217,6 @@ pub fn run(cli: Cli) -> ExitCode {
                 }
             }
         }
-        Command::Openapi => {
-            println!("{}", openapi_json());
-            ExitCode::SUCCESS
-        }
-        Command::Healthcheck { addr } => healthcheck(addr),
-        Command::Verify { table, jwks, key, allow_expired } => {
-            verify_table(&table, jwks.as_deref(), key.as_deref(), allow_expired)
-        }
-        Command::Export { table, format, node } => export_table(&table, &format, &node),
     }
 }
 

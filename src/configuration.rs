@@ -19,6 +19,10 @@ pub struct ServeArgs {
     /// File holding the bearer token for writes; generated into the data dir when absent.
     #[arg(long, env = "PDC_GAINS_API_TOKEN_FILE")]
     pub api_token_file: Option<PathBuf>,
+    /// Accept key files and the token readable by group or others, and a keys directory others
+    /// may write (each logged as a warning). By default the start refuses them, as ssh does.
+    #[arg(long, env = "PDC_GAINS_ALLOW_INSECURE_PERMISSIONS")]
+    pub allow_insecure_permissions: bool,
     /// Also require the token for reads (by default reads are public).
     #[arg(long, env = "PDC_GAINS_REQUIRE_TOKEN_FOR_READS")]
     pub require_token_for_reads: bool,

@@ -2,7 +2,7 @@
 
 use crate::configuration::ServeArgs;
 use crate::http::{app, ApiContext};
-use crate::signing::{KeyError, Keyring};
+use crate::signing::{Insecure, KeyError, Keyring, Permissions};
 use crate::store::{Store, StoreError};
 use crate::telemetry::Metrics;
 use std::path::{Path, PathBuf};
@@ -17,6 +17,8 @@ pub enum StartupError {
     #[error("API token file {path}: {reason}")]
     Token { path: PathBuf, reason: String },
     #[error(transparent)]
+    Insecure(#[from] Insecure),
+    #[error(transparent)]
     Keys(#[from] KeyError),
     #[error(transparent)]
     Store(#[from] StoreError),
@@ -27,7 +29,12 @@ pub enum StartupError {
 }
 
 /// The token from `--api-token-file`, or the one generated into the data dir at first start.
-fn api_token(args: &ServeArgs) -> Result<String, StartupError> {
+///
+/// A generated token found missing while the store holds tables is generated again, loudly: the
+/// token is no trust anchor (robots verify tables against the JWKS, not the token), so refusing
+/// to start would only stop robots from fetching their tables, while writers merely need the
+/// new token. A token that group or others may read is refused like a key file.
+fn api_token(args: &ServeArgs, holds_tables: bool, policy: Permissions) -> Result<String, StartupError> {
     let (path, generated) = match &args.api_token_file {
         Some(p) => (p.clone(), false),
         None => (args.data_dir.join("api-token"), true),
@@ -38,9 +45,22 @@ fn api_token(args: &ServeArgs) -> Result<String, StartupError> {
         getrandom::fill(&mut raw).map_err(|e| token_err(e.to_string()))?;
         crate::signing::write_private(&path, hex::encode(raw).as_bytes())
             .map_err(|e| token_err(e.to_string()))?;
-        tracing::info!(path = %path.display(), "generated an API token for writes");
+        if holds_tables {
+            tracing::warn!(
+                path = %path.display(),
+                "the API token was missing although the store holds tables: generated a new one; \
+                 writers using the old token get 401 until they are given the new one"
+            );
+        } else {
+            tracing::info!(path = %path.display(), "generated an API token for writes");
+        }
     }
-    let token = std::fs::read_to_string(&path).map_err(|e| token_err(e.to_string()))?.trim().to_string();
+    let token = match crate::signing::read_secret(&path, policy) {
+        Ok(t) => t.trim().to_string(),
+        Err(KeyError::Insecure(e)) => return Err(e.into()),
+        Err(KeyError::Io { source, .. }) => return Err(token_err(source.to_string())),
+        Err(e) => return Err(token_err(e.to_string())),
+    };
     if token.len() < 16 {
         return Err(token_err("the token must be at least 16 characters".into()));
     }
@@ -53,14 +73,22 @@ fn create_data_dir(dir: &Path) -> Result<(), StartupError> {
 }
 
 /// Builds the shared state from the configuration.
+///
+/// The store opens first: the kids of its tables decide whether a key may be generated (only
+/// when there is no table) and which key files must be there.
 pub fn context(args: &ServeArgs) -> Result<ApiContext, StartupError> {
     create_data_dir(&args.data_dir)?;
+    let policy = Permissions::allowing_insecure(args.allow_insecure_permissions);
+    let store = Store::open(&args.data_dir.join("gain-tables.sqlite"))?;
+    let table_kids = store.key_ids()?;
+    let keys = Keyring::open_for_tables(&args.data_dir, &table_kids, policy)?;
+    let token = api_token(args, !table_kids.is_empty(), policy)?;
     let workers = args.workers();
     Ok(ApiContext {
-        store: Arc::new(Store::open(&args.data_dir.join("gain-tables.sqlite"))?),
-        keys: Arc::new(Keyring::open(&args.data_dir)?),
+        store: Arc::new(store),
+        keys: Arc::new(keys),
         metrics: Arc::new(Metrics::default()),
-        token: Arc::new(api_token(args)?),
+        token: Arc::new(token),
         require_token_for_reads: args.require_token_for_reads,
         admission: Arc::new(Semaphore::new(workers + args.synthesis_queue)),
         workers: Arc::new(Semaphore::new(workers)),

@@ -157,6 +157,17 @@ impl Store {
     }
 }
 
+impl Store {
+    /// The distinct key ids that signed the stored tables: a start refuses when one of them has
+    /// no key file, instead of generating a key the stored tables do not verify against.
+    pub fn key_ids(&self) -> Result<Vec<String>, StoreError> {
+        let conn = self.conn();
+        let mut stmt = conn.prepare("SELECT DISTINCT key_id FROM gain_tables ORDER BY key_id")?;
+        let kids = stmt.query_map([], |r| r.get(0))?.collect::<Result<_, _>>()?;
+        Ok(kids)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
