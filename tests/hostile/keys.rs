@@ -1,1 +1,311 @@
-//! Hostile clients: keys.
+//! Hostile clients: keys. A deleted or renamed key file or keys directory once made the next start
+//! generate a new key without a word, so every stored table failed verification against the JWKS;
+//! a key file or token at 0644 was accepted. Now such a start refuses, naming the kid, the path and
+//! the fix, and writes no key; `--allow-insecure-permissions` accepts loose modes with a warning.
+//!
+//! One data directory holding one stored table is made once (one synthesis) and copied per test.
+
+use crate::common::fixture;
+use crate::common::server::Server;
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::{mpsc, OnceLock};
+use std::time::{Duration, Instant};
+
+/// A refused start must end well within this (it needs no synthesis, only a few file reads).
+const REFUSAL_BOUND: Duration = Duration::from_secs(10);
+/// Bound on any start, so a regression that hangs fails instead of blocking the suite.
+const START_BOUND: Duration = Duration::from_secs(30);
+
+/// A data directory whose store holds one table signed by `keys/key-0001.pem`.
+struct Template {
+    dir: tempfile::TempDir,
+    kid: String,
+    id: String,
+}
+
+/// Made once per test binary; kept in cargo's per-target tmp directory (a static is never
+/// dropped, so it stays there until `cargo clean`, a few hundred kilobytes).
+fn template() -> &'static Template {
+    static TEMPLATE: OnceLock<Template> = OnceLock::new();
+    TEMPLATE.get_or_init(|| {
+        let dir = tempfile::tempdir_in(env!("CARGO_TARGET_TMPDIR")).unwrap();
+        let server = Server::start(dir.path(), &[]);
+        let body = std::fs::read_to_string(fixture("paper-feasible/request.json")).unwrap();
+        let response = server.post("/v1/gain-tables", &body);
+        assert_eq!(response.status().as_u16(), 201);
+        let doc: Value = response.json().unwrap();
+        assert!(server.stop().success());
+        let kid = doc["table"]["provenance"]["key_id"].as_str().unwrap().to_string();
+        Template { dir, kid, id: doc["id"].as_str().unwrap().to_string() }
+    })
+}
+
+/// A private copy of the template, modes preserved.
+fn copy_of_template() -> tempfile::TempDir {
+    let copy = tempfile::tempdir().unwrap();
+    copy_dir(template().dir.path(), copy.path());
+    copy
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
+    std::fs::set_permissions(to, std::fs::metadata(from).unwrap().permissions()).unwrap();
+}
+
+fn chmod(path: &Path, mode: u32) {
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode)).unwrap();
+}
+
+fn mode(path: &Path) -> u32 {
+    std::fs::metadata(path).unwrap().permissions().mode() & 0o777
+}
+
+/// The files in `DATA/keys` (sorted names), to show a refused start wrote no key.
+fn key_files(data_dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(data_dir.join("keys")) else { return Vec::new() };
+    let mut names: Vec<PathBuf> = entries.map(|e| PathBuf::from(e.unwrap().file_name())).collect();
+    names.sort();
+    names
+}
+
+/// How one `pdc-gains serve` start went.
+enum Start {
+    /// It logged `listening on`; the child is killed when this is dropped.
+    Listening { child: Child, log: String, base: String },
+    /// It exited by itself before listening.
+    Exited { status: ExitStatus, log: String, after: Duration },
+}
+
+impl Drop for Start {
+    fn drop(&mut self) {
+        if let Start::Listening { child, .. } = self {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// Starts `serve` on 127.0.0.1:0 and waits (bounded) for it to listen or to exit, keeping stderr.
+fn start(data_dir: &Path, extra: &[&str]) -> Start {
+    let began = Instant::now();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg(data_dir)
+        .args(extra)
+        .env("NO_COLOR", "1")
+        .env("RUST_LOG", "info")
+        .env_remove("PDC_GAINS_ALLOW_INSECURE_PERMISSIONS")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = mpsc::channel();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let mut log = String::new();
+    loop {
+        match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(line) => {
+                log.push_str(&line);
+                log.push('\n');
+                if let Some(rest) = line.split("listening on ").nth(1) {
+                    let addr: String =
+                        rest.chars().take_while(|c| c.is_ascii_digit() || *c == '.' || *c == ':').collect();
+                    return Start::Listening { child, log, base: format!("http://{addr}") };
+                }
+            }
+            // The pipe closed: the process is exiting.
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                let status = child.wait().unwrap();
+                return Start::Exited { status, log, after: began.elapsed() };
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+        }
+        if began.elapsed() > START_BOUND {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the service neither listened nor exited within {START_BOUND:?}:\n{log}");
+        }
+    }
+}
+
+/// Asserts the start is refused promptly with a failure status; returns its log.
+fn refused(data_dir: &Path, extra: &[&str]) -> String {
+    match &start(data_dir, extra) {
+        Start::Exited { status, log, after } => {
+            assert!(!status.success(), "a refused start exits non-zero:\n{log}");
+            assert!(*after < REFUSAL_BOUND, "refused after {after:?}, bound {REFUSAL_BOUND:?}");
+            log.clone()
+        }
+        Start::Listening { log, .. } => panic!("the start should have been refused:\n{log}"),
+    }
+}
+
+/// Asserts the service starts and serves the template's table; returns its log.
+fn serves_the_table(data_dir: &Path, extra: &[&str]) -> String {
+    let started = start(data_dir, extra);
+    let (log, base) = match &started {
+        Start::Listening { log, base, .. } => (log, base),
+        Start::Exited { log, .. } => panic!("the service should have started:\n{log}"),
+    };
+    let client = reqwest::blocking::Client::builder().timeout(Duration::from_secs(10)).build().unwrap();
+    let response = client.get(format!("{base}/v1/gain-tables/{}", template().id)).send().unwrap();
+    assert_eq!(response.status().as_u16(), 200);
+    let jwks: Value = client.get(format!("{base}/.well-known/jwks.json")).send().unwrap().json().unwrap();
+    assert!(
+        jwks["keys"].as_array().unwrap().iter().any(|k| k["kid"] == template().kid.as_str()),
+        "the table's key is served: {jwks}"
+    );
+    log.clone()
+}
+
+/// `pdc-gains keys ARGS --data-dir DIR`: (success, stdout, stderr).
+fn keys_cli(args: &[&str], data_dir: &Path) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
+        .arg("keys")
+        .args(args)
+        .arg("--data-dir")
+        .arg(data_dir)
+        .env("NO_COLOR", "1")
+        .env("RUST_LOG", "info")
+        .env_remove("PDC_GAINS_ALLOW_INSECURE_PERMISSIONS")
+        .output()
+        .unwrap();
+    let text = |b: Vec<u8>| String::from_utf8(b).unwrap();
+    (out.status.success(), text(out.stdout), text(out.stderr))
+}
+
+#[test]
+fn a_removed_key_file_refuses_the_start_naming_kid_and_path() {
+    let data = copy_of_template();
+    serves_the_table(data.path(), &[]);
+    std::fs::remove_file(data.path().join("keys/key-0001.pem")).unwrap();
+    let log = refused(data.path(), &[]);
+    assert!(log.contains(&template().kid), "names the kid:\n{log}");
+    assert!(log.contains(&data.path().join("keys").display().to_string()), "names the path:\n{log}");
+    assert_eq!(key_files(data.path()), [] as [PathBuf; 0], "no key file appears");
+}
+
+#[test]
+fn a_renamed_keys_directory_refuses_the_start() {
+    let data = copy_of_template();
+    std::fs::rename(data.path().join("keys"), data.path().join("keys.old")).unwrap();
+    let log = refused(data.path(), &[]);
+    assert!(log.contains(&template().kid), "names the kid:\n{log}");
+    assert!(log.contains(&data.path().join("keys").display().to_string()), "names the path:\n{log}");
+    assert!(!data.path().join("keys").exists(), "no keys directory, no key appears");
+    std::fs::rename(data.path().join("keys.old"), data.path().join("keys")).unwrap();
+    serves_the_table(data.path(), &[]);
+}
+
+#[test]
+fn a_rotated_keyring_missing_its_old_key_names_that_kid() {
+    let data = copy_of_template();
+    let (ok, new_kid, stderr) = keys_cli(&["rotate"], data.path());
+    assert!(ok, "{stderr}");
+    let new_kid = new_kid.trim();
+    std::fs::remove_file(data.path().join("keys/key-0001.pem")).unwrap();
+    let log = refused(data.path(), &[]);
+    assert!(log.contains(&template().kid), "names the lost kid:\n{log}");
+    assert!(!log.contains(new_kid), "names only the lost kid:\n{log}");
+    assert_eq!(key_files(data.path()), [PathBuf::from("key-0002.pem")], "no key replaces the lost one");
+}
+
+#[test]
+fn a_key_file_others_may_read_refuses_the_start_unless_allowed() {
+    let data = copy_of_template();
+    let key = data.path().join("keys/key-0001.pem");
+    assert_eq!(mode(&key), 0o600);
+    chmod(&key, 0o644);
+    let log = refused(data.path(), &[]);
+    assert!(log.contains(&format!("{} has mode 0644", key.display())), "names file and mode:\n{log}");
+    assert!(log.contains(&format!("chmod 600 {}", key.display())), "says the fix:\n{log}");
+    let log = serves_the_table(data.path(), &["--allow-insecure-permissions"]);
+    let warning = log.lines().find(|l| l.contains("WARN") && l.contains(&key.display().to_string()));
+    assert!(warning.is_some(), "one warning names the file:\n{log}");
+    assert_eq!(mode(&key), 0o644, "the operator's mode is left alone");
+
+    chmod(&key, 0o600);
+    let keys_dir = data.path().join("keys");
+    chmod(&keys_dir, 0o777);
+    let log = refused(data.path(), &[]);
+    assert!(log.contains(&format!("chmod go-w {}", keys_dir.display())), "a writable keys dir:\n{log}");
+    chmod(&keys_dir, 0o755);
+    serves_the_table(data.path(), &[]);
+}
+
+#[test]
+fn a_token_group_may_read_refuses_the_start_unless_allowed() {
+    let data = copy_of_template();
+    let token = data.path().join("api-token");
+    assert_eq!(mode(&token), 0o600);
+    chmod(&token, 0o640);
+    let log = refused(data.path(), &[]);
+    assert!(log.contains(&format!("{} has mode 0640", token.display())), "names file and mode:\n{log}");
+    assert!(log.contains(&format!("chmod 600 {}", token.display())), "says the fix:\n{log}");
+    let log = serves_the_table(data.path(), &["--allow-insecure-permissions"]);
+    assert!(log.lines().any(|l| l.contains("WARN") && l.contains(&token.display().to_string())), "{log}");
+
+    // `--api-token-file` is held to the same rule (a fresh data dir: nothing to synthesize).
+    let fresh = tempfile::tempdir().unwrap();
+    let file = fresh.path().join("token");
+    std::fs::write(&file, "0123456789abcdef0123456789abcdef").unwrap();
+    chmod(&file, 0o644);
+    let flag = ["--api-token-file", file.to_str().unwrap()];
+    let data_dir = fresh.path().join("data");
+    let log = refused(&data_dir, &flag);
+    assert!(log.contains(&format!("{} has mode 0644", file.display())), "{log}");
+    chmod(&file, 0o400);
+    assert!(matches!(start(&data_dir, &flag), Start::Listening { .. }));
+}
+
+#[test]
+fn a_deleted_token_is_generated_again_with_a_warning_while_tables_exist() {
+    let data = copy_of_template();
+    let token = data.path().join("api-token");
+    let old = std::fs::read_to_string(&token).unwrap();
+    std::fs::remove_file(&token).unwrap();
+    let log = serves_the_table(data.path(), &[]);
+    assert!(
+        log.lines().any(|l| l.contains("WARN") && l.contains("API token was missing")),
+        "the new token is announced loudly:\n{log}"
+    );
+    assert_eq!(mode(&token), 0o600);
+    assert_ne!(std::fs::read_to_string(&token).unwrap(), old);
+}
+
+#[test]
+fn keys_rotate_refuses_a_key_file_others_may_read() {
+    let data = tempfile::tempdir().unwrap();
+    let (ok, _, stderr) = keys_cli(&["rotate"], data.path());
+    assert!(ok, "{stderr}");
+    assert_eq!(mode(&data.path().join("keys")), 0o700);
+    let key = data.path().join("keys/key-0001.pem");
+    chmod(&key, 0o644);
+    let (ok, _, stderr) = keys_cli(&["rotate"], data.path());
+    assert!(!ok && stderr.contains(&format!("chmod 600 {}", key.display())), "{stderr}");
+    assert!(!data.path().join("keys/key-0002.pem").exists());
+    let (ok, _, stderr) = keys_cli(&["rotate", "--allow-insecure-permissions"], data.path());
+    assert!(ok && stderr.contains("WARN"), "{stderr}");
+    let (ok, jwks, stderr) = keys_cli(&["jwks"], data.path());
+    assert!(ok, "{stderr}");
+    let jwks: Value = serde_json::from_str(&jwks).unwrap();
+    assert_eq!(jwks["keys"].as_array().unwrap().len(), 2);
+}
