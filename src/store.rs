@@ -1,16 +1,48 @@
 //! Embedded SQLite storage of signed tables and profiles.
 //!
-//! WAL mode with `synchronous=FULL`: once an INSERT returns, the table survives a `kill -9` or a
-//! power cut. Tables are immutable: rows are only ever inserted. Every call blocks; the HTTP layer
-//! runs them on the blocking pool.
+//! WAL mode with `synchronous=FULL`: once a write returns, it survives a `kill -9` or a power
+//! cut. Tables are immutable: rows are only ever inserted. Every call blocks; the HTTP layer runs
+//! them on the blocking pool.
+//!
+//! One write connection (writes are serialized anyway) and a few read connections, so that a
+//! read never waits behind another read's blob (WAL lets readers run beside the writer).
+//!
+//! A storage fault must never turn into a silent loss: the file the service opened is
+//! identified by (device, inode), and a write is committed only while the path still names that
+//! file and it is writable. Corruption or a read-only file seen at run time is remembered, so
+//! `/readyz` reports it until the service is restarted on a sound database.
 
-use rusqlite::{params, Connection, OptionalExtension};
-use std::path::Path;
-use std::sync::Mutex;
+use rusqlite::types::ValueRef;
+use rusqlite::{
+    params, Connection, ErrorCode, OpenFlags, OptionalExtension, Transaction, TransactionBehavior,
+};
+use std::io::Write;
+use std::os::unix::fs::MetadataExt;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Condvar, Mutex, MutexGuard};
+use std::time::Duration;
 use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum StoreError {
+    /// Found at start (bounded `quick_check`) or by a query at run time.
+    #[error(
+        "database {path} is corrupt ({detail}); restore it from a backup or move it aside to start empty"
+    )]
+    Corrupt { path: PathBuf, detail: String },
+    /// Deleted, or another file put in its place, since the service opened it: a write now
+    /// would be lost at the next start, so none is acknowledged.
+    #[error("database {path} is gone or was replaced since the service opened it; restart the service")]
+    Replaced { path: PathBuf },
+    #[error("database {path} is read-only ({detail})")]
+    ReadOnly { path: PathBuf, detail: String },
+    /// SQLITE_FULL: the transaction was rolled back, nothing of it is stored.
+    #[error("the disk holding database {path} is full")]
+    Full { path: PathBuf },
+    /// Locked by another process past the busy timeout, or an I/O error.
+    #[error("database {path} is unavailable ({detail})")]
+    Unavailable { path: PathBuf, detail: String },
     #[error("database: {0}")]
     Sqlite(#[from] rusqlite::Error),
 }
@@ -23,7 +55,50 @@ pub struct StoredTable {
     pub jws: String,
     pub key_id: String,
     pub created_at: String,
-    pub report_svg: Option<String>,
+}
+
+/// A stored `report.svg`: zstd (what is written now), or the plain text an older version wrote
+/// and that could not be compressed yet (a read-only database is served as it is).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Svg {
+    Zstd(Vec<u8>),
+    Plain(Vec<u8>),
+}
+
+/// zstd level 19 with its 8 MB window: the four rows of a report repeat the same reference
+/// curves far apart, which gzip's 32 KB window cannot see (paper case: 422 KB of SVG, gzip -9
+/// 86 KB, zstd 19 ~40 KB). Written once (~0.2 s on the blocking pool), read rarely.
+const ZSTD_LEVEL: i32 = 19;
+
+/// The level of the start-up migration of old plain reports: fast, so that a big old database
+/// does not hold the start for long (still within a few KB of level 19).
+const MIGRATION_ZSTD_LEVEL: i32 = 9;
+
+impl Svg {
+    pub fn compress(svg: &str) -> Self {
+        Self::compress_at(svg, ZSTD_LEVEL)
+    }
+
+    fn compress_at(svg: &str, level: i32) -> Self {
+        Self::Zstd(zstd::bulk::compress(svg.as_bytes(), level).expect("compressing in memory"))
+    }
+
+    /// The SVG text, decompressed if need be.
+    pub fn plain(&self) -> std::io::Result<Vec<u8>> {
+        match self {
+            Self::Plain(bytes) => Ok(bytes.clone()),
+            Self::Zstd(bytes) => zstd::stream::decode_all(&bytes[..]),
+        }
+    }
+
+    /// The SVG gzip-compressed (level 6), for HTTP clients that accept gzip but not zstd.
+    pub fn gzip(&self) -> std::io::Result<Vec<u8>> {
+        let plain = self.plain()?;
+        let mut encoder =
+            flate2::write::GzEncoder::new(Vec::with_capacity(plain.len() / 4), flate2::Compression::new(6));
+        encoder.write_all(&plain)?;
+        encoder.finish()
+    }
 }
 
 /// A page of table summaries.
@@ -42,8 +117,80 @@ pub enum Written {
     Existed,
 }
 
+/// Which file a path names.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Identity {
+    dev: u64,
+    ino: u64,
+}
+
+impl Identity {
+    fn of(path: &Path) -> Option<Self> {
+        std::fs::metadata(path).ok().map(|m| Self { dev: m.dev(), ino: m.ino() })
+    }
+}
+
+/// A fixed set of read-only connections; `get` waits for a free one (queries are short: the
+/// largest thing read is one compressed report).
+struct Readers {
+    idle: Mutex<Vec<Connection>>,
+    returned: Condvar,
+}
+
+struct Reader<'a> {
+    pool: &'a Readers,
+    conn: Option<Connection>,
+}
+
+impl Readers {
+    fn get(&self) -> Reader<'_> {
+        let mut idle = self.idle.lock().unwrap_or_else(|e| e.into_inner());
+        loop {
+            if let Some(conn) = idle.pop() {
+                return Reader { pool: self, conn: Some(conn) };
+            }
+            idle = self.returned.wait(idle).unwrap_or_else(|e| e.into_inner());
+        }
+    }
+}
+
+impl std::ops::Deref for Reader<'_> {
+    type Target = Connection;
+    fn deref(&self) -> &Connection {
+        self.conn.as_ref().expect("held until drop")
+    }
+}
+
+impl Drop for Reader<'_> {
+    fn drop(&mut self) {
+        if let Some(conn) = self.conn.take() {
+            self.pool.idle.lock().unwrap_or_else(|e| e.into_inner()).push(conn);
+            self.pool.returned.notify_one();
+        }
+    }
+}
+
+/// Read connections: enough that `/readyz`, table GETs and report GETs do not queue behind
+/// each other on a small machine.
+const READERS: usize = 4;
+
 pub struct Store {
-    conn: Mutex<Connection>,
+    path: PathBuf,
+    identity: Identity,
+    /// The `-wal` file's identity at open: deleting it loses what it holds.
+    wal_identity: Option<Identity>,
+    /// SQLite fell back to read-only at open (the file was not writable).
+    opened_read_only: bool,
+    /// Corruption or read-only seen at run time; kept until restart.
+    fault: Mutex<Option<String>>,
+    /// Whether the rescue of a deleted file has been tried (once).
+    rescued: AtomicBool,
+    readers: Readers,
+    /// A connection of its own for `/readyz`, so that readiness never queues behind reads.
+    probe: Mutex<Connection>,
+    /// Declared last, so dropped last: the last connection to close checkpoints the WAL into
+    /// the database file, and only this one may write.
+    writer: Mutex<Connection>,
 }
 
 const SCHEMA: &str = "
@@ -54,6 +201,7 @@ CREATE TABLE IF NOT EXISTS gain_tables (
     jws TEXT NOT NULL,
     key_id TEXT NOT NULL,
     created_at TEXT NOT NULL,
+    -- schema 1: a zstd BLOB; schema 0 wrote the SVG as TEXT (both are read)
     report_svg TEXT
 );
 CREATE TABLE IF NOT EXISTS profiles (
@@ -63,97 +211,389 @@ CREATE TABLE IF NOT EXISTS profiles (
 );
 ";
 
+/// `PRAGMA user_version` of the current schema (1: reports stored zstd-compressed).
+const SCHEMA_VERSION: i64 = 1;
+
+/// Rows compressed per transaction by the migration to schema 1, so that a big database is
+/// migrated in steps that each commit (an interrupted start resumes where it stopped).
+const MIGRATION_BATCH: i64 = 64;
+
+/// Whether an error means the file's content is damaged.
+fn is_corruption(e: &rusqlite::Error) -> bool {
+    matches!(e.sqlite_error_code(), Some(ErrorCode::DatabaseCorrupt | ErrorCode::NotADatabase))
+}
+
 impl Store {
+    /// Opens (creating if need be), checks and migrates the database. A corrupt file is refused;
+    /// a read-only one is opened for reads (and `/readyz` says it is not ready).
     pub fn open(path: &Path) -> Result<Self, StoreError> {
-        let conn = Connection::open(path)?;
-        conn.pragma_update(None, "journal_mode", "WAL")?;
-        conn.pragma_update(None, "synchronous", "FULL")?;
-        conn.pragma_update(None, "foreign_keys", "ON")?;
-        conn.busy_timeout(std::time::Duration::from_secs(5))?;
-        conn.execute_batch(SCHEMA)?;
-        Ok(Self { conn: Mutex::new(conn) })
+        let corrupt = |e: rusqlite::Error| {
+            if is_corruption(&e) {
+                StoreError::Corrupt { path: path.to_path_buf(), detail: e.to_string() }
+            } else {
+                StoreError::Sqlite(e)
+            }
+        };
+        let writer = Connection::open(path).map_err(corrupt)?;
+        let opened_read_only = writer.is_readonly(rusqlite::MAIN_DB).map_err(corrupt)?;
+        configure(&writer).map_err(corrupt)?;
+        quick_check(&writer, path)?;
+        if !opened_read_only {
+            writer.execute_batch(SCHEMA).map_err(corrupt)?;
+            migrate(&writer).map_err(corrupt)?;
+        } else {
+            tracing::error!(path = %path.display(), "the database is read-only: serving reads, refusing writes");
+        }
+        let identity = Identity::of(path).ok_or_else(|| StoreError::Replaced { path: path.to_path_buf() })?;
+        let read_only = || -> Result<Connection, StoreError> {
+            let flags = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
+            let conn = Connection::open_with_flags(path, flags).map_err(corrupt)?;
+            conn.busy_timeout(Duration::from_secs(5))?;
+            Ok(conn)
+        };
+        let readers = (0..READERS).map(|_| read_only()).collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            identity,
+            wal_identity: Identity::of(&wal_path(path)),
+            opened_read_only,
+            fault: Mutex::new(None),
+            rescued: AtomicBool::new(false),
+            readers: Readers { idle: Mutex::new(readers), returned: Condvar::new() },
+            probe: Mutex::new(read_only()?),
+            writer: Mutex::new(writer),
+        })
     }
 
-    fn conn(&self) -> std::sync::MutexGuard<'_, Connection> {
+    fn writer(&self) -> MutexGuard<'_, Connection> {
         // A panic while holding the lock cannot leave SQLite inconsistent (it has its own journal).
-        self.conn.lock().unwrap_or_else(|e| e.into_inner())
+        self.writer.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    pub fn ping(&self) -> Result<(), StoreError> {
-        self.conn().query_row("SELECT 1", [], |_| Ok(()))?;
+    /// A read connection (waits for a free one).
+    fn conn(&self) -> Reader<'_> {
+        self.readers.get()
+    }
+
+    /// Maps an SQLite error to what it means for the service, remembering lasting faults.
+    fn classify(&self, e: rusqlite::Error) -> StoreError {
+        let path = self.path.clone();
+        let detail = e.to_string();
+        match e.sqlite_error_code() {
+            Some(ErrorCode::DiskFull) => StoreError::Full { path },
+            Some(ErrorCode::ReadOnly) => {
+                self.remember_fault(&format!("read-only: {detail}"));
+                StoreError::ReadOnly { path, detail }
+            }
+            Some(ErrorCode::DatabaseCorrupt | ErrorCode::NotADatabase) => {
+                tracing::error!(path = %path.display(), %detail, "database corruption seen");
+                self.remember_fault(&format!("corrupt: {detail}"));
+                StoreError::Corrupt { path, detail }
+            }
+            Some(
+                ErrorCode::DatabaseBusy
+                | ErrorCode::DatabaseLocked
+                | ErrorCode::SystemIoFailure
+                | ErrorCode::CannotOpen
+                | ErrorCode::PermissionDenied,
+            ) => StoreError::Unavailable { path, detail },
+            _ => StoreError::Sqlite(e),
+        }
+    }
+
+    fn remember_fault(&self, what: &str) {
+        self.fault.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert_with(|| what.to_string());
+    }
+
+    /// [`Self::file_state`], and the [`Self::rescue`] of a deleted file. Not to be called with
+    /// the write lock held.
+    fn check_file(&self) -> Result<(), StoreError> {
+        let state = self.file_state();
+        if let Err(StoreError::Replaced { .. }) = state {
+            self.rescue();
+        }
+        state
+    }
+
+    /// Whether the path still names the file opened at start, and it can be written: checked by
+    /// `/readyz` and inside every write transaction before it commits.
+    fn file_state(&self) -> Result<(), StoreError> {
+        let path = self.path.clone();
+        if Identity::of(&self.path) != Some(self.identity)
+            || (self.wal_identity.is_some() && Identity::of(&wal_path(&self.path)) != self.wal_identity)
+        {
+            return Err(StoreError::Replaced { path });
+        }
+        if self.opened_read_only {
+            return Err(StoreError::ReadOnly {
+                path,
+                detail: "it was read-only when the service started".into(),
+            });
+        }
+        if let Err(e) = writable(&self.path) {
+            return Err(StoreError::ReadOnly { path, detail: e.to_string() });
+        }
+        if let Some(fault) = self.fault.lock().unwrap_or_else(|e| e.into_inner()).clone() {
+            return Err(if fault.starts_with("corrupt") {
+                StoreError::Corrupt { path, detail: fault }
+            } else {
+                StoreError::ReadOnly { path, detail: fault }
+            });
+        }
         Ok(())
     }
 
+    /// Once, when the file or its WAL is no longer at the path: what the open descriptors still
+    /// hold is saved, so that a restart loses nothing acknowledged. A deleted WAL is checkpointed
+    /// into the database file; otherwise a copy is written next to the path (`VACUUM INTO`) and,
+    /// if the path is empty, linked into place (never over another file).
+    fn rescue(&self) {
+        if self.rescued.swap(true, Ordering::SeqCst) {
+            return;
+        }
+        let conn = self.writer();
+        let shown = self.path.display().to_string();
+        if Identity::of(&self.path) == Some(self.identity) {
+            let done = conn.query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |r| r.get::<_, i64>(0));
+            tracing::error!(path = %shown, ?done, "the database's WAL was deleted: checkpointed into the database; restart the service");
+            return;
+        }
+        let stamp =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+        let copy = PathBuf::from(format!("{shown}.rescued-{stamp}"));
+        if let Err(e) = conn.execute("VACUUM INTO ?1", [copy.to_string_lossy()]) {
+            tracing::error!(path = %shown, error = %e, "the database file was deleted or replaced, and its content could not be saved");
+            return;
+        }
+        match std::fs::hard_link(&copy, &self.path) {
+            Ok(()) => {
+                let _ = std::fs::remove_file(&copy);
+                tracing::error!(path = %shown, "the database file was deleted while in use: its content was written back; restart the service");
+            }
+            Err(e) => tracing::error!(path = %shown, copy = %copy.display(), error = %e,
+                "the database file was replaced while in use: its content was saved to the copy; restart the service"),
+        }
+    }
+
+    /// Ready to serve reads and acknowledge writes: the file is the one opened, writable, with
+    /// no corruption seen, and answers. Two `stat`s, one `access` and a header read: cheap enough
+    /// to poll.
+    pub fn readiness(&self) -> Result<(), StoreError> {
+        self.check_file()?;
+        let probe = self.probe.lock().unwrap_or_else(|e| e.into_inner());
+        probe.query_row("PRAGMA schema_version", [], |_| Ok(())).map_err(|e| self.classify(e))
+    }
+
+    /// A cheap check that a write could be acknowledged now (no solver work for a write that
+    /// would be refused anyway). The write itself checks again before it commits.
+    pub fn check_writable(&self) -> Result<(), StoreError> {
+        self.check_file()
+    }
+
+    /// Runs `f` in an immediate transaction (the write lock taken at BEGIN, so whatever `f` reads
+    /// or stamps is the state and time of the commit) and commits only if the file is still the
+    /// one opened and writable; otherwise rolls back.
+    fn write<T>(&self, f: impl FnOnce(&Transaction) -> rusqlite::Result<T>) -> Result<T, StoreError> {
+        self.check_file()?;
+        let mut conn = self.writer();
+        let tx =
+            conn.transaction_with_behavior(TransactionBehavior::Immediate).map_err(|e| self.classify(e))?;
+        let value = f(&tx).map_err(|e| self.classify(e))?;
+        self.file_state()?;
+        tx.commit().map_err(|e| self.classify(e))?;
+        Ok(value)
+    }
+
+    /// Reads with a pooled connection, classifying errors.
+    fn read<T>(&self, f: impl FnOnce(&Connection) -> rusqlite::Result<T>) -> Result<T, StoreError> {
+        let conn = self.conn();
+        f(&conn).map_err(|e| self.classify(e))
+    }
+
     /// Inserts unless the id exists (tables are immutable; the first writer wins).
-    pub fn insert_table(&self, t: &StoredTable, specification_hash: &str) -> Result<Written, StoreError> {
-        let n = self.conn().execute(
-            "INSERT OR IGNORE INTO gain_tables (id, specification_hash, table_json, jws, key_id, created_at, report_svg)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-            params![t.id, specification_hash, t.table_json, t.jws, t.key_id, t.created_at, t.report_svg],
-        )?;
+    pub fn insert_table(
+        &self,
+        t: &StoredTable,
+        specification_hash: &str,
+        report: Option<&Svg>,
+    ) -> Result<Written, StoreError> {
+        let report = report.map(svg_value);
+        let n = self.write(|tx| {
+            tx.execute(
+                "INSERT OR IGNORE INTO gain_tables (id, specification_hash, table_json, jws, key_id, created_at, report_svg)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                params![t.id, specification_hash, t.table_json, t.jws, t.key_id, t.created_at, report],
+            )
+        })?;
         Ok(if n == 1 { Written::Created } else { Written::Existed })
     }
 
     pub fn table(&self, id: &str) -> Result<Option<StoredTable>, StoreError> {
-        let row = self
-            .conn()
-            .query_row(
-                "SELECT id, table_json, jws, key_id, created_at, report_svg FROM gain_tables WHERE id = ?1",
-                [id],
-                |r| {
+        self.read(|c| {
+            c.prepare_cached("SELECT id, table_json, jws, key_id, created_at FROM gain_tables WHERE id = ?1")?
+                .query_row([id], |r| {
                     Ok(StoredTable {
                         id: r.get(0)?,
                         table_json: r.get(1)?,
                         jws: r.get(2)?,
                         key_id: r.get(3)?,
                         created_at: r.get(4)?,
-                        report_svg: r.get(5)?,
                     })
-                },
-            )
-            .optional()?;
-        Ok(row)
+                })
+                .optional()
+        })
+    }
+
+    /// The report of table `id`: `None` when there is no such table, `Some(None)` when it has
+    /// no report.
+    pub fn report(&self, id: &str) -> Result<Option<Option<Svg>>, StoreError> {
+        self.read(|c| {
+            c.prepare_cached("SELECT report_svg FROM gain_tables WHERE id = ?1")?
+                .query_row([id], |r| {
+                    Ok(match r.get_ref(0)? {
+                        ValueRef::Blob(b) => Some(Svg::Zstd(b.to_vec())),
+                        ValueRef::Text(t) => Some(Svg::Plain(t.to_vec())),
+                        _ => None,
+                    })
+                })
+                .optional()
+        })
     }
 
     /// Up to `limit` summaries with ids after `after`, in id order (keyset paging).
     pub fn list(&self, after: Option<&str>, limit: u32) -> Result<Vec<Summary>, StoreError> {
-        let conn = self.conn();
-        let mut stmt = conn.prepare_cached(
-            "SELECT id, specification_hash, key_id, created_at FROM gain_tables
-             WHERE id > ?1 ORDER BY id LIMIT ?2",
-        )?;
-        let rows = stmt.query_map(params![after.unwrap_or(""), limit], |r| {
-            Ok(Summary {
-                id: r.get(0)?,
-                specification_hash: r.get(1)?,
-                key_id: r.get(2)?,
-                created_at: r.get(3)?,
-            })
-        })?;
-        Ok(rows.collect::<Result<_, _>>()?)
+        self.read(|c| {
+            let mut stmt = c.prepare_cached(
+                "SELECT id, specification_hash, key_id, created_at FROM gain_tables
+                 WHERE id > ?1 ORDER BY id LIMIT ?2",
+            )?;
+            let rows = stmt.query_map(params![after.unwrap_or(""), limit], |r| {
+                Ok(Summary {
+                    id: r.get(0)?,
+                    specification_hash: r.get(1)?,
+                    key_id: r.get(2)?,
+                    created_at: r.get(3)?,
+                })
+            })?;
+            rows.collect()
+        })
     }
 
-    /// Points profile `name` at `table_id` (which must exist).
-    pub fn put_profile(&self, name: &str, table_id: &str, now: &str) -> Result<Written, StoreError> {
-        let mut conn = self.conn();
-        let tx = conn.transaction()?;
-        let existed: bool =
-            tx.query_row("SELECT 1 FROM profiles WHERE name = ?1", [name], |_| Ok(())).optional()?.is_some();
-        tx.execute(
-            "INSERT INTO profiles (name, table_id, updated_at) VALUES (?1, ?2, ?3)
-             ON CONFLICT(name) DO UPDATE SET table_id = excluded.table_id, updated_at = excluded.updated_at",
-            params![name, table_id, now],
-        )?;
-        tx.commit()?;
-        Ok(if existed { Written::Existed } else { Written::Created })
+    /// Points profile `name` at `table_id`, stamped with `now()` taken under the write lock: of
+    /// two concurrent PUTs, the one committed last has the later `updated_at` and is the one
+    /// kept. `None` when the table does not exist; else whether the profile is new, and the time.
+    pub fn put_profile(
+        &self,
+        name: &str,
+        table_id: &str,
+        now: impl FnOnce() -> String,
+    ) -> Result<Option<(Written, String)>, StoreError> {
+        self.write(|tx| {
+            let exists = |sql: &str, key: &str| tx.query_row(sql, [key], |_| Ok(())).optional().map(|r| r.is_some());
+            if !exists("SELECT 1 FROM gain_tables WHERE id = ?1", table_id)? {
+                return Ok(None);
+            }
+            let existed = exists("SELECT 1 FROM profiles WHERE name = ?1", name)?;
+            let updated_at = now();
+            tx.execute(
+                "INSERT INTO profiles (name, table_id, updated_at) VALUES (?1, ?2, ?3)
+                 ON CONFLICT(name) DO UPDATE SET table_id = excluded.table_id, updated_at = excluded.updated_at",
+                params![name, table_id, updated_at],
+            )?;
+            Ok(Some((if existed { Written::Existed } else { Written::Created }, updated_at)))
+        })
     }
 
     pub fn profile(&self, name: &str) -> Result<Option<String>, StoreError> {
-        let id = self
-            .conn()
-            .query_row("SELECT table_id FROM profiles WHERE name = ?1", [name], |r| r.get(0))
-            .optional()?;
-        Ok(id)
+        self.read(|c| {
+            c.prepare_cached("SELECT table_id FROM profiles WHERE name = ?1")?
+                .query_row([name], |r| r.get(0))
+                .optional()
+        })
+    }
+}
+
+fn configure(conn: &Connection) -> rusqlite::Result<()> {
+    conn.busy_timeout(Duration::from_secs(5))?;
+    conn.pragma_update(None, "journal_mode", "WAL")?;
+    conn.pragma_update(None, "synchronous", "FULL")?;
+    conn.pragma_update(None, "foreign_keys", "ON")
+}
+
+/// `PRAGMA quick_check(1)`: the b-tree structure of every page, stopping at the first problem
+/// (it reads the whole file, but not the cross-checks of indexes that `integrity_check` does).
+fn quick_check(conn: &Connection, path: &Path) -> Result<(), StoreError> {
+    let started = std::time::Instant::now();
+    let verdict: Result<String, _> = conn.query_row("PRAGMA quick_check(1)", [], |r| r.get(0));
+    let detail = match verdict {
+        Ok(v) if v == "ok" => {
+            tracing::info!(path = %path.display(), ms = started.elapsed().as_millis() as u64, "database quick_check ok");
+            return Ok(());
+        }
+        Ok(v) => v,
+        Err(e) if is_corruption(&e) => e.to_string(),
+        Err(e) => return Err(StoreError::Sqlite(e)),
+    };
+    Err(StoreError::Corrupt { path: path.to_path_buf(), detail: format!("quick_check: {detail}") })
+}
+
+/// Schema 0 -> 1: reports stored as TEXT are compressed, a batch per transaction.
+fn migrate(conn: &Connection) -> rusqlite::Result<()> {
+    let version: i64 = conn.query_row("PRAGMA user_version", [], |r| r.get(0))?;
+    if version >= SCHEMA_VERSION {
+        return Ok(());
+    }
+    let started = std::time::Instant::now();
+    let mut migrated = 0usize;
+    loop {
+        let batch: Vec<(String, String)> = conn
+            .prepare("SELECT id, report_svg FROM gain_tables WHERE typeof(report_svg) = 'text' LIMIT ?1")?
+            .query_map([MIGRATION_BATCH], |r| Ok((r.get(0)?, r.get(1)?)))?
+            .collect::<Result<_, _>>()?;
+        if batch.is_empty() {
+            break;
+        }
+        let tx = conn.unchecked_transaction()?;
+        for (id, svg) in &batch {
+            tx.execute(
+                "UPDATE gain_tables SET report_svg = ?1 WHERE id = ?2",
+                params![svg_value(&Svg::compress_at(svg, MIGRATION_ZSTD_LEVEL)), id],
+            )?;
+        }
+        tx.commit()?;
+        migrated += batch.len();
+        tracing::info!(migrated, "compressing stored reports");
+    }
+    conn.pragma_update(None, "user_version", SCHEMA_VERSION)?;
+    tracing::info!(migrated, ms = started.elapsed().as_millis() as u64, "database schema at version 1");
+    Ok(())
+}
+
+/// How an [`Svg`] is stored: zstd as a BLOB, plain as TEXT.
+fn svg_value(svg: &Svg) -> rusqlite::types::Value {
+    match svg {
+        Svg::Zstd(b) => rusqlite::types::Value::Blob(b.clone()),
+        Svg::Plain(b) => rusqlite::types::Value::Text(String::from_utf8_lossy(b).into_owned()),
+    }
+}
+
+fn wal_path(path: &Path) -> PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push("-wal");
+    PathBuf::from(name)
+}
+
+/// `access(W_OK)`: what the kernel says of writing the file now (a read-only mount, or a mode
+/// that denies this user), without writing.
+fn writable(path: &Path) -> std::io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(path.as_os_str().as_bytes())
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+    // SAFETY: `c` is a valid NUL-terminated string that outlives the call.
+    if unsafe { libc::access(c.as_ptr(), libc::W_OK) } == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
     }
 }
 
@@ -168,21 +608,24 @@ mod tests {
             jws: "a.b.c".into(),
             key_id: "k".into(),
             created_at: "2026-01-01T00:00:00Z".into(),
-            report_svg: None,
         }
+    }
+
+    fn now() -> String {
+        "now".into()
     }
 
     #[test]
     fn tables_are_immutable_and_paged() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&dir.path().join("db.sqlite")).unwrap();
-        assert_eq!(store.insert_table(&table("b"), "h").unwrap(), Written::Created);
+        assert_eq!(store.insert_table(&table("b"), "h", None).unwrap(), Written::Created);
         let mut other = table("b");
         other.table_json = "{\"x\":1}".into();
-        assert_eq!(store.insert_table(&other, "h").unwrap(), Written::Existed);
+        assert_eq!(store.insert_table(&other, "h", None).unwrap(), Written::Existed);
         assert_eq!(store.table("b").unwrap().unwrap().table_json, "{}");
-        store.insert_table(&table("a"), "h").unwrap();
-        store.insert_table(&table("c"), "h").unwrap();
+        store.insert_table(&table("a"), "h", None).unwrap();
+        store.insert_table(&table("c"), "h", None).unwrap();
         let ids = |v: Vec<Summary>| v.into_iter().map(|s| s.id).collect::<Vec<_>>();
         assert_eq!(ids(store.list(None, 2).unwrap()), ["a", "b"]);
         assert_eq!(ids(store.list(Some("b"), 2).unwrap()), ["c"]);
@@ -192,10 +635,95 @@ mod tests {
     fn profiles_follow_and_need_a_table() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&dir.path().join("db.sqlite")).unwrap();
-        store.insert_table(&table("a"), "h").unwrap();
-        assert_eq!(store.put_profile("p", "a", "now").unwrap(), Written::Created);
-        assert_eq!(store.put_profile("p", "a", "now").unwrap(), Written::Existed);
+        store.insert_table(&table("a"), "h", None).unwrap();
+        assert_eq!(store.put_profile("p", "a", now).unwrap(), Some((Written::Created, "now".into())));
+        assert_eq!(
+            store.put_profile("p", "a", || "later".into()).unwrap(),
+            Some((Written::Existed, "later".into()))
+        );
         assert_eq!(store.profile("p").unwrap().as_deref(), Some("a"));
-        assert!(store.put_profile("q", "missing", "now").is_err());
+        assert_eq!(store.put_profile("q", "missing", now).unwrap(), None);
+        assert_eq!(store.profile("q").unwrap(), None);
+    }
+
+    #[test]
+    fn reports_are_stored_compressed_and_come_back_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("db.sqlite")).unwrap();
+        let svg: String = (0..2000).map(|i| format!("<line x1=\"{i}\" y1=\"{}\"/>", i % 37)).collect();
+        let compressed = Svg::compress(&svg);
+        let Svg::Zstd(bytes) = &compressed else { panic!("zstd") };
+        assert!(bytes.len() * 5 < svg.len(), "{} of {}", bytes.len(), svg.len());
+        let mut gunzipped = Vec::new();
+        std::io::Read::read_to_end(
+            &mut flate2::read::GzDecoder::new(&compressed.gzip().unwrap()[..]),
+            &mut gunzipped,
+        )
+        .unwrap();
+        assert_eq!(gunzipped, svg.as_bytes());
+        store.insert_table(&table("a"), "h", Some(&compressed)).unwrap();
+        store.insert_table(&table("b"), "h", None).unwrap();
+        let back = store.report("a").unwrap().unwrap().unwrap();
+        assert_eq!(back, compressed);
+        assert_eq!(back.plain().unwrap(), svg.as_bytes());
+        assert_eq!(store.report("b").unwrap(), Some(None));
+        assert_eq!(store.report("missing").unwrap(), None);
+    }
+
+    #[test]
+    fn a_schema_0_database_has_its_reports_compressed_at_open() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("db.sqlite");
+        let svg = "<svg>".to_string() + &"<path d=\"M 1 2 L 3 4\"/>".repeat(500) + "</svg>";
+        {
+            let old = Connection::open(&path).unwrap();
+            old.execute_batch(SCHEMA).unwrap();
+            old.execute("INSERT INTO gain_tables VALUES ('a', 'h', '{}', 'a.b.c', 'k', 'now', ?1)", [&svg])
+                .unwrap();
+        }
+        let store = Store::open(&path).unwrap();
+        let back = store.report("a").unwrap().unwrap().unwrap();
+        assert!(matches!(back, Svg::Zstd(_)), "compressed by the migration");
+        assert_eq!(back.plain().unwrap(), svg.as_bytes());
+        let version: i64 = store.writer().query_row("PRAGMA user_version", [], |r| r.get(0)).unwrap();
+        assert_eq!(version, SCHEMA_VERSION);
+    }
+
+    #[test]
+    fn no_write_is_committed_once_the_file_is_gone_or_replaced() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("db.sqlite");
+        let store = Store::open(&path).unwrap();
+        store.insert_table(&table("a"), "h", None).unwrap();
+        store.readiness().unwrap();
+        std::fs::rename(&path, dir.path().join("moved.sqlite")).unwrap();
+        assert!(matches!(store.readiness(), Err(StoreError::Replaced { .. })));
+        assert!(matches!(store.insert_table(&table("b"), "h", None), Err(StoreError::Replaced { .. })));
+        std::fs::write(&path, b"").unwrap();
+        assert!(matches!(store.readiness(), Err(StoreError::Replaced { .. })), "another file at the path");
+        assert!(store.table("a").unwrap().is_some(), "reads of the open file still answer");
+        assert_eq!(store.table("b").unwrap(), None, "the refused write was rolled back");
+    }
+
+    #[test]
+    fn a_corrupt_file_is_refused_at_open_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("db.sqlite");
+        {
+            let store = Store::open(&path).unwrap();
+            let svg: String = (0..20_000).map(|i| format!("{i:08x}")).collect();
+            for i in 0..20 {
+                store
+                    .insert_table(&table(&format!("t{i}")), "h", Some(&Svg::Plain(svg.clone().into_bytes())))
+                    .unwrap();
+            }
+        }
+        let mut bytes = std::fs::read(&path).unwrap();
+        let middle = bytes.len() / 2 / 4096 * 4096;
+        bytes[middle..middle + 3 * 4096].fill(0xA5);
+        std::fs::write(&path, &bytes).unwrap();
+        let Err(e) = Store::open(&path) else { panic!("a corrupt file opened") };
+        assert!(matches!(e, StoreError::Corrupt { .. }), "{e}");
+        assert!(e.to_string().contains(&path.display().to_string()), "{e}");
     }
 }

@@ -40,13 +40,29 @@ pub enum ApiError {
     VerificationFailed { case: &'static str, at: f64, report: Box<SimulationReport> },
     #[error("too many syntheses are running or queued; retry later")]
     Overloaded { retry_after_secs: u64 },
+    /// The database cannot acknowledge writes (gone, replaced, read-only, corrupt, locked):
+    /// nothing was stored. The detail is logged, not sent.
+    #[error("the database cannot serve this request now (see /readyz); no write was acknowledged")]
+    StoreUnavailable(String),
+    /// The disk is full: the write was rolled back, nothing of it is stored.
+    #[error("the disk holding the database is full; nothing was stored")]
+    InsufficientStorage(String),
     #[error("internal error")]
     Internal(String),
 }
 
+/// The one place where storage faults become statuses: a full disk is 507, a database that
+/// cannot take writes now 503 (as `/readyz` says), anything else 500.
 impl From<StoreError> for ApiError {
     fn from(e: StoreError) -> Self {
-        Self::Internal(e.to_string())
+        match e {
+            StoreError::Full { .. } => Self::InsufficientStorage(e.to_string()),
+            StoreError::Corrupt { .. }
+            | StoreError::Replaced { .. }
+            | StoreError::ReadOnly { .. }
+            | StoreError::Unavailable { .. } => Self::StoreUnavailable(e.to_string()),
+            StoreError::Sqlite(_) => Self::Internal(e.to_string()),
+        }
     }
 }
 
@@ -91,7 +107,8 @@ impl ApiError {
             Self::Unauthorized => StatusCode::UNAUTHORIZED,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
-            Self::Overloaded { .. } => StatusCode::SERVICE_UNAVAILABLE,
+            Self::Overloaded { .. } | Self::StoreUnavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            Self::InsufficientStorage(_) => StatusCode::INSUFFICIENT_STORAGE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -109,6 +126,8 @@ impl ApiError {
             Self::Infeasible(_) => "infeasible",
             Self::VerificationFailed { .. } => "verification-failed",
             Self::Overloaded { .. } => "overloaded",
+            Self::StoreUnavailable(_) => "store-unavailable",
+            Self::InsufficientStorage(_) => "insufficient-storage",
             Self::Internal(_) => "internal",
         }
     }
@@ -151,8 +170,12 @@ pub fn problem_response(status: StatusCode, problem: &Problem) -> Response {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        if let Self::Internal(reason) = &self {
-            tracing::error!(%reason, "internal error");
+        match &self {
+            Self::Internal(reason) => tracing::error!(%reason, "internal error"),
+            Self::StoreUnavailable(reason) | Self::InsufficientStorage(reason) => {
+                tracing::error!(%reason, "storage fault")
+            }
+            _ => {}
         }
         let mut response = problem_response(self.status(), &self.problem());
         let headers = response.headers_mut();

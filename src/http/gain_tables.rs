@@ -7,7 +7,7 @@ use super::{ApiContext, CachedTable};
 use crate::request::{failed_case, verify};
 use crate::simulation::SimulationReport;
 use crate::spec::{SpecError, ValidSpec};
-use crate::store::{StoredTable, Written};
+use crate::store::{StoredTable, Svg, Written};
 use crate::synthesis::{synthesize, Outcome, Synthesis};
 use crate::table::{is_table_id, table_id, GainTable, Provenance, SolverInfo, TableSpecification};
 use axum::extract::State;
@@ -132,6 +132,7 @@ fn validate_synthesize_and_verify(request: TableSpecification) -> Verified {
 }
 
 /// Signs and stores a certified table; an identical concurrent request may have won the race.
+/// The report is compressed here, on the blocking pool, before the write lock is taken.
 async fn store_table(
     ctx: &ApiContext,
     table: GainTable,
@@ -145,11 +146,11 @@ async fn store_table(
         table_json,
         key_id: table.provenance.key_id.clone(),
         created_at: table.provenance.created_at.clone(),
-        report_svg,
     };
     let (written, stored) = ctx
         .with_store(move |s| {
-            let written = s.insert_table(&stored, &hash)?;
+            let report = report_svg.as_deref().map(Svg::compress);
+            let written = s.insert_table(&stored, &hash, report.as_ref())?;
             match written {
                 Written::Created => Ok((written, Some(stored))),
                 Written::Existed => Ok((written, s.table(&stored.id)?)),
@@ -397,24 +398,124 @@ pub async fn list_tables(
     Ok(axum::Json(TablePage { items, next }))
 }
 
-/// The table's SVG report, once one has been rendered for it.
+/// The table's SVG report, once one has been rendered for it. Stored zstd-compressed: sent as
+/// it is to clients that accept zstd, gzip-compressed for those that accept gzip, plain for the
+/// others. A table's report never changes, so it may be cached for good.
 #[utoipa::path(
     get, path = "/v1/gain-tables/{id}/report.svg", tag = "gain-tables",
     params(("id" = String, Path, description = "Table id")),
     responses(
-        (status = 200, description = "SVG report", content_type = "image/svg+xml", body = String),
+        (status = 200, description = "SVG report (`Content-Encoding: zstd` or `gzip` when accepted)", content_type = "image/svg+xml", body = String,
+            headers(("ETag" = String), ("Cache-Control" = String), ("Vary" = String))),
+        (status = 304, description = "Not modified (If-None-Match)"),
         (status = 401, description = "Token required for reads", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "Unknown table, or no report yet", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The database is unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
-pub async fn get_report(State(ctx): State<ApiContext>, Path(id): Path<String>) -> Result<Response, ApiError> {
+pub async fn get_report(
+    State(ctx): State<ApiContext>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
     let unknown = || ApiError::NotFound(format!("no gain table {id}"));
     if !is_table_id(&id) {
         return Err(unknown());
     }
+    let (zstd, gzip) = (accepts(&headers, "zstd"), accepts(&headers, "gzip"));
     let key = id.clone();
-    let stored = ctx.with_store(move |s| s.table(&key)).await?.ok_or_else(unknown)?;
-    let svg =
-        stored.report_svg.ok_or_else(|| ApiError::NotFound(format!("no report yet for gain table {id}")))?;
-    Ok(([(header::CONTENT_TYPE, HeaderValue::from_static("image/svg+xml"))], svg).into_response())
+    let (encoding, body) = ctx
+        .with_store(move |s| {
+            let Some(report) = s.report(&key)? else { return Ok(None) };
+            // Recoded on the blocking pool: a few milliseconds per report.
+            Ok(Some(report.map(|svg| match svg {
+                Svg::Zstd(bytes) if zstd => Ok((Some("zstd"), bytes)),
+                other if gzip => other.gzip().map(|b| (Some("gzip"), b)),
+                other => other.plain().map(|b| (None, b)),
+            })))
+        })
+        .await?
+        .ok_or_else(unknown)?
+        .ok_or_else(|| ApiError::NotFound(format!("no report yet for gain table {id}")))?
+        .map_err(|e| ApiError::Internal(format!("the stored report of {id} does not decompress: {e}")))?;
+    // One strong validator per representation (RFC 9110, section 8.8.3).
+    let etag = format!("\"{id}{}\"", encoding.map(|e| format!("-{e}")).unwrap_or_default());
+    let mut response = if if_none_match(&headers, &etag) {
+        StatusCode::NOT_MODIFIED.into_response()
+    } else {
+        let mut response =
+            ([(header::CONTENT_TYPE, HeaderValue::from_static("image/svg+xml"))], body).into_response();
+        if let Some(encoding) = encoding {
+            response.headers_mut().insert(header::CONTENT_ENCODING, HeaderValue::from_static(encoding));
+        }
+        response
+    };
+    let h = response.headers_mut();
+    h.insert(header::ETAG, HeaderValue::from_str(&etag).expect("ids are ASCII"));
+    h.insert(header::VARY, HeaderValue::from_static("Accept-Encoding"));
+    h.insert(header::CACHE_CONTROL, HeaderValue::from_static("public, max-age=31536000, immutable"));
+    Ok(response)
+}
+
+/// Whether `Accept-Encoding` lists `coding` (or `*`) with a non-zero quality (RFC 9110, 12.5.3).
+fn accepts(headers: &HeaderMap, coding: &str) -> bool {
+    headers
+        .get_all(header::ACCEPT_ENCODING)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .any(|item| {
+            let mut parts = item.split(';');
+            let name = parts.next().unwrap_or("").trim();
+            let q = parts
+                .filter_map(|p| p.trim().strip_prefix("q=").or_else(|| p.trim().strip_prefix("Q=")))
+                .find_map(|q| q.trim().parse::<f32>().ok())
+                .unwrap_or(1.0);
+            let alias = coding == "gzip" && name.eq_ignore_ascii_case("x-gzip");
+            q > 0.0 && (name.eq_ignore_ascii_case(coding) || name == "*" || alias)
+        })
+}
+
+/// Whether `If-None-Match` names this entity tag (weak comparison, as for GET) or is `*`.
+fn if_none_match(headers: &HeaderMap, etag: &str) -> bool {
+    headers
+        .get_all(header::IF_NONE_MATCH)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .any(|tag| {
+            let tag = tag.trim();
+            tag == "*" || tag.strip_prefix("W/").unwrap_or(tag) == etag
+        })
+}
+
+#[cfg(test)]
+mod report_header_tests {
+    use super::*;
+
+    fn with(name: header::HeaderName, value: &'static str) -> HeaderMap {
+        let mut h = HeaderMap::new();
+        h.insert(name, HeaderValue::from_static(value));
+        h
+    }
+
+    #[test]
+    fn a_coding_is_used_only_when_accepted() {
+        let gzip = |v: &'static str| accepts(&with(header::ACCEPT_ENCODING, v), "gzip");
+        assert!(gzip("gzip, deflate, br"));
+        assert!(gzip("br;q=1.0, GZIP;q=0.5"));
+        assert!(gzip("*"));
+        assert!(!gzip("gzip;q=0, br"));
+        assert!(!gzip("identity"));
+        assert!(!accepts(&HeaderMap::new(), "gzip"));
+        assert!(accepts(&with(header::ACCEPT_ENCODING, "gzip, zstd"), "zstd"));
+        assert!(!accepts(&with(header::ACCEPT_ENCODING, "gzip"), "zstd"));
+    }
+
+    #[test]
+    fn if_none_match_compares_the_tag() {
+        assert!(if_none_match(&with(header::IF_NONE_MATCH, "\"a\", \"b-gzip\""), "\"b-gzip\""));
+        assert!(if_none_match(&with(header::IF_NONE_MATCH, "W/\"b\""), "\"b\""));
+        assert!(!if_none_match(&with(header::IF_NONE_MATCH, "\"b\""), "\"b-gzip\""));
+    }
 }

@@ -19,14 +19,16 @@ pub async fn healthz() -> &'static str {
     "ok\n"
 }
 
-/// The database answers.
+/// The database can serve reads and acknowledge writes: its file is the one opened at start
+/// (not deleted or replaced), writable, with no corruption seen, and it answers.
 #[utoipa::path(get, path = "/readyz", tag = "operations",
     responses(
         (status = 200, description = "Ready", body = String, content_type = "text/plain"),
-        (status = 500, description = "The database does not answer", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The database file is gone, replaced, read-only or corrupt, or does not answer", body = Problem, content_type = "application/problem+json"),
+        (status = 500, description = "The database failed otherwise", body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn readyz(State(ctx): State<ApiContext>) -> Result<&'static str, ApiError> {
-    ctx.with_store(|s| s.ping()).await?;
+    ctx.with_store(|s| s.readiness()).await?;
     Ok("ready\n")
 }
 

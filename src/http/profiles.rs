@@ -63,6 +63,8 @@ fn valid_name(name: &str) -> Result<(), ApiError> {
         (status = 413, description = "Body over 1 MiB", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid body", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The database cannot take writes (see /readyz); nothing changed", body = Problem, content_type = "application/problem+json"),
+        (status = 507, description = "The disk is full; nothing changed", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn put_profile(
@@ -76,13 +78,11 @@ pub async fn put_profile(
     if !is_table_id(&table_id) {
         return Err(unknown());
     }
-    let updated_at = super::gain_tables::now_rfc3339();
-    let (n, t, u) = (name.clone(), table_id.clone(), updated_at.clone());
-    let written = ctx
-        .with_store(move |s| match s.table(&t)? {
-            None => Ok(None),
-            Some(_) => s.put_profile(&n, &t, &u).map(Some),
-        })
+    // The time is taken inside the write transaction: `updated_at` is the commit's time, so of
+    // two concurrent PUTs the one kept is the one with the later `updated_at`.
+    let (n, t) = (name.clone(), table_id.clone());
+    let (written, updated_at) = ctx
+        .with_store(move |s| s.put_profile(&n, &t, super::gain_tables::now_rfc3339))
         .await?
         .ok_or_else(unknown)?;
     let status = if written == Written::Created { StatusCode::CREATED } else { StatusCode::OK };

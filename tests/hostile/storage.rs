@@ -1,1 +1,478 @@
-//! Hostile clients: storage.
+//! Storage faults (issue 10, parts 2, 6, 7, 8): a database deleted, read-only, corrupt or on a
+//! full disk never turns into an acknowledged write that is lost, a 500 or a false `/readyz`;
+//! reports are stored compressed and served in both encodings; concurrent profile PUTs keep the
+//! later one; slow report readers hold nothing.
+//!
+//! The server runs as `nobody` when the tests run as root (else a read-only mode would not stop
+//! it); the full-disk test mounts a small tmpfs and is skipped, saying so, where mounting is not
+//! permitted.
+
+use crate::common::fixture;
+use reqwest::blocking::{Client, Response};
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::fs::PermissionsExt;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::{mpsc, Arc, Barrier};
+use std::time::{Duration, Instant};
+
+const DB: &str = "gain-tables.sqlite";
+const NOBODY: u32 = 65534;
+
+fn is_root() -> bool {
+    // SAFETY: geteuid has no preconditions.
+    unsafe { libc::geteuid() == 0 }
+}
+
+/// The paper's feasible case, made a distinct table by its `not_after` (same synthesis cost).
+fn paper_case(n: u32) -> String {
+    let mut v: Value =
+        serde_json::from_str(&std::fs::read_to_string(fixture("paper-feasible/request.json")).unwrap())
+            .unwrap();
+    v["not_after"] = Value::String(format!("2030-01-{:02}T00:00:{:02}Z", 1 + n / 60, n % 60));
+    v.to_string()
+}
+
+/// A data directory the server can own: `nobody`'s when running as root.
+fn data_dir() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    give_to_server(dir.path());
+    dir
+}
+
+fn give_to_server(path: &Path) {
+    if !is_root() {
+        return;
+    }
+    std::os::unix::fs::chown(path, Some(NOBODY), Some(NOBODY)).unwrap();
+    if path.is_dir() {
+        for entry in std::fs::read_dir(path).unwrap() {
+            give_to_server(&entry.unwrap().path());
+        }
+    }
+}
+
+fn chmod(path: &Path, mode: u32) {
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode)).unwrap();
+}
+
+/// `pdc-gains serve` on 127.0.0.1:0, as `nobody` under root. Its log is kept for assertions.
+struct Service {
+    child: Child,
+    base: String,
+    dir: PathBuf,
+    client: Client,
+    log: std::sync::Mutex<mpsc::Receiver<String>>,
+}
+
+fn command(dir: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_pdc-gains"));
+    c.args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg(dir)
+        .env("NO_COLOR", "1")
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    if is_root() {
+        c.uid(NOBODY).gid(NOBODY);
+    }
+    c
+}
+
+impl Service {
+    fn start(dir: &Path) -> Service {
+        let mut child = command(dir).spawn().expect("the binary starts");
+        let (tx, log) = mpsc::channel();
+        let stderr = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let addr = loop {
+            let line = log.recv_timeout(deadline - Instant::now()).expect("the server logs its address");
+            if let Some(rest) = line.split("listening on ").nth(1) {
+                break rest
+                    .chars()
+                    .take_while(|c| c.is_ascii_digit() || *c == '.' || *c == ':')
+                    .collect::<String>();
+            }
+        };
+        let client = Client::builder().timeout(Duration::from_secs(120)).build().unwrap();
+        Service { child, base: format!("http://{addr}"), dir: dir.to_path_buf(), client, log: log.into() }
+    }
+
+    fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    fn token(&self) -> String {
+        std::fs::read_to_string(self.dir.join("api-token")).unwrap().trim().to_string()
+    }
+
+    fn get(&self, path: &str) -> Response {
+        self.client.get(self.url(path)).send().unwrap()
+    }
+
+    fn send(&self, method: reqwest::Method, path: &str, body: String) -> Response {
+        self.client
+            .request(method, self.url(path))
+            .bearer_auth(self.token())
+            .header("content-type", "application/json")
+            .body(body)
+            .send()
+            .unwrap()
+    }
+
+    fn post_table(&self, n: u32) -> Response {
+        self.send(reqwest::Method::POST, "/v1/gain-tables", paper_case(n))
+    }
+
+    /// Creates table `n`, returning its id.
+    fn create(&self, n: u32) -> String {
+        let response = self.post_table(n);
+        assert_eq!(response.status().as_u16(), 201, "{}", response.text().unwrap_or_default());
+        response.json::<Value>().unwrap()["id"].as_str().unwrap().to_string()
+    }
+
+    fn put_profile(&self, name: &str, id: &str) -> Response {
+        self.send(reqwest::Method::PUT, &format!("/v1/profiles/{name}"), format!("{{\"table_id\":\"{id}\"}}"))
+    }
+
+    fn ids(&self) -> Vec<String> {
+        let page: Value = self.get("/v1/gain-tables?limit=100").json().unwrap();
+        page["items"].as_array().unwrap().iter().map(|s| s["id"].as_str().unwrap().to_string()).collect()
+    }
+
+    /// Log lines so far.
+    fn log_lines(&self) -> Vec<String> {
+        self.log.lock().unwrap().try_iter().collect()
+    }
+
+    /// SIGTERM, and the exit.
+    fn stop(mut self) -> ExitStatus {
+        // SAFETY: kill on our own child's pid.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        self.child.wait().unwrap()
+    }
+}
+
+impl Drop for Service {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A start that must fail: its exit status and log, within 60 s.
+fn refused_start(dir: &Path) -> (ExitStatus, String) {
+    let mut child = command(dir).spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("the start did not end within 60 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut log = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut log).unwrap();
+    (status, log)
+}
+
+/// Asserts a problem+json with this status and kind.
+fn problem(response: Response, status: u16, kind: &str) -> Value {
+    let body = crate::common::server::problem(response, status);
+    assert_eq!(body["type"], format!("urn:pdc-gains:problem:{kind}"), "{body}");
+    body
+}
+
+/// Polls `/readyz` until it answers `status`, returning how long that took (at most `within`).
+fn readyz_becomes(service: &Service, status: u16, within: Duration) -> Duration {
+    let started = Instant::now();
+    loop {
+        let response = service.get("/readyz");
+        if response.status().as_u16() == status {
+            if status != 200 {
+                problem(response, status, "store-unavailable");
+            }
+            return started.elapsed();
+        }
+        assert!(started.elapsed() < within, "/readyz not {status} within {within:?}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn a_deleted_database_acknowledges_no_write_and_a_restart_has_every_acknowledged_one() {
+    let dir = data_dir();
+    let service = Service::start(dir.path());
+    let kept = service.create(0);
+    assert_eq!(service.put_profile("fleet", &kept).status().as_u16(), 201);
+    for suffix in ["", "-wal", "-shm"] {
+        std::fs::remove_file(dir.path().join(format!("{DB}{suffix}"))).unwrap();
+    }
+    let took = readyz_becomes(&service, 503, Duration::from_secs(5));
+    eprintln!("/readyz 503 {took:?} after the files were deleted");
+    problem(service.put_profile("other", &kept), 503, "store-unavailable");
+    let refused = service.post_table(1);
+    problem(refused, 503, "store-unavailable");
+    readyz_becomes(&service, 503, Duration::ZERO);
+    assert!(service.log_lines().iter().any(|l| l.contains("written back")), "the rescue is logged");
+    assert!(service.stop().success());
+
+    let service = Service::start(dir.path());
+    readyz_becomes(&service, 200, Duration::from_secs(5));
+    assert_eq!(service.ids(), [kept.clone()], "the acknowledged table is kept, the refused one absent");
+    let followed: Value = service.get("/v1/profiles/fleet/gain-table").json().unwrap();
+    assert_eq!(followed["id"], kept.as_str());
+    assert_eq!(service.get("/v1/profiles/other/gain-table").status().as_u16(), 404);
+}
+
+#[test]
+fn a_read_only_database_serves_reads_and_refuses_writes_at_run_time_and_at_start() {
+    let dir = data_dir();
+    let db = dir.path().join(DB);
+    let service = Service::start(dir.path());
+    let id = service.create(0);
+    chmod(&db, 0o444);
+    readyz_becomes(&service, 503, Duration::from_secs(5));
+    problem(service.put_profile("fleet", &id), 503, "store-unavailable");
+    assert_eq!(service.get(&format!("/v1/gain-tables/{id}")).status().as_u16(), 200, "reads go on");
+    chmod(&db, 0o644);
+    readyz_becomes(&service, 200, Duration::from_secs(5));
+    assert!(service.stop().success());
+
+    chmod(&db, 0o444);
+    let service = Service::start(dir.path());
+    readyz_becomes(&service, 503, Duration::ZERO);
+    assert_eq!(service.get(&format!("/v1/gain-tables/{id}")).status().as_u16(), 200, "reads are served");
+    problem(service.put_profile("fleet", &id), 503, "store-unavailable");
+    problem(service.post_table(1), 503, "store-unavailable");
+    assert_eq!(service.ids(), [id]);
+}
+
+#[test]
+fn a_database_with_pages_overwritten_is_refused_at_start_naming_the_file() {
+    let dir = data_dir();
+    let db = dir.path().join(DB);
+    let service = Service::start(dir.path());
+    service.create(0);
+    service.create(1);
+    assert!(service.stop().success());
+    let mut bytes = std::fs::read(&db).unwrap();
+    let page = 4096;
+    let middle = bytes.len() / 2 / page * page;
+    bytes[middle..middle + 2 * page].fill(0xA5);
+    std::fs::write(&db, &bytes).unwrap();
+    let (status, log) = refused_start(dir.path());
+    assert!(!status.success(), "a corrupt database must not be served:\n{log}");
+    assert!(log.contains(&db.display().to_string()) && log.contains("corrupt"), "{log}");
+}
+
+/// A tmpfs of `size` mounted at a fresh directory, unmounted on drop.
+struct Tmpfs(tempfile::TempDir);
+
+impl Tmpfs {
+    fn mount(size: &str) -> Option<Tmpfs> {
+        let dir = tempfile::tempdir().unwrap();
+        let status = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size},mode=0777"), "tmpfs"])
+            .arg(dir.path())
+            .stderr(Stdio::null())
+            .status()
+            .ok()?;
+        status.success().then_some(Tmpfs(dir))
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg("-l").arg(self.0.path()).status();
+    }
+}
+
+/// Writes zeros until the file system is full.
+fn fill(path: &Path) {
+    let mut f = std::fs::File::create(path).unwrap();
+    let block = vec![0u8; 64 * 1024];
+    while f.write_all(&block).is_ok() {}
+    let _ = f.sync_all();
+}
+
+#[test]
+fn a_full_disk_answers_507_and_stores_nothing_of_the_refused_write() {
+    let Some(tmpfs) = Tmpfs::mount("8m") else {
+        eprintln!("SKIPPED: cannot mount a tmpfs here (needs root with CAP_SYS_ADMIN)");
+        return;
+    };
+    let dir = tmpfs.0.path().join("data");
+    std::fs::create_dir(&dir).unwrap();
+    give_to_server(&dir);
+    let service = Service::start(&dir);
+    let kept = service.create(0);
+    let filler = tmpfs.0.path().join("filler");
+    fill(&filler);
+    problem(service.put_profile("fleet", &kept), 507, "insufficient-storage");
+    problem(service.post_table(1), 507, "insufficient-storage");
+    assert_eq!(service.ids(), [kept.clone()], "nothing of the refused table");
+    assert_eq!(service.get("/v1/profiles/fleet/gain-table").status().as_u16(), 404);
+    std::fs::remove_file(&filler).unwrap();
+    let later = service.create(1);
+    assert_eq!(service.put_profile("fleet", &later).status().as_u16(), 201);
+    readyz_becomes(&service, 200, Duration::ZERO);
+    assert!(service.stop().success());
+    let service = Service::start(&dir);
+    let mut both = vec![kept, later];
+    both.sort();
+    assert_eq!(service.ids(), both);
+}
+
+/// Sends GETs of the report and never reads the answers.
+fn stalled_report_readers(service: &Service, id: &str, n: usize) -> Vec<std::net::TcpStream> {
+    let addr = service.base.trim_start_matches("http://");
+    (0..n)
+        .map(|_| {
+            let mut s = std::net::TcpStream::connect(addr).unwrap();
+            write!(s, "GET /v1/gain-tables/{id}/report.svg HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+            s
+        })
+        .collect()
+}
+
+fn report(service: &Service, id: &str, accept_encoding: Option<&str>) -> Response {
+    let mut request = service.client.get(service.url(&format!("/v1/gain-tables/{id}/report.svg")));
+    if let Some(a) = accept_encoding {
+        request = request.header("accept-encoding", a);
+    }
+    request.send().unwrap()
+}
+
+fn header<'a>(response: &'a Response, name: &str) -> &'a str {
+    response.headers().get(name).map_or("", |v| v.to_str().unwrap())
+}
+
+/// zstd or gzip when accepted, plain otherwise, the same bytes; immutable caching headers; 304.
+fn check_report_encodings(service: &Service, id: &str) {
+    let zstd = report(service, id, Some("gzip, zstd"));
+    assert_eq!(header(&zstd, "content-encoding"), "zstd");
+    let unzstd = zstd::stream::decode_all(&zstd.bytes().unwrap()[..]).unwrap();
+    let gzip = report(service, id, Some("gzip, deflate"));
+    assert_eq!(gzip.status().as_u16(), 200);
+    assert_eq!(header(&gzip, "content-encoding"), "gzip");
+    assert_eq!(header(&gzip, "content-type"), "image/svg+xml");
+    assert_eq!(header(&gzip, "vary"), "Accept-Encoding");
+    assert_eq!(header(&gzip, "cache-control"), "public, max-age=31536000, immutable");
+    let gzip_tag = header(&gzip, "etag").to_string();
+    let compressed = gzip.bytes().unwrap();
+    let mut unzipped = Vec::new();
+    flate2::read::GzDecoder::new(&compressed[..]).read_to_end(&mut unzipped).unwrap();
+
+    let plain = report(service, id, None);
+    assert_eq!(plain.status().as_u16(), 200);
+    assert_eq!(header(&plain, "content-encoding"), "");
+    assert_eq!(header(&plain, "content-type"), "image/svg+xml");
+    let plain_tag = header(&plain, "etag").to_string();
+    assert_ne!(gzip_tag, plain_tag, "one validator per representation");
+    let plain = plain.bytes().unwrap();
+    assert_eq!(unzipped, plain, "the same SVG in both encodings");
+    assert_eq!(unzstd, plain, "the same SVG in zstd");
+    assert!(
+        plain.starts_with(b"<svg") && plain.len() > 4 * compressed.len(),
+        "{} -> {}",
+        plain.len(),
+        compressed.len()
+    );
+    assert_eq!(report(service, id, Some("gzip;q=0")).headers().get("content-encoding"), None);
+
+    let revalidated = service
+        .client
+        .get(service.url(&format!("/v1/gain-tables/{id}/report.svg")))
+        .header("if-none-match", &plain_tag)
+        .send()
+        .unwrap();
+    assert_eq!(revalidated.status().as_u16(), 304);
+    eprintln!("report.svg: {} bytes plain, {} gzip", plain.len(), compressed.len());
+}
+
+/// `/readyz` and a table GET stay prompt while report GETs sit unread.
+fn check_readiness_beside_stalled_readers(service: &Service, id: &str) {
+    let stalled = stalled_report_readers(service, id, 24);
+    std::thread::sleep(Duration::from_millis(500));
+    let mut slowest = Duration::ZERO;
+    for _ in 0..10 {
+        for path in ["/readyz".to_string(), format!("/v1/gain-tables/{id}")] {
+            let started = Instant::now();
+            assert_eq!(service.get(&path).status().as_u16(), 200);
+            slowest = slowest.max(started.elapsed());
+        }
+    }
+    drop(stalled);
+    eprintln!("slowest /readyz or table GET beside 24 unread report GETs: {slowest:?}");
+    assert!(slowest < Duration::from_secs(1), "{slowest:?}");
+}
+
+fn parse_time(s: &str) -> time::OffsetDateTime {
+    time::OffsetDateTime::parse(s, &time::format_description::well_known::Rfc3339).unwrap()
+}
+
+/// Two PUTs at once, 50 times: the profile keeps the one with the later `updated_at`.
+fn check_profile_races(service: &Service, a: &str, b: &str) {
+    let mut decided = 0;
+    for round in 0..50 {
+        let barrier = Arc::new(Barrier::new(2));
+        let answers: Vec<(String, String)> = std::thread::scope(|s| {
+            let handles: Vec<_> = [a, b]
+                .into_iter()
+                .map(|id| {
+                    let barrier = Arc::clone(&barrier);
+                    s.spawn(move || {
+                        barrier.wait();
+                        let response = service.put_profile("race", id);
+                        assert!(response.status().is_success());
+                        let body: Value = response.json().unwrap();
+                        (id.to_string(), body["updated_at"].as_str().unwrap().to_string())
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        let (t0, t1) = (parse_time(&answers[0].1), parse_time(&answers[1].1));
+        if t0 == t1 {
+            continue;
+        }
+        decided += 1;
+        let later = if t0 > t1 { &answers[0].0 } else { &answers[1].0 };
+        let kept: Value = service.get("/v1/profiles/race/gain-table").json().unwrap();
+        assert_eq!(kept["id"].as_str().unwrap(), later, "round {round}: {answers:?}");
+    }
+    assert!(decided >= 45, "only {decided} of 50 rounds had distinct times");
+}
+
+#[test]
+fn paper_tables_take_at_most_100_kb_each_and_serve_their_reports_without_holding_reads() {
+    let dir = data_dir();
+    let service = Service::start(dir.path());
+    let started = Instant::now();
+    let ids: Vec<String> = (0..10).map(|n| service.create(n)).collect();
+    eprintln!("10 paper-case tables created in {:?}", started.elapsed());
+    check_report_encodings(&service, &ids[0]);
+    check_readiness_beside_stalled_readers(&service, &ids[0]);
+    check_profile_races(&service, &ids[0], &ids[1]);
+    assert!(service.stop().success());
+    // The clean stop checkpointed the WAL into the file (and removed it).
+    let size: u64 = ["", "-wal"]
+        .iter()
+        .filter_map(|s| std::fs::metadata(dir.path().join(format!("{DB}{s}"))).ok())
+        .map(|m| m.len())
+        .sum();
+    let per_table = size / ids.len() as u64;
+    eprintln!("database: {size} bytes for {} tables, {per_table} bytes per table", ids.len());
+    assert!(per_table <= 100 * 1024, "{per_table} bytes per table");
+}
