@@ -3,6 +3,7 @@
 use clap::Args;
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::time::Duration;
 
 /// Largest accepted request body: a specification with gains is a few kilobytes.
 pub const BODY_LIMIT_BYTES: usize = 1024 * 1024;
@@ -37,6 +38,50 @@ pub struct ServeArgs {
     /// Log format.
     #[arg(long, env = "PDC_GAINS_LOG_FORMAT", value_enum, default_value_t = LogFormat::Compact)]
     pub log_format: LogFormat,
+    /// Time a client has to send a request's head (request line and headers), counted from the
+    /// accept or from the end of the previous response on the connection; then it is closed.
+    #[arg(long, env = "PDC_GAINS_HEADER_READ_TIMEOUT", default_value = "10s", value_parser = parse_duration)]
+    pub header_read_timeout: Duration,
+    /// Time a client has to send a request's whole body, counted from its head; then 408.
+    #[arg(long, env = "PDC_GAINS_BODY_READ_TIMEOUT", default_value = "30s", value_parser = parse_duration)]
+    pub body_read_timeout: Duration,
+    /// A connection with no request in flight on which no byte moves for this long is closed:
+    /// an idle keep-alive, a silent or half-sent head, a response the client stopped reading
+    /// (the header read timeout also bounds the wait for the next request head).
+    #[arg(long, env = "PDC_GAINS_IDLE_TIMEOUT", default_value = "5s", value_parser = parse_duration)]
+    pub idle_timeout: Duration,
+    /// Open connections at most (kept under the file descriptor limit less 128). Past it, the
+    /// connection that has waited longest for a request with none in flight is closed to make
+    /// room; when every one has a request in flight, the new one gets 503 at once.
+    #[arg(long, env = "PDC_GAINS_MAX_CONNECTIONS", default_value_t = 1024,
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1_000_000))]
+    pub max_connections: usize,
+    /// After SIGTERM or ctrl-c, time in-flight requests (syntheses included) have to finish;
+    /// then the process exits anyway.
+    #[arg(long, env = "PDC_GAINS_SHUTDOWN_TIMEOUT", default_value = "20s", value_parser = parse_duration)]
+    pub shutdown_timeout: Duration,
+}
+
+/// Longest accepted timeout: a day (longer ones are mistakes, and would overflow a deadline).
+const MAX_TIMEOUT: Duration = Duration::from_secs(24 * 3600);
+
+/// A positive duration of at most a day: `10` or `10s` (seconds), `1500ms`, `2m`.
+pub fn parse_duration(text: &str) -> Result<Duration, String> {
+    let text = text.trim();
+    let split = text.find(|c: char| !c.is_ascii_digit()).unwrap_or(text.len());
+    let (number, unit) = text.split_at(split);
+    let n: u64 =
+        number.parse().map_err(|_| format!("`{text}` is not a duration such as 10s, 1500ms or 2m"))?;
+    let duration = match unit.trim() {
+        "" | "s" => Duration::from_secs(n),
+        "ms" => Duration::from_millis(n),
+        "m" | "min" => Duration::from_secs(n.saturating_mul(60)),
+        other => return Err(format!("unknown unit `{other}` in `{text}`: use ms, s or m")),
+    };
+    if duration.is_zero() || duration > MAX_TIMEOUT {
+        return Err(format!("`{text}` must be more than 0 and at most 24 hours"));
+    }
+    Ok(duration)
 }
 
 /// How solver threads are scheduled against request handlers (see `http::solver_threads`).
@@ -58,5 +103,21 @@ impl ServeArgs {
         self.synthesis_workers
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1)))
             .max(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn durations_are_seconds_unless_told_otherwise() {
+        assert_eq!(parse_duration("10"), Ok(Duration::from_secs(10)));
+        assert_eq!(parse_duration("10s"), Ok(Duration::from_secs(10)));
+        assert_eq!(parse_duration("1500ms"), Ok(Duration::from_millis(1500)));
+        assert_eq!(parse_duration("2m"), Ok(Duration::from_secs(120)));
+        for bad in ["", "0", "0s", "-1", "1.5s", "10h", "25m0", "100000s"] {
+            assert!(parse_duration(bad).is_err(), "{bad}");
+        }
     }
 }

@@ -1,7 +1,7 @@
 //! Opens the data directory (database, keys, token), binds, and serves until SIGTERM or ctrl-c.
 
 use crate::configuration::ServeArgs;
-use crate::http::{app, ApiContext};
+use crate::http::{app, connections, ApiContext};
 use crate::signing::{KeyError, Keyring};
 use crate::store::{Store, StoreError};
 use crate::telemetry::Metrics;
@@ -86,15 +86,51 @@ async fn shutdown_signal() {
     tracing::info!("shutting down");
 }
 
-/// Serves until a shutdown signal; in-flight requests finish first.
+/// Serves until a shutdown signal, then lets in-flight requests finish within the shutdown
+/// timeout (see [`crate::http::connections`]).
 pub async fn serve(args: ServeArgs) -> Result<(), StartupError> {
+    // Before anything opens a file: the limit decides the connection cap.
+    let fd_limit = connections::raise_fd_limit();
     let ctx = context(&args)?;
     tracing::info!(kid = %ctx.keys.signing_key().kid, "signing key loaded");
+    let metrics = std::sync::Arc::clone(&ctx.metrics);
     let app = app(ctx);
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .map_err(|source| StartupError::Bind { addr: args.listen, source })?;
     let addr = listener.local_addr().map_err(StartupError::Serve)?;
+    let limits = connection_limits(&args, fd_limit);
     tracing::info!("listening on {addr}");
-    axum::serve(listener, app).with_graceful_shutdown(shutdown_signal()).await.map_err(StartupError::Serve)
+    connections::serve(listener, app, limits, metrics, shutdown_signal()).await;
+    tracing::info!("stopped");
+    Ok(())
+}
+
+/// The connection bounds from the flags, the cap kept under the file descriptor limit.
+fn connection_limits(args: &ServeArgs, fd_limit: u64) -> connections::Limits {
+    let max_connections = connections::connection_cap(args.max_connections, fd_limit);
+    if max_connections < args.max_connections {
+        tracing::warn!(
+            requested = args.max_connections,
+            max_connections,
+            fd_limit,
+            "--max-connections lowered to stay under the file descriptor limit"
+        );
+    }
+    let limits = connections::Limits {
+        header_read_timeout: args.header_read_timeout,
+        body_read_timeout: args.body_read_timeout,
+        idle_timeout: args.idle_timeout,
+        max_connections,
+        shutdown_timeout: args.shutdown_timeout,
+    };
+    tracing::info!(
+        max_connections,
+        header_read_timeout = ?limits.header_read_timeout,
+        body_read_timeout = ?limits.body_read_timeout,
+        idle_timeout = ?limits.idle_timeout,
+        shutdown_timeout = ?limits.shutdown_timeout,
+        "connection limits"
+    );
+    limits
 }

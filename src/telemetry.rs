@@ -37,6 +37,17 @@ pub struct Metrics {
     syntheses_in_flight: AtomicI64,
     syntheses_total: AtomicU64,
     syntheses_rejected: AtomicU64,
+    connections: Connections,
+}
+
+/// Connection counts of the accept loop (`http::connections`).
+#[derive(Default)]
+struct Connections {
+    open: AtomicI64,
+    opened: AtomicU64,
+    evicted: AtomicU64,
+    refused: AtomicU64,
+    accept_errors: AtomicU64,
 }
 
 impl Metrics {
@@ -61,6 +72,30 @@ impl Metrics {
 
     pub fn synthesis_rejected(&self) {
         self.syntheses_rejected.fetch_add(1, Ordering::Relaxed);
+    }
+
+    pub fn connection_opened(&self) {
+        self.connections.open.fetch_add(1, Ordering::Relaxed);
+        self.connections.opened.fetch_add(1, Ordering::Relaxed);
+    }
+
+    pub fn connection_closed(&self) {
+        self.connections.open.fetch_sub(1, Ordering::Relaxed);
+    }
+
+    /// An idle connection closed to make room for a new one.
+    pub fn connection_evicted(&self) {
+        self.connections.evicted.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// A new connection refused with 503: every open one had a request in flight.
+    pub fn connection_refused(&self) {
+        self.connections.refused.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// An accept that failed for want of resources (EMFILE and the like).
+    pub fn accept_failed(&self) {
+        self.connections.accept_errors.fetch_add(1, Ordering::Relaxed);
     }
 
     /// The Prometheus text exposition format.
@@ -102,8 +137,47 @@ impl Metrics {
             "Syntheses refused with 503.",
             load(&self.syntheses_rejected),
         );
+        self.render_connections(&mut out);
         out
     }
+
+    fn render_connections(&self, out: &mut String) {
+        let c = &self.connections;
+        let series: [(&str, &str, &str, String); 5] = [
+            (
+                "pdc_http_connections_open",
+                "gauge",
+                "Connections open.",
+                c.open.load(Ordering::Relaxed).to_string(),
+            ),
+            ("pdc_http_connections_total", "counter", "Connections accepted.", load(&c.opened)),
+            (
+                "pdc_http_connections_evicted_total",
+                "counter",
+                "Idle connections closed to make room at the connection cap.",
+                load(&c.evicted),
+            ),
+            (
+                "pdc_http_connections_refused_total",
+                "counter",
+                "Connections refused with 503 at the cap.",
+                load(&c.refused),
+            ),
+            (
+                "pdc_http_accept_errors_total",
+                "counter",
+                "Accepts failed for want of resources (such as file descriptors).",
+                load(&c.accept_errors),
+            ),
+        ];
+        for (name, kind, help, value) in series {
+            let _ = write!(out, "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {value}\n");
+        }
+    }
+}
+
+fn load(a: &AtomicU64) -> String {
+    a.load(Ordering::Relaxed).to_string()
 }
 
 /// Decrements the in-flight gauge on drop (also when the synthesis panics).

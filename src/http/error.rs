@@ -40,6 +40,12 @@ pub enum ApiError {
     VerificationFailed { case: &'static str, at: f64, report: Box<SimulationReport> },
     #[error("too many syntheses are running or queued; retry later")]
     Overloaded { retry_after_secs: u64 },
+    /// The body did not arrive whole within the body read timeout.
+    #[error("the request body was not received whole within {secs} s")]
+    BodyTimeout { secs: f64 },
+    /// Every connection the server keeps open has a request in flight.
+    #[error("the server has {limit} connections open, each with a request in flight; retry later")]
+    TooManyConnections { limit: usize, retry_after_secs: u64 },
     #[error("internal error")]
     Internal(String),
 }
@@ -91,7 +97,8 @@ impl ApiError {
             Self::Unauthorized => StatusCode::UNAUTHORIZED,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
-            Self::Overloaded { .. } => StatusCode::SERVICE_UNAVAILABLE,
+            Self::Overloaded { .. } | Self::TooManyConnections { .. } => StatusCode::SERVICE_UNAVAILABLE,
+            Self::BodyTimeout { .. } => StatusCode::REQUEST_TIMEOUT,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -109,6 +116,8 @@ impl ApiError {
             Self::Infeasible(_) => "infeasible",
             Self::VerificationFailed { .. } => "verification-failed",
             Self::Overloaded { .. } => "overloaded",
+            Self::BodyTimeout { .. } => "body-timeout",
+            Self::TooManyConnections { .. } => "too-many-connections",
             Self::Internal(_) => "internal",
         }
     }
@@ -160,7 +169,7 @@ impl IntoResponse for ApiError {
             Self::Unauthorized => {
                 headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
             }
-            Self::Overloaded { retry_after_secs } => {
+            Self::Overloaded { retry_after_secs } | Self::TooManyConnections { retry_after_secs, .. } => {
                 headers.insert(header::RETRY_AFTER, HeaderValue::from(*retry_after_secs));
             }
             _ => {}

@@ -30,7 +30,9 @@ fn is_json(parts: &Request) -> bool {
 }
 
 fn body_error(e: BytesRejection) -> ApiError {
-    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+    if let Some(timeout) = crate::http::connections::BodyTimeout::find(&e) {
+        ApiError::BodyTimeout { secs: timeout.0.as_secs_f64() }
+    } else if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
         ApiError::PayloadTooLarge(crate::configuration::BODY_LIMIT_BYTES)
     } else {
         ApiError::MalformedJson(format!("the body could not be read: {e}"))

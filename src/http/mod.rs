@@ -2,6 +2,7 @@
 //! here. Adding a resource is one `.merge(...)` line in [`api_router`].
 
 pub mod certifications;
+pub mod connections;
 pub mod error;
 pub mod extract;
 pub mod gain_tables;
