@@ -48,6 +48,12 @@ pub enum ApiError {
     /// The disk is full: the write was rolled back, nothing of it is stored.
     #[error("the disk holding the database is full; nothing was stored")]
     InsufficientStorage(String),
+    /// The body did not arrive whole within the body read timeout.
+    #[error("the request body was not received whole within {secs} s")]
+    BodyTimeout { secs: f64 },
+    /// Every connection the server keeps open has a request in flight.
+    #[error("the server has {limit} connections open, each with a request in flight; retry later")]
+    TooManyConnections { limit: usize, retry_after_secs: u64 },
     #[error("internal error")]
     Internal(String),
 }
@@ -108,8 +114,11 @@ impl ApiError {
             Self::Unauthorized => StatusCode::UNAUTHORIZED,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
-            Self::Overloaded { .. } | Self::StoreUnavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            Self::Overloaded { .. } | Self::StoreUnavailable(_) | Self::TooManyConnections { .. } => {
+                StatusCode::SERVICE_UNAVAILABLE
+            }
             Self::InsufficientStorage(_) => StatusCode::INSUFFICIENT_STORAGE,
+            Self::BodyTimeout { .. } => StatusCode::REQUEST_TIMEOUT,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -129,6 +138,8 @@ impl ApiError {
             Self::Overloaded { .. } => "overloaded",
             Self::StoreUnavailable(_) => "store-unavailable",
             Self::InsufficientStorage(_) => "insufficient-storage",
+            Self::BodyTimeout { .. } => "body-timeout",
+            Self::TooManyConnections { .. } => "too-many-connections",
             Self::Internal(_) => "internal",
         }
     }
@@ -184,7 +195,7 @@ impl IntoResponse for ApiError {
             Self::Unauthorized => {
                 headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
             }
-            Self::Overloaded { retry_after_secs } => {
+            Self::Overloaded { retry_after_secs } | Self::TooManyConnections { retry_after_secs, .. } => {
                 headers.insert(header::RETRY_AFTER, HeaderValue::from(*retry_after_secs));
             }
             _ => {}
