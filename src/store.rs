@@ -209,6 +209,9 @@ CREATE TABLE IF NOT EXISTS profiles (
     table_id TEXT NOT NULL REFERENCES gain_tables(id),
     updated_at TEXT NOT NULL
 );
+-- Start-up reads the distinct kids to check every table's key is there: without an index that
+-- scans every row (0.4-0.5 s for 5,800 tables), with it a covering-index scan (0.01 s).
+CREATE INDEX IF NOT EXISTS gain_tables_key_id ON gain_tables(key_id);
 ";
 
 /// `PRAGMA user_version` of the current schema (1: reports stored zstd-compressed).

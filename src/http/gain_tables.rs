@@ -200,7 +200,9 @@ fn created(made: &MadeTable, headers: &HeaderMap, leader: bool) -> Response {
         (status = 413, description = "Body over 1 MiB", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid or infeasible specification (`failed`, `nearest_feasible`), or certified gains whose prescribed case diverged in the verification (`verification`)", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "Too many syntheses; see Retry-After", body = Problem, content_type = "application/problem+json"),
+        (status = 408, description = "The body did not arrive within the body read timeout", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Too many syntheses (see Retry-After), or the database cannot acknowledge writes (`store-unavailable`)", body = Problem, content_type = "application/problem+json"),
+        (status = 507, description = "The disk holding the database is full; nothing was stored", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn create_table(
@@ -221,6 +223,8 @@ pub async fn create_table(
             return Ok(created(&made, &headers, false));
         }
     }
+    // A table that could not be stored is not worth a synthesis: 503 (or 507) now, not after it.
+    ctx.with_store(|s| s.check_writable()).await?;
     let (outcome, leader) = match ctx.tables_in_flight.follow(&key) {
         Some(outcome) => (outcome, false),
         None => {
