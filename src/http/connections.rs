@@ -131,6 +131,11 @@ pub async fn serve(
     tokio::pin!(shutdown);
     let mut accept_errors = ErrorLog::default();
     loop {
+        tokio::select! {
+            biased;
+            () = &mut shutdown => break,
+            () = registry.room_for_a_socket(ACCEPT_BACKOFF) => {}
+        }
         let accepted = tokio::select! {
             biased;
             () = &mut shutdown => break,
@@ -275,6 +280,10 @@ impl Drop for Busy {
 struct Registry {
     conns: Mutex<HashMap<u64, Arc<Conn>>>,
     count: watch::Sender<usize>,
+    /// Sockets of admitted connections not yet closed. An evicted connection leaves `conns` at
+    /// once but closes its socket only when its task next runs: the accept loop waits on this,
+    /// so that a burst of connects cannot outrun the closes and reach the descriptor limit.
+    sockets: watch::Sender<usize>,
     next_id: AtomicU64,
     epoch: Instant,
     cap: usize,
@@ -286,6 +295,7 @@ impl Registry {
         Self {
             conns: Mutex::default(),
             count: watch::channel(0).0,
+            sockets: watch::channel(0).0,
             next_id: AtomicU64::new(0),
             epoch: Instant::now(),
             cap,
@@ -321,6 +331,7 @@ impl Registry {
         });
         conns.insert(conn.id, Arc::clone(&conn));
         self.count.send_replace(conns.len());
+        self.sockets.send_modify(|n| *n += 1);
         self.metrics.connection_opened();
         Some(conn)
     }
@@ -357,6 +368,15 @@ impl Registry {
         self.count.send_replace(0);
     }
 
+    /// Waits (at most `patience`) until no more sockets than the cap are open: evicted
+    /// connections close theirs when their tasks run, which under a burst of connects can lag
+    /// behind the accepts. (At the cap, each accept evicts one: the sockets then exceed the cap
+    /// by one until that eviction closes, never by more.)
+    async fn room_for_a_socket(&self, patience: Duration) {
+        let mut sockets = self.sockets.subscribe();
+        let _ = tokio::time::timeout(patience, sockets.wait_for(|n| *n <= self.cap)).await;
+    }
+
     fn remove(&self, id: u64) {
         let mut conns = self.conns();
         if conns.remove(&id).is_some() {
@@ -375,7 +395,9 @@ struct Connection {
 impl Drop for Connection {
     /// Also when the task is dropped with the runtime, or a handler panics through it.
     fn drop(&mut self) {
+        // `run` owns the socket: by the time its task drops this, the socket is closed.
         self.registry.remove(self.conn.id);
+        self.registry.sockets.send_modify(|n| *n = n.saturating_sub(1));
         self.registry.metrics.connection_closed();
     }
 }
