@@ -335,7 +335,8 @@ mod tests {
 
     #[test]
     fn checks_before_planning_name_the_field_and_never_the_missing_bounds() {
-        let cases: Vec<(fn(&mut Value), &str)> = vec![
+        type Mutation = fn(&mut Value);
+        let cases: Vec<(Mutation, &str)> = vec![
             (|v| v["decay_rate"] = json!(-1.0), "decay_rate"),
             (|v| v["error_box"]["theta"] = json!(4.0), "error_box.theta"),
             (|v| v["delay"]["predictor_gain"] = json!(100.0), "delay.predictor_gain"),

@@ -62,9 +62,9 @@ impl<T: Clone> SingleFlight<T> {
         Role::Leader(Lead { key: key.to_string(), tx, flights: Arc::clone(self) })
     }
 
-    /// Jobs in flight (for tests and metrics).
-    pub fn len(&self) -> usize {
-        self.jobs().len()
+    /// Whether no job is in flight (tests).
+    pub fn is_idle(&self) -> bool {
+        self.jobs().is_empty()
     }
 }
 
@@ -111,7 +111,7 @@ mod tests {
         assert!(flights.follow("other").is_none());
         let mine = lead.outcome();
         lead.finish(7);
-        assert_eq!(flights.len(), 0, "the key is freed once finished");
+        assert!(flights.is_idle(), "the key is freed once finished");
         assert_eq!(mine.wait().await.unwrap(), 7);
         for f in followers {
             assert_eq!(f.wait().await.unwrap(), 7);
@@ -126,6 +126,6 @@ mod tests {
         let follower = flights.follow("k").expect("in flight");
         drop(lead);
         assert!(follower.wait().await.is_err());
-        assert_eq!(flights.len(), 0);
+        assert!(flights.is_idle());
     }
 }

@@ -229,7 +229,11 @@ fn a_deleted_database_acknowledges_no_write_and_a_restart_has_every_acknowledged
 
     let service = Service::start(dir.path());
     readyz_becomes(&service, 200, Duration::from_secs(5));
-    assert_eq!(service.ids(), [kept.clone()], "the acknowledged table is kept, the refused one absent");
+    assert_eq!(
+        service.ids(),
+        std::slice::from_ref(&kept),
+        "the acknowledged table is kept, the refused one absent"
+    );
     let followed: Value = service.get("/v1/profiles/fleet/gain-table").json().unwrap();
     assert_eq!(followed["id"], kept.as_str());
     assert_eq!(service.get("/v1/profiles/other/gain-table").status().as_u16(), 404);
@@ -321,7 +325,7 @@ fn a_full_disk_answers_507_and_stores_nothing_of_the_refused_write() {
     fill(&filler);
     problem(service.put_profile("fleet", &kept), 507, "insufficient-storage");
     problem(service.post_table(1), 507, "insufficient-storage");
-    assert_eq!(service.ids(), [kept.clone()], "nothing of the refused table");
+    assert_eq!(service.ids(), std::slice::from_ref(&kept), "nothing of the refused table");
     assert_eq!(service.get("/v1/profiles/fleet/gain-table").status().as_u16(), 404);
     std::fs::remove_file(&filler).unwrap();
     let later = service.create(1);

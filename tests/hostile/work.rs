@@ -91,6 +91,9 @@ fn planning_waits_for_admission() {
     let url = server.url("/v1/gain-tables");
     let bodies: Vec<String> = (0..120).map(planned_request).collect();
     let stop = std::sync::atomic::AtomicBool::new(false);
+    // One client (one runtime thread) for all: 120 clients would be 120 more threads competing
+    // with the service for the two cores.
+    let client = reqwest::blocking::Client::builder().timeout(Duration::from_secs(30)).build().unwrap();
     let (answers, health) = std::thread::scope(|s| {
         let probe = s.spawn(|| {
             let client =
@@ -107,12 +110,8 @@ fn planning_waits_for_admission() {
         let posts: Vec<_> = bodies
             .iter()
             .map(|body| {
-                let (url, token) = (&url, &token);
+                let (url, token, client) = (&url, &token, &client);
                 s.spawn(move || {
-                    let client = reqwest::blocking::Client::builder()
-                        .timeout(Duration::from_secs(30))
-                        .build()
-                        .unwrap();
                     let t = Instant::now();
                     let response = client
                         .post(url)
