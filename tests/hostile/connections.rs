@@ -280,6 +280,7 @@ fn feasible_request() -> String {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unfinished_heads_and_idle_keep_alives_close_by_the_default_idle_timeout_while_new_clients_are_served(
 ) {
+    let _alone = crate::LOADED.lock().await;
     raise_own_fd_limit();
     let service = Service::start(&[]);
     let addr = service.addr.clone();
@@ -432,6 +433,7 @@ async fn the_shutdown_timeout_ends_the_process_whatever_clients_do() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn with_1024_descriptors_1100_idle_connections_do_not_stop_a_new_client() {
+    let _alone = crate::LOADED.lock().await;
     raise_own_fd_limit();
     // Long timeouts: only the connection cap may close them.
     let flags = ["--idle-timeout", "120s", "--header-read-timeout", "120s"];

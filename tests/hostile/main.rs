@@ -5,6 +5,11 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+/// Held by the tests that load both cores and time what the service answers meanwhile
+/// (hundreds of sockets, 120 concurrent POSTs): run together they would time each other's load,
+/// not the service's.
+pub static LOADED: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 mod connections;
 mod keys;
 mod storage;

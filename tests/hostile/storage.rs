@@ -461,6 +461,7 @@ fn check_profile_races(service: &Service, a: &str, b: &str) {
 
 #[test]
 fn paper_tables_take_at_most_100_kb_each_and_serve_their_reports_without_holding_reads() {
+    let _alone = crate::LOADED.blocking_lock();
     let dir = data_dir();
     let service = Service::start(dir.path());
     let started = Instant::now();

@@ -85,6 +85,7 @@ fn a_bad_field_beside_a_trajectory_is_refused_before_planning() {
 /// 50 ms meanwhile. Before, planning ran before admission: 503s took up to 39 s.
 #[test]
 fn planning_waits_for_admission() {
+    let _alone = crate::LOADED.blocking_lock();
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(dir.path(), &["--synthesis-workers", "1", "--synthesis-queue", "4"]);
     let token = server.token();
