@@ -63,9 +63,7 @@ impl Service {
         let lines = Arc::clone(&log);
         std::thread::spawn(move || {
             for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                if let Some(rest) = line.split("listening on ").nth(1) {
-                    let addr: String =
-                        rest.chars().take_while(|c| c.is_ascii_digit() || *c == '.' || *c == ':').collect();
+                if let Some(addr) = crate::common::server::listening_address(&line) {
                     let _ = tx.send(addr);
                 }
                 lines.lock().unwrap().push(line);

@@ -125,9 +125,7 @@ fn start(data_dir: &Path, extra: &[&str]) -> Start {
             Ok(line) => {
                 log.push_str(&line);
                 log.push('\n');
-                if let Some(rest) = line.split("listening on ").nth(1) {
-                    let addr: String =
-                        rest.chars().take_while(|c| c.is_ascii_digit() || *c == '.' || *c == ':').collect();
+                if let Some(addr) = crate::common::server::listening_address(&line) {
                     return Start::Listening { child, log, base: format!("http://{addr}") };
                 }
             }

@@ -94,11 +94,8 @@ impl Service {
         let deadline = Instant::now() + Duration::from_secs(60);
         let addr = loop {
             let line = log.recv_timeout(deadline - Instant::now()).expect("the server logs its address");
-            if let Some(rest) = line.split("listening on ").nth(1) {
-                break rest
-                    .chars()
-                    .take_while(|c| c.is_ascii_digit() || *c == '.' || *c == ':')
-                    .collect::<String>();
+            if let Some(addr) = crate::common::server::listening_address(&line) {
+                break addr;
             }
         };
         let client = Client::builder().timeout(Duration::from_secs(120)).build().unwrap();
