@@ -3,13 +3,14 @@
 //!
 //! Exit codes: 0 feasible / holds, 1 infeasible / fails, 2 bad input (reason on stderr).
 
-use crate::certification::{certify, CertificationRequest};
-use crate::request::{failed_case, verify, SynthesisRequest};
-use crate::simulation::{Plan, Simulation, SimulationError, SimulationRequest};
-use crate::spec::{from_json, SpecError};
-use crate::synthesis::{synthesize, Outcome};
-use crate::trajectory::TrajectoryRequest;
 use clap::{Parser, Subcommand};
+use pdc_core::TableSpecification;
+use pdc_core::TrajectoryRequest;
+use pdc_core::{certify_given_gains, CertificationRequest};
+use pdc_core::{from_json, InputError};
+use pdc_core::{make_table, Effort, Refusal};
+use pdc_core::{Infeasibility, Outcome, Synthesis};
+use pdc_core::{Simulation, SimulationError, SimulationReport, SimulationRequest};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -71,7 +72,7 @@ pub enum Command {
         #[arg(long)]
         format: String,
         /// ROS 2 node name.
-        #[arg(long, default_value = crate::export::DEFAULT_NODE)]
+        #[arg(long, default_value = pdc_core::export::DEFAULT_NODE)]
         node: String,
     },
     /// Exit 0 when the service at ADDR answers /healthz (for container health checks).
@@ -101,12 +102,12 @@ pub enum KeysCommand {
     },
 }
 
-fn read_text(path: &Path) -> Result<String, SpecError> {
-    std::fs::read_to_string(path).map_err(|e| SpecError::new(path.display().to_string(), e.to_string()))
+fn read_text(path: &Path) -> Result<String, InputError> {
+    std::fs::read_to_string(path).map_err(|e| InputError::new(path.display().to_string(), e.to_string()))
 }
 
 /// Reads and parses a JSON file; errors name the file or the field.
-fn read<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, SpecError> {
+fn read<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, InputError> {
     from_json(&read_text(path)?)
 }
 
@@ -114,7 +115,7 @@ fn print_json<T: serde::Serialize>(value: &T) {
     println!("{}", serde_json::to_string_pretty(value).expect("reports serialize"));
 }
 
-fn bad_input(e: SpecError) -> ExitCode {
+fn bad_input(e: InputError) -> ExitCode {
     eprintln!("error: {e}");
     ExitCode::from(2)
 }
@@ -122,33 +123,7 @@ fn bad_input(e: SpecError) -> ExitCode {
 /// Runs one command; the process exit code is the return value.
 pub fn run(cli: Cli) -> ExitCode {
     match cli.command {
-        Command::Synth { request } => {
-            let request = match read_text(&request)
-                .and_then(|t| SynthesisRequest::from_json(&t))
-                .and_then(SynthesisRequest::validate)
-            {
-                Ok(r) => r,
-                Err(e) => return bad_input(e),
-            };
-            let outcome = synthesize(&request.spec);
-            let mut json = serde_json::to_value(&outcome).expect("outcomes serialize");
-            let mut verified = true;
-            if let Outcome::Certified(s) = &outcome {
-                match verify(&request, s, 2) {
-                    Ok(sim) => {
-                        if let Some((case, m)) = failed_case(&request.spec, &sim.report) {
-                            verified = false;
-                            json["verification_failed"] =
-                                serde_json::json!({"case": case.name(), "diverged_at": m.diverged_at});
-                        }
-                        json["verification"] = serde_json::to_value(&sim.report).expect("reports serialize")
-                    }
-                    Err(e) => return bad_input(e),
-                }
-            }
-            print_json(&json);
-            ExitCode::from(if matches!(outcome, Outcome::Certified(_)) && verified { 0 } else { 1 })
-        }
+        Command::Synth { request } => synth(&request),
         Command::Certify { gains } => {
             let request = match read_text(&gains)
                 .and_then(|t| CertificationRequest::from_json(&t))
@@ -157,7 +132,7 @@ pub fn run(cli: Cli) -> ExitCode {
                 Ok(r) => r,
                 Err(e) => return bad_input(e),
             };
-            let report = certify(&request);
+            let report = certify_given_gains(&request);
             print_json(&report);
             ExitCode::from(if report.holds { 0 } else { 1 })
         }
@@ -181,6 +156,67 @@ pub fn run(cli: Cli) -> ExitCode {
         }
         Command::Export { table, format, node } => export_table(&table, &format, &node),
     }
+}
+
+/// The verification's threads: the machine's, up to one per simulated case (the service gives a
+/// synthesis one, since it runs several).
+fn effort() -> Effort {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    Effort { verification_threads: cores.min(4) }
+}
+
+/// `synth`: the pipeline the service runs, printed instead of signed and stored.
+fn synth(path: &Path) -> ExitCode {
+    let request = match read_text(path).and_then(|t| TableSpecification::from_json(&t)) {
+        Ok(r) => r,
+        Err(e) => return bad_input(e),
+    };
+    let made = make_table(request, None, effort());
+    let report = match &made {
+        Ok(t) => SynthReport {
+            outcome: OutcomeRef::Certified(t.synthesis()),
+            verification: Some(t.verification()),
+            verification_failed: None,
+        },
+        Err(Refusal::Infeasible(i)) => {
+            SynthReport { outcome: OutcomeRef::Infeasible(i), verification: None, verification_failed: None }
+        }
+        Err(Refusal::VerificationFailed(f)) => SynthReport {
+            outcome: OutcomeRef::Certified(&f.synthesis),
+            verification: Some(&f.verification),
+            verification_failed: Some(VerificationFailed { case: f.case.name(), diverged_at: f.at }),
+        },
+        Err(Refusal::Invalid(e)) => return bad_input(e.clone()),
+    };
+    print_json(&report);
+    ExitCode::from(if made.is_ok() { 0 } else { 1 })
+}
+
+/// What `synth` prints: the synthesis outcome (`status`, gains and certificate, or the
+/// infeasibility), with the verification when the gains were certified.
+#[derive(serde::Serialize)]
+struct SynthReport<'a> {
+    #[serde(flatten)]
+    outcome: OutcomeRef<'a>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    verification: Option<&'a SimulationReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    verification_failed: Option<VerificationFailed>,
+}
+
+/// [`Outcome`](pdc_core::Outcome) by reference, serialized the same way.
+#[derive(serde::Serialize)]
+#[serde(tag = "status", rename_all = "snake_case")]
+enum OutcomeRef<'a> {
+    Certified(&'a Synthesis),
+    Infeasible(&'a Infeasibility),
+}
+
+/// The prescribed case that diverged, and when.
+#[derive(serde::Serialize)]
+struct VerificationFailed {
+    case: &'static str,
+    diverged_at: f64,
 }
 
 /// `keys rotate` and `keys jwks`; their permission warnings go to stderr like the service's.
@@ -223,26 +259,29 @@ fn keys(command: KeysCommand) -> ExitCode {
 fn verify_table(table: &Path, jwks: Option<&Path>, key: Option<&Path>, allow_expired: bool) -> ExitCode {
     let keys = match (jwks, key) {
         (Some(path), _) => read_text(path).and_then(|t| {
-            crate::verify::keys_from_jwks(&t).map_err(|e| SpecError::new(path.display().to_string(), e))
+            pdc_core::offline_verify::keys_from_jwks(&t)
+                .map_err(|e| InputError::new(path.display().to_string(), e))
         }),
         (None, Some(path)) => read_text(path).and_then(|t| {
-            crate::verify::key_from_pem(&t)
+            pdc_core::offline_verify::key_from_pem(&t)
                 .map(|k| vec![k])
-                .map_err(|e| SpecError::new(path.display().to_string(), e))
+                .map_err(|e| InputError::new(path.display().to_string(), e))
         }),
-        (None, None) => Err(SpecError::new("--jwks", "give --jwks JWKS.json or --key KEY.pem")),
+        (None, None) => Err(InputError::new("--jwks", "give --jwks JWKS.json or --key KEY.pem")),
     };
     let keys = match keys {
         Ok(k) => k,
         Err(e) => return bad_input(e),
     };
     let jws = match read_text(table).and_then(|t| {
-        crate::verify::jws_from_input(&t).map_err(|e| SpecError::new(table.display().to_string(), e))
+        pdc_core::offline_verify::jws_from_input(&t)
+            .map_err(|e| InputError::new(table.display().to_string(), e))
     }) {
         Ok(j) => j,
         Err(e) => return bad_input(e),
     };
-    let report = crate::verify::verify(&jws, &keys, time::OffsetDateTime::now_utc(), allow_expired);
+    let report =
+        pdc_core::offline_verify::verify(&jws, &keys, time::OffsetDateTime::now_utc(), allow_expired);
     print_json(&report);
     if report.accepted {
         ExitCode::SUCCESS
@@ -253,7 +292,7 @@ fn verify_table(table: &Path, jwks: Option<&Path>, key: Option<&Path>, allow_exp
 }
 
 /// The table inside a compact JWS or a GET document, parsed without verifying (use `verify`).
-fn read_table(path: &Path) -> Result<crate::table::GainTable, SpecError> {
+fn read_table(path: &Path) -> Result<pdc_core::GainTable, InputError> {
     let name = || path.display().to_string();
     let text = read_text(path)?;
     let value: serde_json::Value = if text.trim_start().starts_with('{') {
@@ -262,23 +301,23 @@ fn read_table(path: &Path) -> Result<crate::table::GainTable, SpecError> {
     } else {
         use base64::Engine;
         let payload =
-            text.trim().split('.').nth(1).ok_or_else(|| SpecError::new(name(), "not a compact JWS"))?;
+            text.trim().split('.').nth(1).ok_or_else(|| InputError::new(name(), "not a compact JWS"))?;
         let bytes = base64::engine::general_purpose::URL_SAFE_NO_PAD
             .decode(payload)
-            .map_err(|e| SpecError::new(name(), format!("the JWS payload is not base64url: {e}")))?;
-        serde_json::from_slice(&bytes).map_err(|e| SpecError::new(name(), e.to_string()))?
+            .map_err(|e| InputError::new(name(), format!("the JWS payload is not base64url: {e}")))?;
+        serde_json::from_slice(&bytes).map_err(|e| InputError::new(name(), e.to_string()))?
     };
-    serde_json::from_value(value).map_err(|e| SpecError::new(name(), format!("not a gain table: {e}")))
+    serde_json::from_value(value).map_err(|e| InputError::new(name(), format!("not a gain table: {e}")))
 }
 
 fn export_table(path: &Path, format: &str, node: &str) -> ExitCode {
-    use crate::export::{c_header, ros2_params, validate_node_name, Format};
+    use pdc_core::export::{c_header, ros2_params, validate_node_name, Format};
     let format = match Format::parse(format) {
         Ok(f) => f,
-        Err(e) => return bad_input(SpecError::new("--format", e)),
+        Err(e) => return bad_input(InputError::new("--format", e)),
     };
     if let Err(e) = validate_node_name(node) {
-        return bad_input(SpecError::new("--node", e));
+        return bad_input(InputError::new("--node", e));
     }
     let table = match read_table(path) {
         Ok(t) => t,
@@ -337,16 +376,17 @@ fn healthcheck(addr: std::net::SocketAddr) -> ExitCode {
 }
 
 fn simulate(request: &Path, plots: Option<&Path>) -> ExitCode {
-    let plan =
-        match read::<SimulationRequest>(request).map_err(SimulationError::from).and_then(|r| Plan::new(&r)) {
-            Ok(p) => p,
-            Err(SimulationError::Invalid(e)) => return bad_input(e),
-            Err(SimulationError::Infeasible(r)) => {
-                print_json(&Outcome::Infeasible(r));
-                return ExitCode::from(1);
-            }
-        };
-    let sim = plan.run();
+    let simulated = read::<SimulationRequest>(request)
+        .map_err(SimulationError::from)
+        .and_then(|r| pdc_core::simulate(&r, effort()));
+    let sim = match simulated {
+        Ok(sim) => sim,
+        Err(SimulationError::Invalid(e)) => return bad_input(e),
+        Err(SimulationError::Infeasible(r)) => {
+            print_json(&Outcome::Infeasible(r));
+            return ExitCode::from(1);
+        }
+    };
     if let Some(dir) = plots {
         if let Err(e) = write_plots(dir, &sim) {
             eprintln!("error: {}: {e}", dir.display());
@@ -359,7 +399,7 @@ fn simulate(request: &Path, plots: Option<&Path>) -> ExitCode {
 
 fn write_plots(dir: &Path, sim: &Simulation) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
-    for (name, svg) in crate::plot::figures(sim) {
+    for (name, svg) in pdc_core::plot::figures(sim) {
         std::fs::write(dir.join(name), svg)?;
     }
     Ok(())

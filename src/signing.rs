@@ -15,7 +15,6 @@ use ed25519_dalek::pkcs8::spki::der::pem::LineEnding;
 use ed25519_dalek::pkcs8::{DecodePrivateKey, EncodePrivateKey, EncodePublicKey};
 use ed25519_dalek::{Signer, SigningKey, VerifyingKey};
 use serde::Serialize;
-use sha2::{Digest, Sha256};
 use std::io::{Read, Write};
 use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
@@ -163,7 +162,7 @@ pub struct Key {
 
 impl Key {
     fn new(signing: SigningKey) -> Self {
-        Self { kid: thumbprint(&signing.verifying_key()), signing }
+        Self { kid: pdc_core::offline_verify::thumbprint(&signing.verifying_key()), signing }
     }
 
     pub fn verifying_key(&self) -> VerifyingKey {
@@ -185,13 +184,6 @@ impl Key {
     pub fn public_pem(&self) -> String {
         self.verifying_key().to_public_key_pem(LineEnding::LF).expect("an Ed25519 public key encodes")
     }
-}
-
-/// RFC 7638 JWK thumbprint: base64url SHA-256 of the required members in lexicographic order.
-pub fn thumbprint(key: &VerifyingKey) -> String {
-    let x = URL_SAFE_NO_PAD.encode(key.to_bytes());
-    let canonical = format!(r#"{{"crv":"Ed25519","kty":"OKP","x":"{x}"}}"#);
-    URL_SAFE_NO_PAD.encode(Sha256::digest(canonical.as_bytes()))
 }
 
 /// All keys of a data directory, oldest first; the last one signs.
@@ -365,6 +357,44 @@ mod tests {
     use super::*;
     use ed25519_dalek::{Signature, Verifier};
     use std::os::unix::fs::PermissionsExt;
+
+    /// The paper's feasible case made into a table, as JSON (one synthesis).
+    fn paper_table() -> String {
+        use pdc_core::{make_table, Effort};
+        use pdc_core::{Provenance, SolverInfo};
+        let text = include_str!("../fixtures/paper-feasible/request.json");
+        let request = pdc_core::TableSpecification::from_json(text).unwrap();
+        let provenance = Provenance {
+            service_version: "test".into(),
+            solver: SolverInfo::clarabel(),
+            specification_hash: request.hash(),
+            created_at: "2026-01-01T00:00:00Z".into(),
+            key_id: "k".into(),
+        };
+        let verified = make_table(request, None, Effort { verification_threads: 2 }).expect("verified");
+        serde_json::to_string(&verified.into_table(provenance)).unwrap()
+    }
+
+    fn now() -> time::OffsetDateTime {
+        time::OffsetDateTime::now_utc()
+    }
+
+    #[test]
+    fn keyring_signatures_verify_offline_against_its_jwks_and_pem() {
+        use pdc_core::offline_verify::{jws_from_input, key_from_pem, keys_from_jwks, verify};
+        let table = paper_table();
+        let dir = tempfile::tempdir().unwrap();
+        let keys = Keyring::open(dir.path()).unwrap();
+        let jws = keys.sign(table.as_bytes());
+        let jwks = keys_from_jwks(&serde_json::to_string(&keys.jwks()).unwrap()).unwrap();
+        assert!(verify(&jws, &jwks, now(), false).accepted);
+        let pem = key_from_pem(&keys.signing_key().public_pem()).unwrap();
+        assert_eq!(pem.kid, keys.signing_key().kid);
+        assert!(verify(&jws, &[pem], now(), false).accepted);
+        let doc = serde_json::json!({"id": "x", "table": {}, "jws": jws}).to_string();
+        assert_eq!(jws_from_input(&doc).unwrap(), jws);
+        assert_eq!(jws_from_input(&format!("{jws}\n")).unwrap(), jws);
+    }
 
     fn verify(keyring: &Keyring, jws: &str) -> bool {
         let (input, sig) = jws.rsplit_once('.').unwrap();

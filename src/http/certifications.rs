@@ -3,10 +3,10 @@
 use super::error::{ApiError, Problem};
 use super::extract::{Body, ParseBody};
 use super::ApiContext;
-use crate::certification::{certify, CertificationRequest};
-use crate::spec::SpecError;
 use axum::extract::State;
 use axum::Json;
+use pdc_core::InputError;
+use pdc_core::{certify_given_gains, CertificationRequest};
 use serde::Deserialize;
 use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
@@ -17,7 +17,7 @@ pub fn router() -> OpenApiRouter<ApiContext> {
 }
 
 impl ParseBody for CertificationRequest {
-    fn parse(text: &str) -> Result<Self, SpecError> {
+    fn parse(text: &str) -> Result<Self, InputError> {
         CertificationRequest::from_json(text)
     }
 }
@@ -28,12 +28,12 @@ impl ParseBody for CertificationRequest {
 #[schema(as = CertificationRequest)]
 #[allow(dead_code)]
 pub struct CertificationRequestDoc {
-    velocity_bounds: crate::spec::VelocityBounds,
-    error_box: crate::spec::ErrorBox,
+    velocity_bounds: pdc_core::VelocityBounds,
+    error_box: pdc_core::ErrorBox,
     decay_rate: f64,
-    input_limit: crate::spec::InputLimit,
-    observer: crate::spec::ObserverSpec,
-    delay: crate::spec::DelaySpec,
+    input_limit: pdc_core::InputLimit,
+    observer: pdc_core::ObserverSpec,
+    delay: pdc_core::DelaySpec,
     #[serde(default)]
     require_ellipsoid_in_box: bool,
     /// 16 matrices 2x3, row-major, paper's rule order.
@@ -62,6 +62,6 @@ pub async fn create_certification(
     Body(request): Body<CertificationRequest>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
     let valid = request.validate().map_err(ApiError::InvalidInput)?;
-    let report = super::solver_threads::run_blocking(&ctx, move || certify(&valid)).await?;
+    let report = super::solver_threads::run_blocking(&ctx, move || certify_given_gains(&valid)).await?;
     Ok(Json(serde_json::to_value(report).expect("a report serializes")))
 }

@@ -1,12 +1,12 @@
 //! The one error type of the HTTP layer, rendered as RFC 9457 problem+json. Every failure a
 //! handler can meet is mapped to a status here and nowhere else.
 
-use crate::simulation::SimulationReport;
-use crate::spec::SpecError;
 use crate::store::StoreError;
-use crate::synthesis::{FailedCondition, Infeasibility, NearestFeasible};
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
+use pdc_core::InputError;
+use pdc_core::SimulationReport;
+use pdc_core::{FailedCondition, Infeasibility, NearestFeasible};
 use serde::Serialize;
 use thiserror::Error;
 use utoipa::ToSchema;
@@ -20,10 +20,10 @@ pub enum ApiError {
     MalformedJson(String),
     /// The JSON parsed but a field is missing, unknown, of the wrong type or out of range.
     #[error("{0}")]
-    InvalidInput(SpecError),
+    InvalidInput(InputError),
     /// A path or query parameter is wrong.
     #[error("{0}")]
-    InvalidParameter(SpecError),
+    InvalidParameter(InputError),
     #[error("expected Content-Type: application/json")]
     UnsupportedMediaType,
     #[error("the body exceeds the limit of {0} bytes")]

@@ -1,18 +1,18 @@
 //! Request extractors whose every rejection is a problem+json naming the field.
 
 use super::error::ApiError;
-use crate::spec::SpecError;
 use axum::extract::path::ErrorKind;
 use axum::extract::rejection::{BytesRejection, PathRejection};
 use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::request::Parts;
 use axum::http::{header, StatusCode};
 use bytes::Bytes;
+use pdc_core::InputError;
 use serde::de::{DeserializeOwned, IgnoredAny};
 
-/// A request body type with its own strict parser (e.g. [`crate::spec::from_json`]).
+/// A request body type with its own strict parser (e.g. [`pdc_core::from_json`]).
 pub trait ParseBody: Sized {
-    fn parse(text: &str) -> Result<Self, SpecError>;
+    fn parse(text: &str) -> Result<Self, InputError>;
 }
 
 /// A JSON body parsed by [`ParseBody`]: 415 without a JSON content type, 413 over the limit, 400
@@ -75,10 +75,11 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequestParts<S> for Query<T> {
     async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, Self::Rejection> {
         let query = parts.uri.query().unwrap_or("");
         let de = serde_urlencoded::Deserializer::new(form_urlencoded::parse(query.as_bytes()));
-        serde_path_to_error::deserialize(de).map(Query).map_err(|e| {
-            let path = e.path().to_string();
-            let field = if path == "." { "query".to_string() } else { path };
-            ApiError::InvalidParameter(SpecError::new(field, e.into_inner().to_string()))
+        pdc_core::deserialize(de).map(Query).map_err(|mut e| {
+            if e.field.is_empty() {
+                e.field = "query".into();
+            }
+            ApiError::InvalidParameter(e)
         })
     }
 }
@@ -96,7 +97,7 @@ impl<S: Send + Sync, T: DeserializeOwned + Send> FromRequestParts<S> for Path<T>
                 PathRejection::FailedToDeserializePathParams(d) => path_key(d.kind()),
                 _ => None,
             };
-            ApiError::InvalidParameter(SpecError::new(field.unwrap_or("path"), e.body_text()))
+            ApiError::InvalidParameter(InputError::new(field.unwrap_or("path"), e.body_text()))
         })
     }
 }

@@ -5,16 +5,14 @@ use super::extract::{wants_jose, Body, ParseBody, Path, Query};
 use super::single_flight::{Lead, Role};
 use super::solver_threads::{admit, Admission, SOLVER_THREADS};
 use super::{ApiContext, CachedTable};
-use crate::request::{failed_case, verify, UnplannedRequest};
-use crate::simulation::SimulationReport;
-use crate::spec::{SpecError, ValidSpec};
 use crate::store::{StoredTable, Svg, Written};
-use crate::synthesis::{synthesize, Outcome, Synthesis};
-use crate::table::{is_table_id, table_id, GainTable, Provenance, SolverInfo, TableSpecification};
-use crate::trajectory::Trajectory;
 use axum::extract::State;
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
+use pdc_core::InputError;
+use pdc_core::UnplannedSpecification;
+use pdc_core::{is_table_id, table_id, GainTable, Provenance, SolverInfo};
+use pdc_core::{Effort, Refusal};
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;
 use std::sync::Arc;
@@ -30,9 +28,9 @@ pub fn router() -> OpenApiRouter<ApiContext> {
 }
 
 /// Parsing alone: planning the trajectory is admitted work (see [`create_table`]).
-impl ParseBody for UnplannedRequest {
-    fn parse(text: &str) -> Result<Self, SpecError> {
-        UnplannedRequest::from_json(text)
+impl ParseBody for UnplannedSpecification {
+    fn parse(text: &str) -> Result<Self, InputError> {
+        UnplannedSpecification::from_json(text)
     }
 }
 
@@ -94,52 +92,6 @@ pub fn now_rfc3339() -> String {
         .expect("the current time formats")
 }
 
-/// The solver-thread part of a table: synthesis, then verification by simulation and its plots.
-enum Verified {
-    Certified(Box<ValidSpec>, Box<Synthesis>, Box<SimulationReport>, Option<String>),
-    Infeasible(Box<crate::synthesis::Infeasibility>),
-    Invalid(SpecError),
-    /// Certified, but the prescribed case diverged in the verification.
-    Unverified {
-        case: &'static str,
-        at: f64,
-        report: Box<SimulationReport>,
-    },
-}
-
-/// Validation too runs here, not on the async workers: it plans the verification trajectory
-/// (the paper's when none is given: ~6 ms; a 64-segment one: ~0.2 s) unless `planned` already
-/// holds it, which would stall every download sharing the worker.
-fn validate_synthesize_and_verify(request: TableSpecification, planned: Option<Trajectory>) -> Verified {
-    let request = match request.validate_planned(planned) {
-        Ok(r) => r,
-        Err(e) => return Verified::Invalid(e),
-    };
-    match synthesize(&request.spec) {
-        Outcome::Infeasible(i) => Verified::Infeasible(i),
-        Outcome::Certified(s) => match verify(&request, &s, SOLVER_THREADS) {
-            Ok(sim) => match failed_case(&request.spec, &sim.report) {
-                Some((case, m)) => Verified::Unverified {
-                    case: case.name(),
-                    at: m.diverged_at.unwrap_or(m.simulated_time),
-                    report: Box::new(sim.report),
-                },
-                None => {
-                    let svg = crate::plot::report(&sim);
-                    if svg.is_none() {
-                        tracing::warn!(
-                            limit = crate::plot::MAX_REPORT_BYTES,
-                            "no report.svg kept: it could not be drawn within the size limit"
-                        );
-                    }
-                    Verified::Certified(Box::new(request.spec), s, Box::new(sim.report), svg)
-                }
-            },
-            Err(e) => Verified::Invalid(e),
-        },
-    }
-}
-
 /// Signs and stores a certified table; an identical concurrent request may have won the race.
 /// The report is compressed here, on the blocking pool, before the write lock is taken.
 async fn store_table(
@@ -185,7 +137,7 @@ fn created(made: &MadeTable, headers: &HeaderMap, leader: bool) -> Response {
 /// answers 200 with the same table; identical requests in flight share one synthesis).
 #[utoipa::path(
     post, path = "/v1/gain-tables", tag = "gain-tables",
-    request_body = crate::table::TableSpecificationDoc,
+    request_body = pdc_core::TableSpecificationDoc,
     security(("bearer" = [])),
     responses(
         (status = 201, description = "Created", body = GainTableDocument, headers(("Location" = String)),
@@ -208,7 +160,7 @@ fn created(made: &MadeTable, headers: &HeaderMap, leader: bool) -> Response {
 pub async fn create_table(
     State(ctx): State<ApiContext>,
     headers: HeaderMap,
-    Body(request): Body<UnplannedRequest>,
+    Body(request): Body<UnplannedSpecification>,
 ) -> Result<Response, ApiError> {
     // Every check that needs no planning runs here (microseconds), so that bad input is 422
     // even when the synthesis queue is full; planning and everything after it is admitted work.
@@ -235,7 +187,7 @@ pub async fn create_table(
                     let outcome = lead.outcome();
                     // Detached: a client that disconnects does not cancel its synthesis; the
                     // table is stored (or the refusal remembered) for the next identical request.
-                    tokio::spawn(make_table(ctx.clone(), request, key, admission, lead));
+                    tokio::spawn(lead_table(ctx.clone(), request, key, admission, lead));
                     (outcome, true)
                 }
             }
@@ -266,9 +218,9 @@ async fn known(ctx: &ApiContext, hash: &str) -> Result<Option<MadeTable>, ApiErr
 }
 
 /// Leads one table's job to its end and publishes the outcome to every request waiting for it.
-async fn make_table(
+async fn lead_table(
     ctx: ApiContext,
-    request: UnplannedRequest,
+    request: UnplannedSpecification,
     key: String,
     admission: Admission,
     lead: Lead<Result<MadeTable, ApiError>>,
@@ -282,7 +234,7 @@ async fn make_table(
 /// velocity bounds), synthesis and verification on solver threads, then signing and storing.
 async fn plan_synthesize_and_store(
     ctx: &ApiContext,
-    request: UnplannedRequest,
+    request: UnplannedSpecification,
     key: &str,
     admission: &Admission,
 ) -> Result<MadeTable, ApiError> {
@@ -299,19 +251,31 @@ async fn plan_synthesize_and_store(
         (request.plan().map_err(ApiError::InvalidInput)?.0, None)
     };
     let hash = request.hash();
-    let to_solve = request.clone();
-    let (spec, synthesis, verification, report_svg) =
-        match admission.run(ctx, move || validate_synthesize_and_verify(to_solve, planned)).await? {
-            Verified::Certified(spec, s, v, svg) => (spec, s, v, svg),
-            Verified::Infeasible(i) => {
-                ctx.remember_infeasible(&hash, Arc::new((*i).clone()));
-                return Err(ApiError::Infeasible(i));
-            }
-            Verified::Invalid(e) => return Err(ApiError::InvalidInput(e)),
-            Verified::Unverified { case, at, report } => {
-                return Err(ApiError::VerificationFailed { case, at, report })
-            }
-        };
+    // Validation too runs on the solver thread: it plans the verification trajectory (the
+    // paper's when none is given: ~6 ms) unless `planned` holds it already.
+    let effort = Effort { verification_threads: SOLVER_THREADS };
+    let verified = match admission.run(ctx, move || pdc_core::make_table(request, planned, effort)).await? {
+        Ok(verified) => verified,
+        Err(Refusal::Infeasible(i)) => {
+            ctx.remember_infeasible(&hash, Arc::new((*i).clone()));
+            return Err(ApiError::Infeasible(i));
+        }
+        Err(Refusal::Invalid(e)) => return Err(ApiError::InvalidInput(e)),
+        Err(Refusal::VerificationFailed(f)) => {
+            return Err(ApiError::VerificationFailed {
+                case: f.case.name(),
+                at: f.at,
+                report: Box::new(f.verification),
+            })
+        }
+    };
+    let report_svg = verified.report_svg().map(str::to_owned);
+    if report_svg.is_none() {
+        tracing::warn!(
+            limit = pdc_core::plot::MAX_REPORT_BYTES,
+            "no report.svg kept: it could not be drawn within the size limit"
+        );
+    }
     let provenance = Provenance {
         service_version: env!("CARGO_PKG_VERSION").into(),
         solver: SolverInfo::clarabel(),
@@ -319,7 +283,7 @@ async fn plan_synthesize_and_store(
         created_at: now_rfc3339(),
         key_id: ctx.keys.signing_key().kid.clone(),
     };
-    let table = GainTable::new(request, &spec, &synthesis, *verification, provenance);
+    let table = verified.into_table(provenance);
     let id = table.id.clone();
     let (written, stored) = store_table(ctx, table, hash, report_svg).await?;
     let cached = Arc::new(CachedTable::from_stored(&stored)?);
@@ -368,16 +332,16 @@ pub async fn respond_in_format(
     params: ExportParams,
     headers: &HeaderMap,
 ) -> Result<Response, ApiError> {
-    use crate::export::{c_header, ros2_params, validate_node_name, Format, DEFAULT_NODE};
+    use pdc_core::export::{c_header, ros2_params, validate_node_name, Format, DEFAULT_NODE};
     let format = params
         .format
         .as_deref()
         .map(Format::parse)
         .transpose()
-        .map_err(|e| ApiError::InvalidParameter(SpecError::new("format", e)))?
+        .map_err(|e| ApiError::InvalidParameter(InputError::new("format", e)))?
         .unwrap_or(Format::Json);
     let node = params.node.unwrap_or_else(|| DEFAULT_NODE.to_string());
-    validate_node_name(&node).map_err(|e| ApiError::InvalidParameter(SpecError::new("node", e)))?;
+    validate_node_name(&node).map_err(|e| ApiError::InvalidParameter(InputError::new("node", e)))?;
     let cached = load(ctx, id).await?;
     let (content_type, body, extension) = match format {
         Format::Json => return Ok(cached.respond(StatusCode::OK, headers)),
@@ -473,7 +437,7 @@ pub async fn list_tables(
 ) -> Result<axum::Json<TablePage>, ApiError> {
     let limit = params.limit.unwrap_or(20);
     if !(1..=MAX_PAGE).contains(&limit) {
-        return Err(ApiError::InvalidParameter(SpecError::new("limit", format!("must be 1 to {MAX_PAGE}"))));
+        return Err(ApiError::InvalidParameter(InputError::new("limit", format!("must be 1 to {MAX_PAGE}"))));
     }
     let after = params.after;
     let rows = ctx.with_store(move |s| s.list(after.as_deref(), limit)).await?;

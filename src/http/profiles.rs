@@ -5,13 +5,13 @@ use super::extract::Query;
 use super::extract::{Body, ParseBody, Path};
 use super::gain_tables::{respond_in_format, ExportParams, GainTableDocument};
 use super::ApiContext;
-use crate::spec::SpecError;
 use crate::store::Written;
-use crate::table::is_table_id;
 use axum::extract::State;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
+use pdc_core::is_table_id;
+use pdc_core::InputError;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
@@ -28,8 +28,8 @@ pub struct ProfileRequest {
 }
 
 impl ParseBody for ProfileRequest {
-    fn parse(text: &str) -> Result<Self, SpecError> {
-        crate::spec::from_json(text)
+    fn parse(text: &str) -> Result<Self, InputError> {
+        pdc_core::from_json(text)
     }
 }
 
@@ -45,7 +45,7 @@ fn valid_name(name: &str) -> Result<(), ApiError> {
     let ok =
         (1..=64).contains(&name.len()) && name.bytes().all(|b| matches!(b, b'a'..=b'z' | b'0'..=b'9' | b'-'));
     ok.then_some(())
-        .ok_or_else(|| ApiError::InvalidParameter(SpecError::new("name", "must match [a-z0-9-]{1,64}")))
+        .ok_or_else(|| ApiError::InvalidParameter(InputError::new("name", "must match [a-z0-9-]{1,64}")))
 }
 
 /// Point a profile at a table (201 when new, 200 when moved).

@@ -3,10 +3,10 @@
 use super::error::{ApiError, Problem};
 use super::extract::{Body, ParseBody};
 use super::ApiContext;
-use crate::simulation::{Plan, SimulationError, SimulationReport, SimulationRequest};
-use crate::spec::SpecError;
 use axum::extract::State;
 use axum::Json;
+use pdc_core::InputError;
+use pdc_core::{Effort, SimulationError, SimulationReport, SimulationRequest};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
@@ -15,8 +15,8 @@ pub fn router() -> OpenApiRouter<ApiContext> {
 }
 
 impl ParseBody for SimulationRequest {
-    fn parse(text: &str) -> Result<Self, SpecError> {
-        crate::spec::from_json(text)
+    fn parse(text: &str) -> Result<Self, InputError> {
+        pdc_core::from_json(text)
     }
 }
 
@@ -40,7 +40,8 @@ pub async fn create_simulation(
     Body(request): Body<SimulationRequest>,
 ) -> Result<Json<SimulationReport>, ApiError> {
     let result = super::solver_threads::run_blocking(&ctx, move || {
-        Plan::new(&request).map(|p| p.run_on(super::solver_threads::SOLVER_THREADS).report)
+        let effort = Effort { verification_threads: super::solver_threads::SOLVER_THREADS };
+        pdc_core::simulate(&request, effort).map(|simulation| simulation.report)
     })
     .await?;
     match result {

@@ -3,10 +3,10 @@
 use super::error::{ApiError, Problem};
 use super::extract::{Body, ParseBody};
 use super::ApiContext;
-use crate::spec::SpecError;
-use crate::trajectory::{TrajectoryReport, TrajectoryRequest};
 use axum::extract::State;
 use axum::Json;
+use pdc_core::InputError;
+use pdc_core::{TrajectoryReport, TrajectoryRequest};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
@@ -15,8 +15,8 @@ pub fn router() -> OpenApiRouter<ApiContext> {
 }
 
 impl ParseBody for TrajectoryRequest {
-    fn parse(text: &str) -> Result<Self, SpecError> {
-        crate::spec::from_json(text)
+    fn parse(text: &str) -> Result<Self, InputError> {
+        pdc_core::from_json(text)
     }
 }
 

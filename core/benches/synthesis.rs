@@ -1,0 +1,64 @@
+//! The paper's case (feasible variant): Lemma 1 + 2, Lemma 3, and the certificate re-check.
+//! Run with `OPENBLAS_NUM_THREADS=1 cargo bench --bench synthesis`.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use pdc_core::from_json;
+use pdc_core::stages::controller_problem;
+use pdc_core::stages::Encoding;
+use pdc_core::stages::Polytope;
+use pdc_core::stages::{certified_controller, certified_observer, Search};
+use pdc_core::stages::{certify_controller, certify_observer, ControllerClaim};
+use pdc_core::synthesize;
+use pdc_core::Specification;
+use std::hint::black_box;
+
+fn paper_case(c: &mut Criterion) {
+    let spec: Specification = from_json(include_str!("../../fixtures/paper-feasible/request.json")).unwrap();
+    let spec = spec.validate().unwrap();
+    let polytope = Polytope::from_spec(&spec);
+    let problem = controller_problem(&spec, &polytope);
+    let error_box = [spec.error_box.x, spec.error_box.y, spec.error_box.theta];
+
+    let mut group = c.benchmark_group("paper_case");
+    group.sample_size(30);
+    group.bench_function("lemma1_2_certified", |b| {
+        b.iter(|| {
+            let mut runs = Vec::new();
+            black_box(certified_controller(black_box(&problem), error_box, &mut runs))
+        })
+    });
+    group.bench_function("lemma1_2_full_encoding_solve", |b| {
+        b.iter(|| black_box(problem.solve(Encoding::Full, pdc_core::stages::SolverSettings::FAST)))
+    });
+    group.bench_function("lemma3_certified", |b| {
+        b.iter(|| {
+            let mut runs = Vec::new();
+            black_box(certified_observer(&polytope, spec.observer.decay_rate, &mut runs))
+        })
+    });
+    let mut runs = Vec::new();
+    let Search::Certified(ctrl, _) = certified_controller(&problem, error_box, &mut runs) else {
+        panic!("feasible")
+    };
+    let Search::Certified(obs, _) = certified_observer(&polytope, spec.observer.decay_rate, &mut runs) else {
+        panic!("feasible")
+    };
+    let claim = ControllerClaim {
+        polytope: &polytope,
+        decay_rate: spec.decay_rate,
+        sigma_squared: spec.input_limit.sigma_squared,
+        initial_error: spec.input_limit.initial_error,
+        error_box,
+    };
+    group.bench_function("certificate", |b| {
+        b.iter(|| {
+            black_box(certify_controller(&claim, &ctrl.gains, &ctrl.x));
+            black_box(certify_observer(&polytope, &obs.gains, &obs.p, spec.observer.decay_rate))
+        })
+    });
+    group.bench_function("synthesize_end_to_end", |b| b.iter(|| black_box(synthesize(&spec))));
+    group.finish();
+}
+
+criterion_group!(benches, paper_case);
+criterion_main!(benches);

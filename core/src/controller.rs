@@ -1,0 +1,233 @@
+//! The controller runtime: what a robot runs every control period, and what the simulation runs.
+//!
+//! Memberships from the premises, the PDC law `u = u_F - sum h_i F_i e_hat` with the feed-forward
+//! `u_F = (v_r cos e_theta, w_r)`, the TS observer (Eq. 17) and the predictor observer (Eq. 22
+//! with the sign corrected, see [`crate::predictor`]). Everything is built from the gain table's
+//! plain numbers, so the simulation verifies exactly the code a controller would run.
+
+use crate::angle::wrap;
+use crate::polytope::RULES;
+use nalgebra::{Matrix2x3, Matrix3, Vector2, Vector3};
+
+/// A pose (x, y, theta) in the world frame.
+pub type Pose = Vector3<f64>;
+
+/// The reference at one instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reference {
+    pub pose: Pose,
+    pub v: f64,
+    pub w: f64,
+}
+
+/// The tracking error in the robot frame (Eq. 2), heading error wrapped to (-pi, pi].
+pub fn tracking_error(reference: &Pose, q: &Pose) -> Vector3<f64> {
+    let (dx, dy) = (reference.x - q.x, reference.y - q.y);
+    let (s, c) = q.z.sin_cos();
+    Vector3::new(c * dx + s * dy, -s * dx + c * dy, wrap(reference.z - q.z))
+}
+
+/// The unicycle (Eq. 1): `q' = (v cos theta, v sin theta, w)`.
+pub fn unicycle(q: &Pose, u: &Vector2<f64>) -> Pose {
+    let (s, c) = q.z.sin_cos();
+    Vector3::new(u.x * c, u.x * s, u.y)
+}
+
+/// One RK4 step of the unicycle with input `u` and a constant drift `c` held over `dt`
+/// (`q' = (v cos theta, v sin theta, w) + c`). Exactly the classical RK4 stages, written out: with
+/// theta' constant, stages 2 and 3 share their heading, so three `sin_cos` serve four stages.
+pub fn rk4_unicycle(q: &Pose, u: &Vector2<f64>, c: &Vector3<f64>, dt: f64) -> Pose {
+    let rate = u.y + c.z;
+    let (s1, c1) = q.z.sin_cos();
+    let (s2, c2) = (q.z + 0.5 * dt * rate).sin_cos();
+    let (s4, c4) = (q.z + dt * rate).sin_cos();
+    let dx = u.x * (c1 + 4.0 * c2 + c4) / 6.0 + c.x;
+    let dy = u.x * (s1 + 4.0 * s2 + s4) / 6.0 + c.y;
+    Vector3::new(q.x + dt * dx, q.y + dt * dy, q.z + dt * rate)
+}
+
+/// One RK4 step of `q' = f(q)` over `dt`.
+pub fn rk4(q: &Vector3<f64>, dt: f64, f: impl Fn(&Vector3<f64>) -> Vector3<f64>) -> Vector3<f64> {
+    let k1 = f(q);
+    let k2 = f(&(q + k1 * (0.5 * dt)));
+    let k3 = f(&(q + k2 * (0.5 * dt)));
+    let k4 = f(&(q + k3 * dt));
+    q + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0)
+}
+
+/// The PDC controller and TS observer as a controller holds them.
+#[derive(Clone, Debug)]
+pub struct PdcController {
+    /// Premise bounds (lo, hi) for w_r, v_r sinc(e_theta), e_y, e_x.
+    bounds: [(f64, f64); 4],
+    f: Vec<Matrix2x3<f64>>,
+    k: Vec<Matrix3<f64>>,
+}
+
+/// The premises after clipping to their bounds, and the memberships they give.
+#[derive(Clone, Copy, Debug)]
+pub struct Scheduling {
+    pub h: [f64; RULES],
+    /// Clipped premises: sum h_i A_i and sum h_i B_i are Eq. 4 at these values.
+    pub z: [f64; 4],
+}
+
+impl PdcController {
+    /// `bounds` in premise order, `f` and `k` in rule order (`k` may be empty when unused).
+    pub fn new(bounds: [(f64, f64); 4], f: Vec<Matrix2x3<f64>>, k: Vec<Matrix3<f64>>) -> Self {
+        Self { bounds, f, k }
+    }
+
+    /// Memberships for reference velocities and the *measured* error (Section 4).
+    pub fn schedule(&self, v_r: f64, w_r: f64, e: &Vector3<f64>) -> Scheduling {
+        let n = crate::polytope::premises(v_r, w_r, &[e.x, e.y, e.z]);
+        let mut g = [0.0; 4];
+        let mut z = [0.0; 4];
+        for p in 0..4 {
+            let (lo, hi) = self.bounds[p];
+            g[p] = ((n[p] - lo) / (hi - lo)).clamp(0.0, 1.0);
+            z[p] = lo + g[p] * (hi - lo);
+        }
+        // h_k = prod_p (bit p of k ? g_p : 1 - g_p), b1 the most significant bit: built premise
+        // by premise, doubling the list each time (30 products instead of 64).
+        let mut h = [0.0; RULES];
+        h[0] = 1.0;
+        let mut len = 1;
+        for gp in g {
+            for k in (0..len).rev() {
+                h[2 * k + 1] = h[k] * gp;
+                h[2 * k] = h[k] * (1.0 - gp);
+            }
+            len *= 2;
+        }
+        Scheduling { h, z }
+    }
+
+    /// `u_B = -sum h_i F_i e_hat`.
+    pub fn feedback(&self, s: &Scheduling, e_hat: &Vector3<f64>) -> Vector2<f64> {
+        let blended = self.f.iter().zip(&s.h).fold(Matrix2x3::zeros(), |acc, (f, &h)| acc + f * h);
+        -(blended * e_hat)
+    }
+
+    /// The command `u = u_F + u_B` with `u_F = (v_r cos e_theta, w_r)`.
+    pub fn command(&self, reference: &Reference, e_hat: &Vector3<f64>, u_b: &Vector2<f64>) -> Vector2<f64> {
+        Vector2::new(reference.v * e_hat.z.cos(), reference.w) + u_b
+    }
+
+    /// The TS observer's blended model for one control period (Eq. 17): A_z, B_z from the
+    /// clipped premises (equal to the blend of the vertices, by the sector construction) and K_z.
+    pub fn observer_model(&self, s: &Scheduling) -> ObserverModel {
+        let [w, mu, e_y, e_x] = s.z;
+        ObserverModel {
+            a: crate::polytope::premise_a(w, mu),
+            b: crate::polytope::model_b(e_x, e_y),
+            k: self.k.iter().zip(&s.h).fold(Matrix3::zeros(), |acc, (k, &h)| acc + k * h),
+        }
+    }
+}
+
+/// A_z, B_z and K_z held over one control period.
+#[derive(Clone, Copy, Debug)]
+pub struct ObserverModel {
+    pub a: Matrix3<f64>,
+    pub b: nalgebra::Matrix3x2<f64>,
+    pub k: Matrix3<f64>,
+}
+
+impl ObserverModel {
+    /// Eq. 17: `e_hat' = A_z e_hat + B_z u_B + K_z (e - e_hat)`.
+    pub fn rate(&self, e_hat: &Vector3<f64>, u_b: &Vector2<f64>, e: &Vector3<f64>) -> Vector3<f64> {
+        self.a * e_hat + self.b * u_b + self.k * (e - e_hat)
+    }
+}
+
+/// The sign of the predictor's correction term.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum PredictorSign {
+    /// `+ l (y(t - tau) - y_hat(t - tau))`: stable for `0 < l tau < pi/2`.
+    #[default]
+    Corrected,
+    /// Eq. 22 as printed, `- L (...)` with L > 0: unstable, kept to show it.
+    Printed,
+}
+
+/// Eq. 22 (corrected): `q_hat' = f(q_hat, u) + l (q(t - tau) - q_hat(t - tau))`, heading
+/// differences wrapped.
+#[derive(Clone, Copy, Debug)]
+pub struct PredictorObserver {
+    pub gain: f64,
+    pub sign: PredictorSign,
+}
+
+impl PredictorObserver {
+    /// The correction term, held over a control period.
+    pub fn correction(&self, measured: &Pose, delayed_estimate: &Pose) -> Vector3<f64> {
+        let d = measured - delayed_estimate;
+        let s = if self.sign == PredictorSign::Corrected { 1.0 } else { -1.0 };
+        Vector3::new(d.x, d.y, wrap(d.z)) * (s * self.gain)
+    }
+
+    /// One step of the predictor over `dt` with command `u` and correction `c` held.
+    pub fn step(&self, q_hat: &Pose, u: &Vector2<f64>, c: &Vector3<f64>, dt: f64) -> Pose {
+        rk4_unicycle(q_hat, u, c, dt)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::input::from_json;
+    use crate::polytope::{premises, Polytope};
+    use crate::specification::Specification;
+
+    #[test]
+    fn scheduling_matches_the_polytope_and_eq_4() {
+        let spec: Specification = from_json(include_str!("../../fixtures/paper/request.json")).unwrap();
+        let p = Polytope::from_spec(&spec.validate().unwrap());
+        let bounds = [0, 1, 2, 3].map(|i| (p.premises[i].lo, p.premises[i].hi));
+        let ctl = PdcController::new(bounds, vec![Matrix2x3::zeros(); 16], vec![Matrix3::identity(); 16]);
+        let e = Vector3::new(0.03, -0.07, 0.9);
+        let (v_r, w_r) = (0.3, -1.1);
+        let s = ctl.schedule(v_r, w_r, &e);
+        let h = p.memberships(&premises(v_r, w_r, &[e.x, e.y, e.z]));
+        assert!(s.h.iter().zip(&h).all(|(a, b)| (a - b).abs() < 1e-15));
+        // With zero input and K = I, the observer rate is A(z) e_hat + (e - e_hat).
+        let e_hat = Vector3::new(0.01, 0.02, -0.3);
+        let rate = ctl.observer_model(&s).rate(&e_hat, &Vector2::zeros(), &e);
+        let (a, _) = p.blend(&h);
+        assert!((rate - (a * e_hat + (e - e_hat))).norm() < 1e-14);
+    }
+
+    #[test]
+    fn the_written_out_unicycle_step_is_classical_rk4() {
+        let q = Vector3::new(0.3, -0.2, 2.9);
+        let (u, c) = (Vector2::new(0.7, -2.1), Vector3::new(0.01, -0.02, 0.3));
+        let generic = rk4(&q, 1e-2, |x| unicycle(x, &u) + c);
+        assert!((rk4_unicycle(&q, &u, &c, 1e-2) - generic).norm() < 1e-15);
+    }
+
+    #[test]
+    fn rk4_integrates_a_circle_accurately() {
+        // v = 1, w = 1 from the origin: a unit circle; after pi/2 seconds q = (1, 1, pi/2).
+        let mut q = Pose::zeros();
+        let dt = 1e-3;
+        let n = (std::f64::consts::FRAC_PI_2 / dt).round() as usize;
+        for _ in 0..n {
+            q = rk4(&q, dt, |q| unicycle(q, &Vector2::new(1.0, 1.0)));
+        }
+        let t = n as f64 * dt;
+        assert!((q - Vector3::new(t.sin(), 1.0 - t.cos(), t)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn the_tracking_error_is_expressed_in_the_robot_frame() {
+        // Robot at the origin facing +y; reference 1 m ahead of it: e_x = 1, e_y = 0.
+        let e = tracking_error(
+            &Vector3::new(0.0, 1.0, std::f64::consts::FRAC_PI_2),
+            &Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+        );
+        assert!((e - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
+    }
+}

@@ -1,0 +1,278 @@
+//! Certification of given gains: engineers bring hand-tuned F_i (and K_i); with the gains fixed,
+//! every condition is an LMI in the Lyapunov matrix alone, so X (or P) is solved for and the result
+//! is re-checked by the same independent certificate as a synthesis.
+
+use crate::certificate::{
+    self, certify_controller, certify_observer, max_real_part, ControllerCertificate, ControllerClaim,
+    ObserverCertificate,
+};
+use crate::input::InputError;
+use crate::lmi::{AffineExpr, AffineMatrix, LmiProblem, SolverSettings, VarSpace, Verdict};
+use crate::matrix::{dynamic, from_rows, to_rows, Rows};
+use crate::polytope::{Polytope, RULES};
+use crate::specification::{Specification, ValidSpec};
+use crate::synthesis::lemmas::{self, DynamicVertices};
+use crate::synthesis::nearest::largest_feasible;
+use nalgebra::{Matrix2x3, Matrix3};
+use serde::{Deserialize, Serialize};
+
+/// The specification fields plus `controller_gains` (16 of 2x3) and optional `observer_gains`
+/// (16 of 3x3), all in the paper's rule order, row-major.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CertificationRequest {
+    #[serde(flatten)]
+    pub specification: Specification,
+    pub controller_gains: Vec<Rows>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observer_gains: Option<Vec<Rows>>,
+}
+
+/// A request whose specification and gains have been parsed and checked.
+#[derive(Clone, Debug)]
+pub struct ValidCertification {
+    pub spec: ValidSpec,
+    pub controller_gains: Vec<Matrix2x3<f64>>,
+    pub observer_gains: Option<Vec<Matrix3<f64>>>,
+}
+
+impl CertificationRequest {
+    /// Parses JSON, rejecting unknown fields (serde's `deny_unknown_fields` does not combine with
+    /// `flatten`, so the gains are split off and the rest is parsed as a strict [`Specification`]).
+    pub fn from_json(text: &str) -> Result<Self, InputError> {
+        let mut map: serde_json::Map<String, serde_json::Value> = crate::input::from_json(text)?;
+        let mut take = |key: &str| map.remove(key);
+        let controller =
+            take("controller_gains").ok_or_else(|| InputError::new("controller_gains", "is required"))?;
+        let observer = take("observer_gains").filter(|v| !v.is_null());
+        let gains = |field: &str, v: serde_json::Value| {
+            serde_json::from_value::<Vec<Rows>>(v).map_err(|e| InputError::new(field, e.to_string()))
+        };
+        let controller_gains = gains("controller_gains", controller)?;
+        let observer_gains = observer.map(|v| gains("observer_gains", v)).transpose()?;
+        let specification = crate::input::specification_from_value(
+            serde_json::Value::Object(map),
+            &["controller_gains", "observer_gains"],
+        )?;
+        Ok(Self { specification, controller_gains, observer_gains })
+    }
+
+    pub fn validate(self) -> Result<ValidCertification, InputError> {
+        let spec = self.specification.validate()?;
+        let (controller_gains, observer_gains) =
+            gains_from_rows(&self.controller_gains, self.observer_gains.as_deref())?;
+        let observer_gains = self.observer_gains.is_some().then_some(observer_gains);
+        Ok(ValidCertification { spec, controller_gains, observer_gains })
+    }
+}
+
+/// Controller gains F_i and observer gains K_i, in rule order.
+pub type GainSet = (Vec<Matrix2x3<f64>>, Vec<Matrix3<f64>>);
+
+/// Parses 16 controller gains (2x3) and, when given, 16 observer gains (3x3; empty otherwise),
+/// naming the offending field.
+pub(crate) fn gains_from_rows(controller: &[Rows], observer: Option<&[Rows]>) -> Result<GainSet, InputError> {
+    fn all<const R: usize, const C: usize>(
+        field: &str,
+        rows: &[Rows],
+    ) -> Result<Vec<nalgebra::SMatrix<f64, R, C>>, InputError> {
+        if rows.len() != RULES {
+            return Err(InputError::new(field, format!("must hold {RULES} matrices, one per rule")));
+        }
+        rows.iter().enumerate().map(|(i, r)| from_rows::<R, C>(&format!("{field}[{i}]"), r)).collect()
+    }
+    let f = all::<2, 3>("controller_gains", controller)?;
+    let k = match observer {
+        Some(k) => all::<3, 3>("observer_gains", k)?,
+        None => Vec::new(),
+    };
+    Ok((f, k))
+}
+
+/// Lemma 1 for the given gains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Lemma1Report {
+    pub holds: bool,
+    pub decay_rate: f64,
+    /// Largest decay rate for which some X > 0 satisfies Lemma 1 with these gains.
+    pub largest_decay_rate: Option<f64>,
+    pub diagonal: Option<certificate::FamilyMargin>,
+    pub pairs: Option<certificate::FamilyMargin>,
+    pub lyapunov_x: Option<Rows>,
+}
+
+/// Lemma 2 for the given gains, jointly with Lemma 1 at the requested decay rate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Lemma2Report {
+    pub holds: bool,
+    pub sigma_squared: f64,
+    /// Smallest sigma^2 for which one X satisfies Lemma 1 and 2 with these gains.
+    pub smallest_sigma_squared: Option<f64>,
+    /// Rules whose input block fails at the requested sigma^2 for the X that minimises sigma^2.
+    pub violating_rules: Vec<usize>,
+    /// Rules with |F_i e(0)|^2 > sigma^2: they violate Lemma 2 for every X.
+    pub necessarily_violating_rules: Vec<usize>,
+    /// |F_i e(0)| rule by rule.
+    pub input_norm_at_initial_error: Vec<f64>,
+    pub certificate: Option<ControllerCertificate>,
+}
+
+/// Lemma 3 for the given observer gains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Lemma3Report {
+    pub holds: bool,
+    pub decay_rate: f64,
+    pub largest_decay_rate: Option<f64>,
+    pub certificate: Option<ObserverCertificate>,
+    pub lyapunov_p: Option<Rows>,
+}
+
+/// What holds for the given gains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CertificationReport {
+    pub holds: bool,
+    pub lemma1: Lemma1Report,
+    pub lemma2: Lemma2Report,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lemma3: Option<Lemma3Report>,
+}
+
+/// With F fixed: Lemma 1 (X >= I fixes the scale), or Lemma 1 + 2 minimising sigma^2.
+fn solve_x(
+    p: &Polytope,
+    f: &[Matrix2x3<f64>],
+    gamma: f64,
+    lemma2: Option<&[f64; 3]>,
+) -> Option<(Matrix3<f64>, f64)> {
+    let mut vs = VarSpace::new();
+    let x = vs.symmetric(3);
+    let s2 = lemma2.map(|_| vs.scalar());
+    let dv = DynamicVertices::new(p);
+    let m: Vec<AffineMatrix> = f.iter().map(|fi| x.lmul(&dynamic(fi))).collect();
+    let mut problem = LmiProblem::new(vs.count());
+    lemmas::impose_lower_bound(&mut problem, &x, if lemma2.is_some() { lemmas::SOLVER_MARGIN } else { 1.0 });
+    let all: Vec<usize> = (0..RULES).collect();
+    lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&all, RULES), |i, j| {
+        lemmas::controller_upsilon(&dv.a[i], &dv.b[i], &x, &m[j], gamma)
+    });
+    if let (Some(e0), Some(s2)) = (lemma2, s2) {
+        lemmas::impose_initial_error(&mut problem, &x, e0);
+        let s2i = AffineMatrix::diagonal(2, &AffineExpr::var(s2));
+        for mi in &m {
+            lemmas::impose_input_bound(&mut problem, &x, mi, &s2i);
+        }
+        problem.minimize(s2, 1.0);
+    }
+    let sol = problem.solve(SolverSettings::ACCURATE);
+    (sol.verdict == Verdict::Candidate).then(|| {
+        let xv = Matrix3::from_fn(|r, c| x.get(r, c).eval(&sol.x));
+        (xv, s2.map_or(f64::NAN, |v| sol.x[v]))
+    })
+}
+
+/// With K fixed: Lemma 3 at rate alpha, P >= I.
+fn solve_p(p: &Polytope, k: &[Matrix3<f64>], alpha: f64) -> Option<Matrix3<f64>> {
+    let mut vs = VarSpace::new();
+    let pm = vs.symmetric(3);
+    let dv = DynamicVertices::new(p);
+    let n: Vec<AffineMatrix> = k.iter().map(|ki| pm.rmul(&dynamic(ki))).collect();
+    let mut problem = LmiProblem::new(vs.count());
+    lemmas::impose_lower_bound(&mut problem, &pm, 1.0);
+    let all: Vec<usize> = (0..RULES).collect();
+    lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&all, RULES), |i, j| {
+        lemmas::observer_upsilon(&dv.a[i], &pm, &n[j], alpha)
+    });
+    let sol = problem.solve(SolverSettings::ACCURATE);
+    (sol.verdict == Verdict::Candidate).then(|| Matrix3::from_fn(|r, c| pm.get(r, c).eval(&sol.x)))
+}
+
+/// Lemma 1 holds at gamma for these gains: an X is found and its re-check passes.
+fn lemma1_at(
+    p: &Polytope,
+    f: &[Matrix2x3<f64>],
+    gamma: f64,
+) -> Option<(Matrix3<f64>, certificate::FamilyMargin, certificate::FamilyMargin)> {
+    let (x, _) = solve_x(p, f, gamma, None)?;
+    let (d, pr) = certificate::lemma1_margins(p, f, &x, gamma);
+    (d.holds && pr.holds).then_some((x, d, pr))
+}
+
+fn lemma3_at(p: &Polytope, k: &[Matrix3<f64>], alpha: f64) -> Option<(Matrix3<f64>, ObserverCertificate)> {
+    let pm = solve_p(p, k, alpha)?;
+    let cert = certify_observer(p, k, &pm, alpha);
+    cert.holds.then_some((pm, cert))
+}
+
+/// Upper bound on any certifiable decay rate: Y_ii < 0 makes A_ii + rate I Hurwitz, so the rate
+/// is below -2 max Re lambda (controller, V = e' X^-1 e) or -max Re lambda (observer, 2 alpha).
+fn rate_ceiling(max_real_part: f64, factor: f64) -> f64 {
+    -factor * max_real_part
+}
+
+/// Certifies the given gains against the specification.
+pub fn certify_given_gains(request: &ValidCertification) -> CertificationReport {
+    let spec = &request.spec;
+    let p = Polytope::from_spec(spec);
+    let f = &request.controller_gains;
+    let gamma = spec.decay_rate;
+    let e0 = spec.input_limit.initial_error;
+    let sigma2 = spec.input_limit.sigma_squared;
+
+    let at_gamma = lemma1_at(&p, f, gamma);
+    let max_re = max_real_part((0..RULES).map(|i| p.vertices[i].a - p.vertices[i].b * f[i]));
+    let ceiling = rate_ceiling(max_re, 2.0);
+    let largest_decay_rate =
+        if ceiling > 0.0 { largest_feasible(ceiling, |g| lemma1_at(&p, f, g).is_some()) } else { None };
+    let lemma1 = Lemma1Report {
+        holds: at_gamma.is_some(),
+        decay_rate: gamma,
+        largest_decay_rate,
+        lyapunov_x: at_gamma.as_ref().map(|(x, ..)| to_rows(x)),
+        diagonal: at_gamma.as_ref().map(|(_, d, _)| d.clone()),
+        pairs: at_gamma.as_ref().map(|(_, _, pr)| pr.clone()),
+    };
+
+    let e0v = nalgebra::Vector3::from(e0);
+    let input_norm_at_initial_error: Vec<f64> = f.iter().map(|fi| (fi * e0v).norm()).collect();
+    let necessarily_violating_rules =
+        (0..RULES).filter(|&i| input_norm_at_initial_error[i].powi(2) > sigma2).map(|i| i + 1).collect();
+    let joint = solve_x(&p, f, gamma, Some(&e0));
+    let certificate = joint.as_ref().map(|(x, _)| {
+        let claim = ControllerClaim {
+            polytope: &p,
+            decay_rate: gamma,
+            sigma_squared: sigma2,
+            initial_error: e0,
+            error_box: spec.error_box.bounds(),
+        };
+        certify_controller(&claim, f, x)
+    });
+    let lemma2 = Lemma2Report {
+        holds: certificate.as_ref().is_some_and(|c| c.holds),
+        sigma_squared: sigma2,
+        smallest_sigma_squared: joint.as_ref().map(|(_, s)| *s),
+        violating_rules: certificate.as_ref().map_or_else(Vec::new, |c| c.lemma2_violating_rules.clone()),
+        necessarily_violating_rules,
+        input_norm_at_initial_error,
+        certificate,
+    };
+
+    let lemma3 = request.observer_gains.as_ref().map(|k| {
+        let alpha = spec.observer.decay_rate;
+        let at_alpha = lemma3_at(&p, k, alpha);
+        let max_re = max_real_part((0..RULES).map(|i| p.vertices[i].a - k[i]));
+        let ceiling = rate_ceiling(max_re, 1.0);
+        Lemma3Report {
+            holds: at_alpha.is_some(),
+            decay_rate: alpha,
+            largest_decay_rate: if ceiling > 0.0 {
+                largest_feasible(ceiling, |a| lemma3_at(&p, k, a).is_some())
+            } else {
+                None
+            },
+            lyapunov_p: at_alpha.as_ref().map(|(pm, _)| to_rows(pm)),
+            certificate: at_alpha.map(|(_, c)| c),
+        }
+    });
+    let holds = lemma1.holds && lemma2.holds && lemma3.as_ref().is_none_or(|l| l.holds);
+    CertificationReport { holds, lemma1, lemma2, lemma3 }
+}

@@ -1,0 +1,227 @@
+//! An LMI program (linear objective, PSD constraints on affine matrices) and its translation to
+//! Clarabel's standard form.
+//!
+//! Clarabel solves `min q'x  s.t.  s = b - A x in K`. For a constraint `G(x) = C + sum x_k F_k >= 0`
+//! of size n the slack is `svec(G(x))` in `PSDTriangleConeT(n)`: the upper triangle by columns,
+//! off-diagonal entries times sqrt 2. Hence `b = svec(C)` and `A[:, k] = -svec(F_k)`. Size-1
+//! constraints become nonnegative-orthant rows, which Clarabel handles without a dense block.
+
+use super::expr::{AffineMatrix, Var};
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::SQRT_2;
+
+/// One named constraint `matrix >= 0`.
+#[derive(Clone, Debug)]
+pub(crate) struct PsdConstraint {
+    pub matrix: AffineMatrix,
+}
+
+/// Minimise `objective' x` subject to every constraint being positive semidefinite.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct LmiProblem {
+    pub variables: usize,
+    pub objective: Vec<(Var, f64)>,
+    pub constraints: Vec<PsdConstraint>,
+}
+
+/// Solver accuracy: a fast first pass, and the default tolerances for a retry.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SolverSettings {
+    pub tol_gap_abs: f64,
+    pub tol_gap_rel: f64,
+    pub tol_feas: f64,
+    pub max_iter: u32,
+}
+
+impl SolverSettings {
+    /// Clarabel's own defaults.
+    pub const ACCURATE: Self = Self { tol_gap_abs: 1e-8, tol_gap_rel: 1e-8, tol_feas: 1e-8, max_iter: 200 };
+    /// Early stop: enough for a feasibility point that is then re-checked with margin.
+    pub const FAST: Self = Self { tol_gap_abs: 1e-6, tol_gap_rel: 1e-6, tol_feas: 1e-7, max_iter: 200 };
+
+    fn clarabel(&self) -> DefaultSettings<f64> {
+        DefaultSettingsBuilder::default()
+            .verbose(false)
+            .tol_gap_abs(self.tol_gap_abs)
+            .tol_gap_rel(self.tol_gap_rel)
+            .tol_feas(self.tol_feas)
+            .max_iter(self.max_iter)
+            .max_threads(1)
+            .build()
+            .expect("static solver settings are valid")
+    }
+}
+
+/// What Clarabel concluded. Only [`Verdict::Candidate`] carries a point, and even that point is
+/// re-checked before anything is claimed of it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    Candidate,
+    Infeasible,
+    Undecided,
+}
+
+/// A plain record of the solver run, in the spirit of Clarabel's `DefaultInfo`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SolverReport {
+    pub status: String,
+    pub iterations: u32,
+    pub solve_time_s: f64,
+    pub primal_residual: f64,
+    pub dual_residual: f64,
+    pub gap_relative: f64,
+    pub objective: f64,
+    pub variables: usize,
+    pub cones: usize,
+    pub settings: SolverSettings,
+}
+
+#[derive(Clone, Debug)]
+pub(crate) struct LmiSolution {
+    pub verdict: Verdict,
+    pub x: Vec<f64>,
+    pub report: SolverReport,
+}
+
+impl LmiProblem {
+    pub(crate) fn new(variables: usize) -> Self {
+        Self { variables, ..Self::default() }
+    }
+
+    /// Adds `matrix >= 0` (the matrix must be symmetric by construction).
+    pub(crate) fn psd(&mut self, mut matrix: AffineMatrix) {
+        assert_eq!(matrix.rows(), matrix.cols(), "LMI must be square");
+        matrix.compact();
+        self.constraints.push(PsdConstraint { matrix });
+    }
+
+    pub(crate) fn minimize(&mut self, var: Var, coeff: f64) {
+        self.objective.push((var, coeff));
+    }
+
+    /// Assembles the standard form directly as CSC triplets and solves it.
+    pub(crate) fn solve(&self, settings: SolverSettings) -> LmiSolution {
+        let (a, b, cones) = self.standard_form();
+        let mut q = vec![0.0; self.variables];
+        for &(v, c) in &self.objective {
+            q[v] += c;
+        }
+        let p = CscMatrix::zeros((self.variables, self.variables));
+        let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings.clarabel())
+            .expect("the LMI layer assembles dimensionally consistent problems");
+        solver.solve();
+        let info = &solver.info;
+        let verdict = match solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => Verdict::Candidate,
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Verdict::Infeasible,
+            _ => Verdict::Undecided,
+        };
+        LmiSolution {
+            verdict,
+            x: solver.solution.x.clone(),
+            report: SolverReport {
+                status: format!("{:?}", solver.solution.status),
+                iterations: info.iterations,
+                solve_time_s: info.solve_time,
+                primal_residual: info.res_primal,
+                dual_residual: info.res_dual,
+                gap_relative: info.gap_rel,
+                objective: info.cost_primal,
+                variables: self.variables,
+                cones: cones.len(),
+                settings,
+            },
+        }
+    }
+
+    fn standard_form(&self) -> (CscMatrix<f64>, Vec<f64>, Vec<SupportedConeT<f64>>) {
+        let (mut rows, mut cols, mut vals) = (Vec::new(), Vec::new(), Vec::new());
+        let mut b = Vec::new();
+        let mut cones = Vec::with_capacity(self.constraints.len());
+        for con in &self.constraints {
+            let m = &con.matrix;
+            let n = m.rows();
+            for c in 0..n {
+                for r in 0..=c {
+                    let scale = if r == c { 1.0 } else { SQRT_2 };
+                    let e = m.get(r, c);
+                    debug_assert!(same_expr(e, m.get(c, r)), "LMI not symmetric at ({r},{c})");
+                    let row = b.len();
+                    b.push(scale * e.constant);
+                    for &(v, k) in &e.terms {
+                        rows.push(row);
+                        cols.push(v);
+                        vals.push(-scale * k);
+                    }
+                }
+            }
+            cones.push(if n == 1 {
+                SupportedConeT::NonnegativeConeT(1)
+            } else {
+                SupportedConeT::PSDTriangleConeT(n)
+            });
+        }
+        let a = CscMatrix::new_from_triplets(b.len(), self.variables, rows, cols, vals);
+        (a, b, cones)
+    }
+}
+
+fn same_expr(a: &super::AffineExpr, b: &super::AffineExpr) -> bool {
+    let scale = 1.0 + a.constant.abs();
+    if (a.constant - b.constant).abs() > 1e-12 * scale {
+        return false;
+    }
+    let mut x = a.clone();
+    x.add_scaled(-1.0, b);
+    x.terms.iter().all(|&(_, c)| c.abs() <= 1e-12 * scale.max(1.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lmi::VarSpace;
+    use nalgebra::DMatrix;
+
+    /// Maximising t subject to C - t I >= 0 gives lambda_min(C): checks the svec convention
+    /// (upper triangle by columns, sqrt 2 off the diagonal) against an eigenvalue routine.
+    #[test]
+    fn max_t_under_c_minus_t_i_is_lambda_min() {
+        let c = DMatrix::from_row_slice(
+            4,
+            4,
+            &[
+                4.0, 1.0, -2.0, 0.5, //
+                1.0, 3.0, 0.3, -1.0, //
+                -2.0, 0.3, 5.0, 0.7, //
+                0.5, -1.0, 0.7, 2.0,
+            ],
+        );
+        let mut vs = VarSpace::new();
+        let t = vs.scalar();
+        let mut p = LmiProblem::new(vs.count());
+        let ti = AffineMatrix::diagonal(4, &crate::lmi::AffineExpr::var(t));
+        p.psd(AffineMatrix::constant(&c).minus(&ti));
+        p.minimize(t, -1.0);
+        let sol = p.solve(SolverSettings::ACCURATE);
+        assert_eq!(sol.verdict, Verdict::Candidate);
+        let lmin = c.symmetric_eigenvalues().min();
+        // Clarabel's default tolerances are 1e-8 relative on a problem of unit scale.
+        assert!((sol.x[t] - lmin).abs() < 1e-6, "{} vs {}", sol.x[t], lmin);
+    }
+
+    #[test]
+    fn contradictory_constraints_are_reported_infeasible() {
+        let mut vs = VarSpace::new();
+        let x = vs.symmetric(2);
+        let mut p = LmiProblem::new(vs.count());
+        // X >= I and X <= -I cannot both hold.
+        p.psd(x.clone().minus(&AffineMatrix::identity(2, 1.0)));
+        p.psd(AffineMatrix::identity(2, -1.0).minus(&x));
+        assert_eq!(p.solve(SolverSettings::ACCURATE).verdict, Verdict::Infeasible);
+    }
+}

@@ -1,0 +1,472 @@
+//! Offline verification of a signed gain table, as a robot does it before running the gains.
+//!
+//! Pure: takes the compact JWS, the pinned public keys and the current time, and says what holds.
+//! The signature is checked against a pinned key looked up by `kid` (never a key named by the
+//! token itself); then the certificate inside the payload is re-checked from the table's own
+//! matrices: the polytope is rebuilt from `table.specification`, and Lemma 1 + 2 (F_i, X) and
+//! Lemma 3 (K_i, P) are evaluated again by [`crate::certificate`]. Finally `not_after` is compared
+//! with `now`. The table is accepted only when every check holds.
+
+use crate::certificate::{certify_controller, certify_observer, ControllerClaim};
+use crate::gain_table::{table_id, GainTable};
+use crate::given_gains::gains_from_rows;
+use crate::matrix::from_rows;
+use crate::polytope::Polytope;
+use crate::table_specification::TableSpecification;
+use base64::engine::general_purpose::URL_SAFE_NO_PAD;
+use base64::Engine;
+use ed25519_dalek::pkcs8::DecodePublicKey;
+use ed25519_dalek::{Signature, VerifyingKey};
+use serde::Serialize;
+use sha2::{Digest, Sha256};
+use time::OffsetDateTime;
+
+/// A public key the robot trusts, with its key id (the RFC 7638 thumbprint).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PinnedKey {
+    pub kid: String,
+    pub key: VerifyingKey,
+}
+
+/// RFC 7638 JWK thumbprint: base64url SHA-256 of the required members in lexicographic order.
+pub fn thumbprint(key: &VerifyingKey) -> String {
+    let x = URL_SAFE_NO_PAD.encode(key.to_bytes());
+    let canonical = format!(r#"{{"crv":"Ed25519","kty":"OKP","x":"{x}"}}"#);
+    URL_SAFE_NO_PAD.encode(Sha256::digest(canonical.as_bytes()))
+}
+
+/// Reads the pinned keys of a JWKS document (`{"keys": [{"kty":"OKP","crv":"Ed25519","x":..,"kid":..}]}`).
+pub fn keys_from_jwks(text: &str) -> Result<Vec<PinnedKey>, String> {
+    let jwks: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| format!("the JWKS is not JSON: {e}"))?;
+    let keys = jwks["keys"].as_array().ok_or("the JWKS has no \"keys\" array")?;
+    keys.iter()
+        .enumerate()
+        .map(|(i, k)| {
+            if k["kty"] != "OKP" || k["crv"] != "Ed25519" {
+                return Err(format!("keys[{i}]: not an OKP Ed25519 key"));
+            }
+            let x = k["x"].as_str().ok_or(format!("keys[{i}]: no \"x\""))?;
+            let bytes: [u8; 32] = URL_SAFE_NO_PAD
+                .decode(x)
+                .ok()
+                .and_then(|b| b.try_into().ok())
+                .ok_or(format!("keys[{i}].x: not 32 base64url bytes"))?;
+            let key = VerifyingKey::from_bytes(&bytes).map_err(|e| format!("keys[{i}].x: {e}"))?;
+            let kid = match k["kid"].as_str() {
+                Some(kid) => kid.to_string(),
+                None => thumbprint(&key),
+            };
+            Ok(PinnedKey { kid, key })
+        })
+        .collect()
+}
+
+/// Reads one pinned key from an SPKI PEM (`-----BEGIN PUBLIC KEY-----`); its kid is its thumbprint.
+pub fn key_from_pem(text: &str) -> Result<PinnedKey, String> {
+    let key = VerifyingKey::from_public_key_pem(text.trim())
+        .map_err(|e| format!("not an Ed25519 SubjectPublicKeyInfo PEM: {e}"))?;
+    Ok(PinnedKey { kid: thumbprint(&key), key })
+}
+
+/// Accepts the compact JWS itself, or the `GET /v1/gain-tables/{id}` document `{"id","table","jws"}`.
+pub fn jws_from_input(text: &str) -> Result<String, String> {
+    let t = text.trim();
+    if t.starts_with('{') {
+        let doc: serde_json::Value = serde_json::from_str(t).map_err(|e| format!("not JSON: {e}"))?;
+        return doc["jws"]
+            .as_str()
+            .map(str::to_string)
+            .ok_or_else(|| "the document has no \"jws\" string".into());
+    }
+    Ok(t.to_string())
+}
+
+/// One check: whether it holds, and why (or why not).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Check {
+    pub name: &'static str,
+    pub holds: bool,
+    pub detail: String,
+}
+
+/// What the verifier found. `accepted` only when every check holds.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct VerifyReport {
+    pub accepted: bool,
+    pub table_id: Option<String>,
+    pub kid: Option<String>,
+    pub not_after: Option<String>,
+    pub checks: Vec<Check>,
+    /// The failed checks' details, the first being the reason the table is refused.
+    pub reasons: Vec<String>,
+}
+
+struct Checks(Vec<Check>);
+
+impl Checks {
+    fn add(&mut self, name: &'static str, holds: bool, detail: impl Into<String>) -> bool {
+        self.0.push(Check { name, holds, detail: detail.into() });
+        holds
+    }
+}
+
+fn rfc3339(t: OffsetDateTime) -> String {
+    t.format(&time::format_description::well_known::Rfc3339).unwrap_or_default()
+}
+
+/// Verifies `jws` against `keys` at time `now`; `allow_expired` accepts a table past `not_after`
+/// (the check is still reported).
+pub fn verify(jws: &str, keys: &[PinnedKey], now: OffsetDateTime, allow_expired: bool) -> VerifyReport {
+    let mut checks = Checks(Vec::new());
+    let mut report = VerifyReport {
+        accepted: false,
+        table_id: None,
+        kid: None,
+        not_after: None,
+        checks: Vec::new(),
+        reasons: Vec::new(),
+    };
+    run(jws, keys, now, allow_expired, &mut checks, &mut report);
+    report.reasons =
+        checks.0.iter().filter(|c| !c.holds).map(|c| format!("{}: {}", c.name, c.detail)).collect();
+    report.accepted = !checks.0.is_empty() && checks.0.iter().all(|c| c.holds);
+    report.checks = checks.0;
+    report
+}
+
+fn run(
+    jws: &str,
+    keys: &[PinnedKey],
+    now: OffsetDateTime,
+    allow_expired: bool,
+    checks: &mut Checks,
+    report: &mut VerifyReport,
+) {
+    // 1. The compact serialization and the header.
+    let parts: Vec<&str> = jws.trim().split('.').collect();
+    let [header_b64, payload_b64, signature_b64] = parts[..] else {
+        checks.add(
+            "format",
+            false,
+            format!("a compact JWS has 3 dot-separated parts, this has {}", parts.len()),
+        );
+        return;
+    };
+    let header = URL_SAFE_NO_PAD
+        .decode(header_b64)
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .filter(serde_json::Value::is_object);
+    let Some(header) = header else {
+        checks.add("format", false, "the protected header is not base64url JSON");
+        return;
+    };
+    let alg = header["alg"].as_str().unwrap_or("");
+    if !checks.add(
+        "algorithm",
+        matches!(alg, "EdDSA" | "Ed25519"),
+        format!("alg {alg:?} (accepted: EdDSA, Ed25519)"),
+    ) {
+        return;
+    }
+    // 2. The pinned key named by kid.
+    let Some(kid) = header["kid"].as_str() else {
+        checks.add("key", false, "the header names no kid");
+        return;
+    };
+    report.kid = Some(kid.to_string());
+    let Some(pinned) = keys.iter().find(|k| k.kid == kid) else {
+        let known: Vec<&str> = keys.iter().map(|k| k.kid.as_str()).collect();
+        checks.add("key", false, format!("signed by an unknown key {kid} (pinned: {})", known.join(", ")));
+        return;
+    };
+    checks.add("key", true, format!("kid {kid} is pinned"));
+    // 3. The signature over exactly `header.payload`.
+    let signature = URL_SAFE_NO_PAD.decode(signature_b64).ok().and_then(|b| Signature::from_slice(&b).ok());
+    let signing_input = &jws.trim()[..header_b64.len() + 1 + payload_b64.len()];
+    let valid = signature.is_some_and(|s| pinned.key.verify_strict(signing_input.as_bytes(), &s).is_ok());
+    if !checks.add(
+        "signature",
+        valid,
+        if valid {
+            "Ed25519 signature valid"
+        } else {
+            "the Ed25519 signature does not verify: altered or forged"
+        },
+    ) {
+        return;
+    }
+    // 4. The payload is a gain table.
+    let table = URL_SAFE_NO_PAD
+        .decode(payload_b64)
+        .map_err(|e| e.to_string())
+        .and_then(|b| serde_json::from_slice::<GainTable>(&b).map_err(|e| e.to_string()));
+    let table = match table {
+        Ok(t) => t,
+        Err(e) => {
+            checks.add("payload", false, format!("the payload is not a gain table: {e}"));
+            return;
+        }
+    };
+    report.table_id = Some(table.id.clone());
+    report.not_after = table.not_after.clone();
+    checks.add("payload", true, "a gain table");
+    check_identity(&table, checks);
+    check_certificate(&table, checks);
+    check_expiry(&table, now, allow_expired, checks);
+}
+
+/// The id, the specification hash and the signer's key id agree with the contents.
+fn check_identity(table: &GainTable, checks: &mut Checks) {
+    let spec_json = serde_json::to_string(&table.specification).expect("a specification serializes");
+    let hash = TableSpecification::from_json(&spec_json).map(|s| s.hash());
+    let ok = hash.as_ref().is_ok_and(|h| {
+        *h == table.provenance.specification_hash
+            && table.id == table_id(h)
+            && table.not_after == table.specification.not_after
+    });
+    checks.add(
+        "identity",
+        ok,
+        match hash {
+            Ok(h) if ok => format!("id {} = SHA-256 of the specification {h}", table.id),
+            Ok(h) => format!(
+                "the specification hashes to {h}, the table claims id {} and hash {} (not_after {:?} vs {:?})",
+                table.id, table.provenance.specification_hash, table.not_after, table.specification.not_after
+            ),
+            Err(e) => format!("the specification does not parse: {e}"),
+        },
+    );
+}
+
+/// Lemma 1 + 2 and Lemma 3 re-checked from the table's matrices on the rebuilt polytope.
+fn check_certificate(table: &GainTable, checks: &mut Checks) {
+    let spec = match table.specification.specification.clone().validate() {
+        Ok(s) => s,
+        Err(e) => {
+            checks.add("specification", false, format!("the specification is not valid: {e}"));
+            return;
+        }
+    };
+    let polytope = Polytope::from_spec(&spec);
+    let premises_match = table.membership.premises.len() == 4
+        && table.membership.premises.iter().zip(&polytope.premises).all(|(a, b)| a == b);
+    checks.add(
+        "premise_bounds",
+        premises_match,
+        if premises_match {
+            "the table's premise bounds are the polytope's".to_string()
+        } else {
+            "the table's premise bounds differ from the polytope of its specification".to_string()
+        },
+    );
+    let gains = gains_from_rows(&table.controller.gains, Some(&table.observer.gains));
+    let x = from_rows::<3, 3>("controller.lyapunov_x", &table.controller.lyapunov_x);
+    let p = from_rows::<3, 3>("observer.lyapunov_p", &table.observer.lyapunov_p);
+    let ((f, k), x, p) = match (gains, x, p) {
+        (Ok(g), Ok(x), Ok(p)) => (g, x, p),
+        (g, x, p) => {
+            let e = [g.err(), x.err(), p.err()].into_iter().flatten().next().expect("one failed");
+            checks.add("matrices", false, e.to_string());
+            return;
+        }
+    };
+    let eb = &spec.error_box;
+    let claim = ControllerClaim {
+        polytope: &polytope,
+        decay_rate: spec.decay_rate,
+        sigma_squared: spec.input_limit.sigma_squared,
+        initial_error: spec.input_limit.initial_error,
+        error_box: eb.bounds(),
+    };
+    let c = certify_controller(&claim, &f, &x);
+    let failing = |fams: &[(&str, &crate::certificate::FamilyMargin)]| -> String {
+        fams.iter()
+            .filter(|(_, m)| !m.holds)
+            .map(|(n, m)| format!("{n} (worst margin {:e} at {})", m.worst_margin, m.worst_at))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    checks.add(
+        "controller_certificate",
+        c.holds,
+        if c.holds {
+            format!(
+                "Lemma 1 (decay rate {}) and Lemma 2 (sigma^2 {}) hold for the table's F_i and X, margins >= {:e}",
+                spec.decay_rate, spec.input_limit.sigma_squared, c.margin
+            )
+        } else {
+            format!(
+                "fails for the table's F_i and X: {}",
+                failing(&[
+                    ("X > 0", &c.x_positive),
+                    ("Lemma 1 diagonal", &c.lemma1_diagonal),
+                    ("Lemma 1 pairs", &c.lemma1_pairs),
+                    ("Lemma 2 initial error", &c.lemma2_initial_error),
+                    ("Lemma 2 input", &c.lemma2_input),
+                ])
+            )
+        },
+    );
+    let o = certify_observer(&polytope, &k, &p, spec.observer.decay_rate);
+    checks.add(
+        "observer_certificate",
+        o.holds,
+        if o.holds {
+            format!("Lemma 3 (decay rate {}) holds for the table's K_i and P", spec.observer.decay_rate)
+        } else {
+            format!(
+                "fails for the table's K_i and P: {}",
+                failing(&[
+                    ("P > 0", &o.p_positive),
+                    ("Lemma 3 diagonal", &o.lemma3_diagonal),
+                    ("Lemma 3 pairs", &o.lemma3_pairs),
+                ])
+            )
+        },
+    );
+    let claimed = table.certificate.holds;
+    checks.add(
+        "claimed_certificate",
+        claimed,
+        if claimed {
+            "the table claims its certificate holds"
+        } else {
+            "the table itself says it is not certified"
+        },
+    );
+}
+
+fn check_expiry(table: &GainTable, now: OffsetDateTime, allow_expired: bool, checks: &mut Checks) {
+    let Some(not_after) = &table.not_after else {
+        checks.add("expiry", true, "no not_after: the table does not expire");
+        return;
+    };
+    match crate::table_specification::parse_rfc3339("not_after", not_after) {
+        Err(e) => {
+            checks.add("expiry", false, e.to_string());
+        }
+        Ok(t) if now <= t => {
+            checks.add("expiry", true, format!("valid until {not_after} (now {})", rfc3339(now)));
+        }
+        Ok(_) if allow_expired => {
+            checks.add("expiry", true, format!("expired at {not_after} (now {}), allowed", rfc3339(now)));
+        }
+        Ok(_) => {
+            checks.add("expiry", false, format!("expired at {not_after} (now {})", rfc3339(now)));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gain_table::Provenance;
+    use crate::pipeline::{make_table, Effort};
+    use ed25519_dalek::{Signer, SigningKey};
+    use std::sync::OnceLock;
+
+    const PAPER: &str = include_str!("../../fixtures/paper-feasible/request.json");
+
+    /// A certified table of the paper's feasible case expiring at 2030-01-01, as JSON.
+    fn table_json() -> &'static str {
+        static TABLE: OnceLock<String> = OnceLock::new();
+        TABLE.get_or_init(|| {
+            let mut v: serde_json::Value = serde_json::from_str(PAPER).unwrap();
+            v["not_after"] = serde_json::json!("2030-01-01T00:00:00Z");
+            let request = TableSpecification::from_json(&v.to_string()).unwrap();
+            let provenance = Provenance {
+                service_version: "test".into(),
+                solver: crate::gain_table::SolverInfo::clarabel(),
+                specification_hash: request.hash(),
+                created_at: "2026-01-01T00:00:00Z".into(),
+                key_id: "k".into(),
+            };
+            let verified = make_table(request.clone(), None, Effort { verification_threads: 2 });
+            let table = verified.expect("the paper's feasible case is verified").into_table(provenance);
+            serde_json::to_string(&table).unwrap()
+        })
+    }
+
+    fn at(text: &str) -> OffsetDateTime {
+        crate::table_specification::parse_rfc3339("now", text).unwrap()
+    }
+
+    fn signed(payload: &str, alg: &str, seed: u8) -> (String, PinnedKey) {
+        let key = SigningKey::from_bytes(&[seed; 32]);
+        let kid = thumbprint(&key.verifying_key());
+        let header = serde_json::json!({"alg": alg, "kid": kid}).to_string();
+        let input = format!("{}.{}", URL_SAFE_NO_PAD.encode(header), URL_SAFE_NO_PAD.encode(payload));
+        let sig = URL_SAFE_NO_PAD.encode(key.sign(input.as_bytes()).to_bytes());
+        (format!("{input}.{sig}"), PinnedKey { kid, key: key.verifying_key() })
+    }
+
+    fn failed(report: &VerifyReport) -> Vec<&'static str> {
+        report.checks.iter().filter(|c| !c.holds).map(|c| c.name).collect()
+    }
+
+    const NOW: &str = "2027-06-01T00:00:00Z";
+
+    #[test]
+    fn a_fresh_table_is_accepted_with_either_algorithm_name() {
+        for alg in ["EdDSA", "Ed25519"] {
+            let (jws, key) = signed(table_json(), alg, 1);
+            let r = verify(&jws, &[key], at(NOW), false);
+            assert!(r.accepted, "{r:?}");
+            assert_eq!(r.not_after.as_deref(), Some("2030-01-01T00:00:00Z"));
+        }
+    }
+
+    #[test]
+    fn unknown_keys_bad_algorithms_and_altered_bytes_are_rejected() {
+        let (jws, key) = signed(table_json(), "EdDSA", 1);
+        let (_, other) = signed(table_json(), "EdDSA", 2);
+        let r = verify(&jws, std::slice::from_ref(&other), at(NOW), false);
+        assert_eq!(failed(&r), ["key"]);
+        assert!(r.reasons[0].contains("unknown key"));
+        // A pinned kid with a different key behind it: the signature fails.
+        let impostor = PinnedKey { kid: key.kid.clone(), key: other.key };
+        assert_eq!(failed(&verify(&jws, &[impostor], at(NOW), false)), ["signature"]);
+        let (none, _) = signed(table_json(), "none", 1);
+        assert_eq!(failed(&verify(&none, std::slice::from_ref(&key), at(NOW), false)), ["algorithm"]);
+        for part in [1, 2] {
+            let mut parts: Vec<String> = jws.split('.').map(str::to_string).collect();
+            let mut bytes = URL_SAFE_NO_PAD.decode(&parts[part]).unwrap();
+            bytes[7] ^= 0x20;
+            parts[part] = URL_SAFE_NO_PAD.encode(bytes);
+            let r = verify(&parts.join("."), std::slice::from_ref(&key), at(NOW), false);
+            assert_eq!(failed(&r), ["signature"], "part {part}");
+        }
+        assert_eq!(failed(&verify("a.b", &[key], at(NOW), false)), ["format"]);
+    }
+
+    #[test]
+    fn edited_gains_fail_the_certificate_even_when_signed() {
+        let mut t: serde_json::Value = serde_json::from_str(table_json()).unwrap();
+        t["controller"]["gains"][4][1][1] = serde_json::json!(40.0);
+        t["observer"]["gains"][0][0][0] = serde_json::json!(-5.0);
+        let (jws, key) = signed(&t.to_string(), "EdDSA", 1);
+        let r = verify(&jws, &[key], at(NOW), false);
+        assert_eq!(failed(&r), ["controller_certificate", "observer_certificate"], "{r:?}");
+    }
+
+    #[test]
+    fn an_edited_specification_breaks_the_identity() {
+        let mut t: serde_json::Value = serde_json::from_str(table_json()).unwrap();
+        t["not_after"] = serde_json::json!("2100-01-01T00:00:00Z");
+        let (jws, key) = signed(&t.to_string(), "EdDSA", 1);
+        assert_eq!(failed(&verify(&jws, &[key], at(NOW), false)), ["identity"]);
+    }
+
+    #[test]
+    fn expiry_is_checked_against_now() {
+        let (jws, key) = signed(table_json(), "EdDSA", 1);
+        let keys = [key];
+        assert!(verify(&jws, &keys, at("2030-01-01T00:00:00Z"), false).accepted, "valid up to not_after");
+        let r = verify(&jws, &keys, at("2030-01-01T00:00:01Z"), false);
+        assert_eq!(failed(&r), ["expiry"]);
+        assert!(r.reasons[0].contains("expired at 2030-01-01T00:00:00Z"));
+        assert!(verify(&jws, &keys, at("2030-01-01T00:00:01Z"), true).accepted);
+    }
+}

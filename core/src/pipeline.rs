@@ -1,0 +1,123 @@
+//! The one place where a gain table is made: a table specification in, a verified table body or
+//! a refusal out. `pdc-gains synth` and `POST /v1/gain-tables` both call [`make_table`]; what
+//! they add (printing; signing and storing) needs the clock, a key or a disk, so it stays there.
+
+use crate::gain_table::{GainTable, Provenance};
+use crate::given_gains::gains_from_rows;
+use crate::input::InputError;
+use crate::simulation::cases::Case;
+use crate::simulation::{Plan, Simulation, SimulationError, SimulationReport, SimulationRequest};
+use crate::specification::ValidSpec;
+use crate::synthesis::{synthesize, Infeasibility, Outcome, Synthesis};
+use crate::table_specification::TableSpecification;
+use crate::trajectory::Trajectory;
+use crate::verification::failed_case;
+
+/// How much of the machine the pipeline may use: the caller decides (the service gives a
+/// synthesis one thread, so that it never takes more cores than it was admitted for).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Effort {
+    /// Threads the verification's independent cases may run on, the caller's included (at
+    /// least one).
+    pub verification_threads: usize,
+}
+
+/// Certified gains that passed their verification: everything a table holds but its provenance.
+#[derive(Clone, Debug)]
+pub struct VerifiedTable {
+    /// The request, its velocity bounds filled in when the trajectory supplied them.
+    specification: TableSpecification,
+    valid: ValidSpec,
+    synthesis: Synthesis,
+    verification: SimulationReport,
+    report_svg: Option<String>,
+}
+
+impl VerifiedTable {
+    pub fn specification(&self) -> &TableSpecification {
+        &self.specification
+    }
+
+    pub fn synthesis(&self) -> &Synthesis {
+        &self.synthesis
+    }
+
+    pub fn verification(&self) -> &SimulationReport {
+        &self.verification
+    }
+
+    /// The figures of the verification (`report.svg`); `None` when they could not be drawn
+    /// within [`crate::plot::MAX_REPORT_BYTES`].
+    pub fn report_svg(&self) -> Option<&str> {
+        self.report_svg.as_deref()
+    }
+
+    /// The table, with where it comes from: the caller's clock, key and version.
+    pub fn into_table(self, provenance: Provenance) -> GainTable {
+        GainTable::new(self.specification, &self.valid, &self.synthesis, self.verification, provenance)
+    }
+}
+
+/// Why no table is made. Each is an answer to the caller, not a failure of the pipeline.
+#[derive(Clone, Debug)]
+pub enum Refusal {
+    /// An input the checks before synthesis reject (including bounds a trajectory supplied).
+    Invalid(InputError),
+    /// The LMIs have no certified solution; the nearest feasible settings are in the report.
+    Infeasible(Box<Infeasibility>),
+    /// Certified gains whose prescribed case diverged in the verification: nothing is signed.
+    VerificationFailed(Box<FailedVerification>),
+}
+
+/// Certified gains that failed their verification, with the evidence.
+#[derive(Clone, Debug)]
+pub struct FailedVerification {
+    /// The case the table would prescribe to robots, which diverged.
+    pub case: Case,
+    /// When it left the error box (s), else the simulated time.
+    pub at: f64,
+    pub synthesis: Synthesis,
+    pub verification: SimulationReport,
+}
+
+/// `POST /v1/simulations` and `pdc-gains simulate`: the request's closed loop, with its own gains
+/// or, when it brings none, certified ones synthesized for its specification.
+pub fn simulate(request: &SimulationRequest, effort: Effort) -> Result<Simulation, SimulationError> {
+    let plan = Plan::new(request, |spec| match synthesize(spec) {
+        Outcome::Certified(s) => Ok(gains_from_rows(&s.controller.gains, Some(&s.observer.gains))?),
+        Outcome::Infeasible(r) => Err(SimulationError::Infeasible(r)),
+    })?;
+    Ok(plan.run_on(effort.verification_threads))
+}
+
+/// Validates (planning the trajectory unless `planned` already holds it), synthesizes and
+/// certifies, then verifies by simulation and draws the report.
+pub fn make_table(
+    request: TableSpecification,
+    planned: Option<Trajectory>,
+    effort: Effort,
+) -> Result<VerifiedTable, Refusal> {
+    let valid = request.clone().validate_planned(planned).map_err(Refusal::Invalid)?;
+    let synthesis = match synthesize(&valid.spec) {
+        Outcome::Infeasible(i) => return Err(Refusal::Infeasible(i)),
+        Outcome::Certified(s) => *s,
+    };
+    let simulation = crate::verification::simulate(&valid, &synthesis, effort.verification_threads)
+        .map_err(Refusal::Invalid)?;
+    if let Some((case, metrics)) = failed_case(&valid.spec, &simulation.report) {
+        return Err(Refusal::VerificationFailed(Box::new(FailedVerification {
+            case,
+            at: metrics.diverged_at.unwrap_or(metrics.simulated_time),
+            synthesis,
+            verification: simulation.report,
+        })));
+    }
+    let report_svg = crate::plot::report(&simulation);
+    Ok(VerifiedTable {
+        specification: request,
+        valid: valid.spec,
+        synthesis,
+        verification: simulation.report,
+        report_svg,
+    })
+}

@@ -1,0 +1,199 @@
+//! The closed loop of one case: unicycle plant, outputs delayed by a buffer, and the controller
+//! runtime fed with what that case's controller would see.
+
+use super::metrics::{Accumulator, Metrics};
+use crate::controller::{
+    rk4, rk4_unicycle, tracking_error, PdcController, Pose, PredictorObserver, Reference,
+};
+use nalgebra::Vector3;
+use rand::{rngs::StdRng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+/// The four closed loops the paper compares.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum Case {
+    /// Undelayed, noise-free state feedback: the best the gains can do.
+    Ideal,
+    /// Delayed measurements fed back as if they were current.
+    RawDelayed,
+    /// The TS observer (Eq. 17) on delayed measurements (it ignores the delay).
+    TsObserver,
+    /// The nonlinear predictor observer (Eq. 22, corrected unless told otherwise).
+    Predictor,
+}
+
+impl Case {
+    pub const ALL: [Case; 4] = [Case::Ideal, Case::RawDelayed, Case::TsObserver, Case::Predictor];
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Case::Ideal => "ideal",
+            Case::RawDelayed => "raw_delayed",
+            Case::TsObserver => "ts_observer",
+            Case::Predictor => "predictor",
+        }
+    }
+}
+
+/// Seeded Gaussian measurement noise.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct Noise {
+    /// Standard deviation on x and y (m).
+    pub position_std: f64,
+    /// Standard deviation on theta (rad).
+    pub heading_std: f64,
+    pub seed: u64,
+}
+
+/// One recorded instant, for the plots.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TracePoint {
+    pub t: f64,
+    pub pose: [f64; 3],
+    pub reference: [f64; 3],
+    pub u: [f64; 2],
+    pub u_reference: [f64; 2],
+    pub error: [f64; 3],
+}
+
+/// Everything a case needs; shared by the four cases.
+pub(crate) struct Loop<'a> {
+    pub references: &'a [Reference],
+    pub controller: &'a PdcController,
+    pub predictor: Option<PredictorObserver>,
+    pub dt: f64,
+    pub delay_steps: usize,
+    pub initial_pose: Pose,
+    pub noise: Option<Noise>,
+    pub sigma_squared: f64,
+    pub error_box: [f64; 3],
+    /// Record every this many steps.
+    pub trace_every: usize,
+}
+
+/// A fixed delay of `d` steps: `push(n, x_n)` returns `x_(n-d)`, or the fill value before that.
+struct DelayLine {
+    ring: Vec<Pose>,
+}
+
+impl DelayLine {
+    fn new(delay: usize, fill: Pose) -> Self {
+        Self { ring: vec![fill; delay + 1] }
+    }
+
+    fn push(&mut self, n: usize, x: Pose) -> Pose {
+        let len = self.ring.len();
+        self.ring[n % len] = x;
+        // Slot (n + 1) mod (d + 1) was written at step n - d (or holds the fill value).
+        self.ring[(n + 1) % len]
+    }
+}
+
+/// Delayed, noisy measurements of the true pose.
+struct Sensor {
+    line: DelayLine,
+    noise: Option<(StdRng, Normal<f64>, Normal<f64>)>,
+}
+
+impl Sensor {
+    fn new(delay: usize, initial: Pose, noise: Option<Noise>) -> Self {
+        let noise = noise.map(|n| {
+            let p = Normal::new(0.0, n.position_std).expect("validated std");
+            let h = Normal::new(0.0, n.heading_std).expect("validated std");
+            (StdRng::seed_from_u64(n.seed), p, h)
+        });
+        // Before t = 0 the robot stood at its initial pose: the line starts filled with one
+        // (noisy) measurement of it.
+        let mut s = Self { line: DelayLine::new(0, initial), noise };
+        let first = s.noisy(initial);
+        s.line = DelayLine::new(delay, first);
+        s
+    }
+
+    fn noisy(&mut self, q: Pose) -> Pose {
+        match &mut self.noise {
+            None => q,
+            Some((rng, p, h)) => q + Vector3::new(p.sample(rng), p.sample(rng), h.sample(rng)),
+        }
+    }
+
+    /// Samples the true pose at step n and returns the measurement available at step n.
+    fn measure(&mut self, n: usize, q: Pose) -> Pose {
+        let m = self.noisy(q);
+        self.line.push(n, m)
+    }
+
+    /// What the sensor reports before any sample: the (noisy) initial pose.
+    fn initial(&self) -> Pose {
+        self.line.ring[0]
+    }
+}
+
+impl Loop<'_> {
+    /// Runs one case over the whole reference; stops early when it diverges.
+    pub(crate) fn run(&self, case: Case) -> (Metrics, Vec<TracePoint>) {
+        let mut acc = Accumulator::new(self.dt, self.sigma_squared, self.error_box);
+        let mut trace = Vec::with_capacity(self.references.len() / self.trace_every + 2);
+        let delay = if case == Case::Ideal { 0 } else { self.delay_steps };
+        let noise = if case == Case::Ideal { None } else { self.noise };
+        let mut sensor = Sensor::new(delay, self.initial_pose, noise);
+        let mut q = self.initial_pose;
+        let mut e_hat = tracking_error(&self.references[0].pose, &sensor.initial());
+        let mut q_hat = sensor.initial();
+        let mut history = DelayLine::new(delay, q_hat);
+        for (n, r) in self.references.iter().enumerate() {
+            let t = n as f64 * self.dt;
+            let measured = sensor.measure(n, q);
+            let (e_control, u_b, u) = match case {
+                Case::Ideal | Case::RawDelayed => {
+                    let e = tracking_error(&r.pose, &measured);
+                    let s = self.controller.schedule(r.v, r.w, &e);
+                    let u_b = self.controller.feedback(&s, &e);
+                    (e, u_b, self.controller.command(r, &e, &u_b))
+                }
+                Case::TsObserver => {
+                    let e = tracking_error(&r.pose, &measured);
+                    let s = self.controller.schedule(r.v, r.w, &e);
+                    let u_b = self.controller.feedback(&s, &e_hat);
+                    let u = self.controller.command(r, &e_hat, &u_b);
+                    let model = self.controller.observer_model(&s);
+                    let current = e_hat;
+                    e_hat = rk4(&e_hat, self.dt, |x| model.rate(x, &u_b, &e));
+                    (current, u_b, u)
+                }
+                Case::Predictor => {
+                    let predictor = self.predictor.expect("the predictor case has a predictor");
+                    let e = tracking_error(&r.pose, &q_hat);
+                    let s = self.controller.schedule(r.v, r.w, &e);
+                    let u_b = self.controller.feedback(&s, &e);
+                    let u = self.controller.command(r, &e, &u_b);
+                    let delayed = history.push(n, q_hat);
+                    let c = predictor.correction(&measured, &delayed);
+                    q_hat = predictor.step(&q_hat, &u, &c, self.dt);
+                    (e, u_b, u)
+                }
+            };
+            let e_true = tracking_error(&r.pose, &q);
+            if n % self.trace_every == 0 {
+                trace.push(TracePoint {
+                    t,
+                    pose: [q.x, q.y, q.z],
+                    reference: [r.pose.x, r.pose.y, r.pose.z],
+                    u: [u.x, u.y],
+                    u_reference: [r.v, r.w],
+                    error: [e_true.x, e_true.y, e_true.z],
+                });
+            }
+            if !acc.record(t, &e_true, &u_b) || !e_control.iter().all(|x| x.is_finite()) {
+                break;
+            }
+            q = rk4_unicycle(&q, &u, &Vector3::zeros(), self.dt);
+        }
+        (acc.finish(), trace)
+    }
+}

@@ -1,0 +1,108 @@
+//! Tracking metrics of one simulated case, accumulated step by step.
+
+use nalgebra::{Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// Position error beyond which a run counts as diverged and stops: far outside any error box
+/// the gains are certified for, and larger than the workspace of the paper's robot.
+pub(crate) const DIVERGENCE_POSITION_ERROR: f64 = 1.0;
+
+/// What one case achieved. Errors are true (not measured) tracking errors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Metrics {
+    pub rms_position_error: f64,
+    pub max_position_error: f64,
+    pub rms_heading_error: f64,
+    pub max_heading_error: f64,
+    pub final_position_error: f64,
+    pub final_heading_error: f64,
+    /// Largest |u_B| (the feedback part the input limit of Lemma 2 bounds).
+    pub max_feedback_input: f64,
+    /// Time with |u_B|^2 > sigma^2.
+    pub time_over_input_limit: f64,
+    /// Time with the error outside the error box the gains are certified on.
+    pub time_outside_error_box: f64,
+    pub diverged: bool,
+    /// When the run was stopped for diverging.
+    pub diverged_at: Option<f64>,
+    pub simulated_time: f64,
+}
+
+/// Running sums for [`Metrics`].
+#[derive(Clone, Debug)]
+pub(crate) struct Accumulator {
+    dt: f64,
+    sigma_squared: f64,
+    error_box: [f64; 3],
+    steps: usize,
+    sum_pos2: f64,
+    sum_head2: f64,
+    m: Metrics,
+}
+
+impl Accumulator {
+    pub(crate) fn new(dt: f64, sigma_squared: f64, error_box: [f64; 3]) -> Self {
+        Self {
+            dt,
+            sigma_squared,
+            error_box,
+            steps: 0,
+            sum_pos2: 0.0,
+            sum_head2: 0.0,
+            m: Metrics {
+                rms_position_error: 0.0,
+                max_position_error: 0.0,
+                rms_heading_error: 0.0,
+                max_heading_error: 0.0,
+                final_position_error: 0.0,
+                final_heading_error: 0.0,
+                max_feedback_input: 0.0,
+                time_over_input_limit: 0.0,
+                time_outside_error_box: 0.0,
+                diverged: false,
+                diverged_at: None,
+                simulated_time: 0.0,
+            },
+        }
+    }
+
+    /// Records one step; returns false when the run has diverged and must stop.
+    pub(crate) fn record(&mut self, t: f64, e: &Vector3<f64>, u_b: &Vector2<f64>) -> bool {
+        let pos = (e.x * e.x + e.y * e.y).sqrt();
+        let head = e.z.abs();
+        if !(pos.is_finite() && head.is_finite()) || pos > DIVERGENCE_POSITION_ERROR {
+            self.m.diverged = true;
+            self.m.diverged_at = Some(t);
+            return false;
+        }
+        self.steps += 1;
+        self.sum_pos2 += pos * pos;
+        self.sum_head2 += head * head;
+        let m = &mut self.m;
+        m.max_position_error = m.max_position_error.max(pos);
+        m.max_heading_error = m.max_heading_error.max(head);
+        m.final_position_error = pos;
+        m.final_heading_error = head;
+        let u = u_b.norm();
+        if u.is_finite() {
+            m.max_feedback_input = m.max_feedback_input.max(u);
+        }
+        if u * u > self.sigma_squared {
+            m.time_over_input_limit += self.dt;
+        }
+        let b = self.error_box;
+        if e.x.abs() > b[0] || e.y.abs() > b[1] || e.z.abs() > b[2] {
+            m.time_outside_error_box += self.dt;
+        }
+        m.simulated_time = t;
+        true
+    }
+
+    pub(crate) fn finish(mut self) -> Metrics {
+        let n = self.steps.max(1) as f64;
+        self.m.rms_position_error = (self.sum_pos2 / n).sqrt();
+        self.m.rms_heading_error = (self.sum_head2 / n).sqrt();
+        self.m
+    }
+}

@@ -1,0 +1,415 @@
+//! Verification by closed-loop simulation (paper Sections 5 and 6): the reference trajectory,
+//! delayed outputs, and the four controllers compared.
+
+pub(crate) mod cases;
+pub(crate) mod metrics;
+
+use crate::controller::{PdcController, Pose, PredictorObserver, PredictorSign, Reference};
+use crate::given_gains::{gains_from_rows, GainSet};
+use crate::input::{finite, non_negative, positive, InputError};
+use crate::matrix::Rows;
+use crate::polytope::Polytope;
+use crate::predictor::{analyze, PredictorAnalysis};
+use crate::specification::{Specification, ValidSpec};
+use crate::synthesis::Infeasibility;
+use crate::trajectory::{fit, PolytopeFit, Trajectory, TrajectoryRequest};
+use cases::{Case, Loop, Noise, TracePoint};
+use metrics::Metrics;
+use nalgebra::{Matrix2x3, Matrix3};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Most integration steps one case may take (e.g. 2000 s at the default 1 ms).
+pub(crate) const MAX_STEPS: usize = 2_000_000;
+/// Most trace points kept per case for the plots.
+pub(crate) const MAX_TRACE_POINTS: usize = 4000;
+
+/// The paper's experimental initial pose (Section 7): 0.41 m, 0.68 m, 248 deg.
+pub(crate) fn paper_initial_pose() -> InitialPose {
+    InitialPose { x: 0.41, y: 0.68, theta: 248f64.to_radians() }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct InitialPose {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
+fn default_step() -> f64 {
+    1e-3
+}
+
+fn all_cases() -> Vec<Case> {
+    Case::ALL.to_vec()
+}
+
+/// How to simulate: all optional, with the paper's choices as defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct SimulationSettings {
+    /// Fixed RK4 step (s); inputs are held over a step. The delay is rounded to whole steps.
+    #[serde(default = "default_step")]
+    pub step: f64,
+    #[serde(default = "paper_initial_pose")]
+    pub initial_pose: InitialPose,
+    #[serde(default)]
+    pub noise: Option<Noise>,
+    /// `printed` reproduces Eq. 22 as printed (it diverges).
+    #[serde(default)]
+    pub predictor_sign: PredictorSign,
+    /// Slow the reference uniformly until it fits the polytope's velocity bounds.
+    #[serde(default)]
+    pub slow_down_to_fit: bool,
+    #[serde(default = "all_cases")]
+    pub cases: Vec<Case>,
+}
+
+impl Default for SimulationSettings {
+    fn default() -> Self {
+        Self {
+            step: default_step(),
+            initial_pose: paper_initial_pose(),
+            noise: None,
+            predictor_sign: PredictorSign::default(),
+            slow_down_to_fit: false,
+            cases: all_cases(),
+        }
+    }
+}
+
+/// A simulation request: the specification, optionally the gains (else they are synthesised),
+/// the reference trajectory and the settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct SimulationRequest {
+    pub specification: Specification,
+    #[serde(default)]
+    pub controller_gains: Option<Vec<Rows>>,
+    #[serde(default)]
+    pub observer_gains: Option<Vec<Rows>>,
+    pub trajectory: TrajectoryRequest,
+    #[serde(default)]
+    pub simulation: SimulationSettings,
+}
+
+/// Why a simulation cannot run.
+#[derive(Debug, Error)]
+pub enum SimulationError {
+    #[error(transparent)]
+    Invalid(#[from] InputError),
+    /// No gains were given and the specification has no certified ones.
+    #[error("the specification has no certified gains")]
+    Infeasible(Box<Infeasibility>),
+}
+
+/// Per-case metrics and the settings they were obtained with; the gain table's `verification`
+/// block. The cases sit at the top level (`verification.predictor.rms_position_error`, as the
+/// service's contract names them).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct SimulationReport {
+    pub tau: f64,
+    /// The delay actually simulated: tau rounded to whole steps.
+    pub simulated_delay: f64,
+    pub step: f64,
+    /// The predictor observer's delay analysis (gain used, tolerated delay); its simulated
+    /// metrics are `predictor`.
+    pub predictor_analysis: PredictorAnalysis,
+    pub predictor_sign: PredictorSign,
+    pub fit: PolytopeFit,
+    /// The slow-down factor applied to the reference (1 when none).
+    pub slow_down: f64,
+    pub duration: f64,
+    pub initial_pose: InitialPose,
+    pub noise: Option<Noise>,
+    #[serde(flatten)]
+    pub cases: CaseMetrics,
+}
+
+/// Metrics keyed by case, e.g. `predictor.rms_position_error`; only the cases simulated.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct CaseMetrics {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ideal: Option<Metrics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub raw_delayed: Option<Metrics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ts_observer: Option<Metrics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub predictor: Option<Metrics>,
+}
+
+impl CaseMetrics {
+    pub fn get(&self, case: Case) -> Option<&Metrics> {
+        match case {
+            Case::Ideal => self.ideal.as_ref(),
+            Case::RawDelayed => self.raw_delayed.as_ref(),
+            Case::TsObserver => self.ts_observer.as_ref(),
+            Case::Predictor => self.predictor.as_ref(),
+        }
+    }
+
+    fn set(&mut self, case: Case, m: Metrics) {
+        *match case {
+            Case::Ideal => &mut self.ideal,
+            Case::RawDelayed => &mut self.raw_delayed,
+            Case::TsObserver => &mut self.ts_observer,
+            Case::Predictor => &mut self.predictor,
+        } = Some(m);
+    }
+}
+
+/// A finished simulation: the report and, for the plots, a trace per case.
+#[derive(Clone, Debug)]
+pub struct Simulation {
+    pub report: SimulationReport,
+    pub traces: Vec<(Case, Vec<TracePoint>)>,
+}
+
+/// A validated simulation, ready to run.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    spec: ValidSpec,
+    controller: PdcController,
+    trajectory: Trajectory,
+    settings: SimulationSettings,
+    fit: PolytopeFit,
+    slow_down: f64,
+    delay_steps: usize,
+    predictor: PredictorAnalysis,
+    /// The reference at every step, computed once.
+    references: Vec<Reference>,
+}
+
+fn check_settings(s: &SimulationSettings) -> Result<(), InputError> {
+    positive("simulation.step", s.step)?;
+    let p = &s.initial_pose;
+    finite("simulation.initial_pose.x", p.x)?;
+    finite("simulation.initial_pose.y", p.y)?;
+    finite("simulation.initial_pose.theta", p.theta)?;
+    if let Some(n) = &s.noise {
+        non_negative("simulation.noise.position_std", n.position_std)?;
+        non_negative("simulation.noise.heading_std", n.heading_std)?;
+    }
+    if s.cases.is_empty() {
+        return Err(InputError::new("simulation.cases", "must name at least one case"));
+    }
+    distinct_cases(&s.cases)
+}
+
+/// Each case at most once: a repeat would be simulated and drawn again for nothing, so a request
+/// of a few kilobytes could ask for minutes of work and a report of hundreds of megabytes.
+fn distinct_cases(cases: &[Case]) -> Result<(), InputError> {
+    for (i, case) in cases.iter().enumerate() {
+        if let Some(first) = cases[..i].iter().position(|c| c == case) {
+            return Err(InputError::new(
+                format!("simulation.cases[{i}]"),
+                format!(
+                    "repeats `{}` (already at simulation.cases[{first}]): each case at most once",
+                    case.name()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+impl SimulationSettings {
+    /// The checks that need no trajectory (microseconds): a request can be refused before it is
+    /// admitted to the solver threads.
+    pub fn check(&self) -> Result<(), InputError> {
+        check_settings(self)
+    }
+}
+
+impl Plan {
+    /// Validates everything; when the request brings no gains, `synthesized` makes them (the
+    /// caller's choice: simulation is a later stage than synthesis and does not drive it).
+    pub fn new(
+        request: &SimulationRequest,
+        synthesized: impl FnOnce(&ValidSpec) -> Result<GainSet, SimulationError>,
+    ) -> Result<Self, SimulationError> {
+        let spec = request.specification.clone().validate().map_err(|e| e.within("specification"))?;
+        check_settings(&request.simulation)?;
+        let trajectory = request.trajectory.plan().map_err(|e| e.within("trajectory"))?;
+        let polytope = Polytope::from_spec(&spec);
+        let (f, k) = match (&request.controller_gains, &request.observer_gains) {
+            (Some(f), k) => gains_from_rows(f, k.as_deref())?,
+            (None, Some(_)) => {
+                return Err(
+                    InputError::new("controller_gains", "is required when observer_gains are given").into()
+                )
+            }
+            (None, None) => synthesized(&spec)?,
+        };
+        Ok(Self::assemble(spec, &polytope, f, k, trajectory, request.simulation.clone())?)
+    }
+
+    /// A plan for gains already at hand (e.g. from a synthesis just made).
+    pub fn for_gains(
+        spec: &ValidSpec,
+        f: Vec<Matrix2x3<f64>>,
+        k: Vec<Matrix3<f64>>,
+        trajectory: Trajectory,
+        settings: SimulationSettings,
+    ) -> Result<Self, InputError> {
+        check_settings(&settings)?;
+        Self::assemble(spec.clone(), &Polytope::from_spec(spec), f, k, trajectory, settings)
+    }
+
+    fn assemble(
+        spec: ValidSpec,
+        polytope: &Polytope,
+        f: Vec<Matrix2x3<f64>>,
+        k: Vec<Matrix3<f64>>,
+        trajectory: Trajectory,
+        settings: SimulationSettings,
+    ) -> Result<Self, InputError> {
+        if k.is_empty() && settings.cases.contains(&Case::TsObserver) {
+            return Err(InputError::new("observer_gains", "are required for the ts_observer case"));
+        }
+        let bounds = [0, 1, 2, 3].map(|i| (polytope.premises[i].lo, polytope.premises[i].hi));
+        let controller = PdcController::new(bounds, f, k);
+        let (fit, slow_down, trajectory) = Self::timing(&spec, trajectory, &settings)?;
+        let delay_steps = (spec.delay.tau / settings.step).round() as usize;
+        let predictor = analyze(spec.delay.tau, spec.delay.predictor_gain);
+        let references = trajectory
+            .samples(settings.step)
+            .iter()
+            .map(|s| Reference { pose: Pose::new(s.x, s.y, s.theta), v: s.v, w: s.w })
+            .collect();
+        Ok(Self {
+            spec,
+            controller,
+            trajectory,
+            settings,
+            fit,
+            slow_down,
+            delay_steps,
+            predictor,
+            references,
+        })
+    }
+
+    /// Checks settings and horizon for a reference without simulating anything: a request can be
+    /// rejected before any synthesis runs.
+    pub fn check(
+        spec: &ValidSpec,
+        trajectory: &Trajectory,
+        settings: &SimulationSettings,
+    ) -> Result<(), InputError> {
+        check_settings(settings)?;
+        Self::timing(spec, trajectory.clone(), settings).map(|_| ())
+    }
+
+    /// The fit to the polytope, the slow-down applied, and the horizon check.
+    fn timing(
+        spec: &ValidSpec,
+        trajectory: Trajectory,
+        settings: &SimulationSettings,
+    ) -> Result<(PolytopeFit, f64, Trajectory), InputError> {
+        let fit = fit(&trajectory.bounds(), &spec.velocity_bounds);
+        let slow_down = match (settings.slow_down_to_fit, fit.slow_down_factor) {
+            (true, Some(k)) => k,
+            _ => 1.0,
+        };
+        let trajectory = trajectory.slowed(slow_down);
+        let steps = (trajectory.duration() / settings.step).ceil();
+        if steps > MAX_STEPS as f64 {
+            return Err(InputError::new(
+                "simulation.step",
+                format!(
+                    "the {:.3} s horizon would need {steps} steps, more than {MAX_STEPS}",
+                    trajectory.duration()
+                ),
+            ));
+        }
+        Ok((fit, slow_down, trajectory))
+    }
+
+    /// Runs the requested cases on `threads` threads (at least one: the caller's; they are
+    /// independent). How many is the caller's choice: the core has no default.
+    pub fn run_on(&self, threads: usize) -> Simulation {
+        let dt = self.settings.step;
+        let references = &self.references;
+        let p = &self.settings.initial_pose;
+        let eb = &self.spec.error_box;
+        let lp = Loop {
+            references,
+            controller: &self.controller,
+            predictor: self
+                .predictor
+                .gain
+                .map(|gain| PredictorObserver { gain, sign: self.settings.predictor_sign }),
+            dt,
+            delay_steps: self.delay_steps,
+            initial_pose: Pose::new(p.x, p.y, p.theta),
+            noise: self.settings.noise,
+            sigma_squared: self.spec.input_limit.sigma_squared,
+            error_box: eb.bounds(),
+            trace_every: (references.len() / MAX_TRACE_POINTS).max(1),
+        };
+        let results = run_cases(&lp, &self.settings.cases, threads);
+        let mut metrics = CaseMetrics::default();
+        let mut traces = Vec::new();
+        for (case, (m, t)) in results {
+            metrics.set(case, m);
+            traces.push((case, t));
+        }
+        Simulation {
+            report: SimulationReport {
+                tau: self.spec.delay.tau,
+                simulated_delay: self.delay_steps as f64 * dt,
+                step: dt,
+                predictor_analysis: self.predictor.clone(),
+                predictor_sign: self.settings.predictor_sign,
+                fit: self.fit.clone(),
+                slow_down: self.slow_down,
+                duration: self.trajectory.duration(),
+                initial_pose: self.settings.initial_pose,
+                noise: self.settings.noise,
+                cases: metrics,
+            },
+            traces,
+        }
+    }
+}
+
+/// Runs the cases on `threads` threads (the caller's and `threads - 1` more), each taking the
+/// next case from a queue ordered by expected cost (observer cases first), so that the threads
+/// finish close together.
+fn run_cases(lp: &Loop, cases: &[Case], threads: usize) -> Vec<(Case, (Metrics, Vec<TracePoint>))> {
+    let cost = |c: &Case| match c {
+        Case::TsObserver => 0,
+        Case::Predictor => 1,
+        Case::Ideal => 2,
+        Case::RawDelayed => 3,
+    };
+    let mut queue: Vec<(usize, Case)> = cases.iter().copied().enumerate().collect();
+    queue.sort_by_key(|(_, c)| cost(c));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let work = || {
+        let mut done = Vec::new();
+        loop {
+            let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let Some(&(order, case)) = queue.get(i) else { return done };
+            done.push((order, case, lp.run(case)));
+        }
+    };
+    let mut all = std::thread::scope(|scope| {
+        let others: Vec<_> = (1..threads.min(cases.len())).map(|_| scope.spawn(work)).collect();
+        let mut mine = work();
+        for other in others {
+            mine.extend(other.join().expect("a simulation case does not panic"));
+        }
+        mine
+    });
+    all.sort_by_key(|(order, ..)| *order);
+    all.into_iter().map(|(_, case, result)| (case, result)).collect()
+}

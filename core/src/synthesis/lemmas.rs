@@ -1,0 +1,106 @@
+//! The paper's LMI families written once over [`AffineMatrix`], for synthesis (gains free) and for
+//! certification of given gains (gains fixed, Lyapunov matrix free) alike.
+
+use crate::lmi::{AffineMatrix, LmiProblem};
+use crate::matrix::dynamic;
+use crate::polytope::{Polytope, RULES};
+use nalgebra::DMatrix;
+
+/// Margin the solver imposes on every LMI. Twice the certified margin
+/// ([`crate::certificate::CERTIFIED_MARGIN`]) so that solver residuals never eat the certified one.
+pub(crate) const SOLVER_MARGIN: f64 = 2.0 * crate::certificate::CERTIFIED_MARGIN;
+
+/// Tuan's weight 2/(r-1) on the diagonal term of the pair conditions.
+pub(crate) const TUAN_WEIGHT: f64 = 2.0 / (RULES as f64 - 1.0);
+
+/// The ordered pairs (i, j) of Tuan's relaxation with i among `firsts` and j among `0..count`
+/// ((i, i) stands for the diagonal condition): all 16 + 240 when `firsts` is every rule, one of each
+/// symmetry orbit when it holds one rule of each mirrored pair.
+pub(crate) fn tuan_pairs(firsts: &[usize], count: usize) -> Vec<(usize, usize)> {
+    firsts.iter().flat_map(|&i| (0..count).map(move |j| (i, j))).collect()
+}
+
+/// Imposes Tuan's relaxation with margin: `Y_ii <= -m I` and `w Y_ii + Y_ij + Y_ji <= -m I`.
+pub(crate) fn impose_tuan(
+    problem: &mut LmiProblem,
+    pairs: &[(usize, usize)],
+    y: impl Fn(usize, usize) -> AffineMatrix,
+) {
+    let n = 3;
+    for &(i, j) in pairs {
+        let neg = if i == j { y(i, i) } else { y(i, i).scaled(TUAN_WEIGHT).plus(&y(i, j)).plus(&y(j, i)) };
+        problem.psd(AffineMatrix::identity(n, -SOLVER_MARGIN).minus(&neg));
+    }
+}
+
+/// Lemma 1: `Y_ij = X A_i' + A_i X - M_j' B_i' - B_i M_j + gamma X`.
+pub(crate) fn controller_upsilon(
+    a_i: &DMatrix<f64>,
+    b_i: &DMatrix<f64>,
+    x: &AffineMatrix,
+    m_j: &AffineMatrix,
+    gamma: f64,
+) -> AffineMatrix {
+    let ax = x.lmul(a_i);
+    let bm = m_j.lmul(b_i);
+    ax.transpose().plus(&ax).minus(&bm.transpose()).minus(&bm).plus_scaled(gamma, x)
+}
+
+/// Lemma 3 with decay rate alpha: `Y_ij = A_i' P + P A_i - N_j - N_j' + 2 alpha P` (C_i = I).
+pub(crate) fn observer_upsilon(
+    a_i: &DMatrix<f64>,
+    pm: &AffineMatrix,
+    n_j: &AffineMatrix,
+    alpha: f64,
+) -> AffineMatrix {
+    let pa = pm.rmul(a_i);
+    pa.transpose().plus(&pa).minus(n_j).minus(&n_j.transpose()).plus_scaled(2.0 * alpha, pm)
+}
+
+/// The vertex matrices in the LMI layer's dynamic form, indexed like the rules.
+pub(crate) struct DynamicVertices {
+    pub a: Vec<DMatrix<f64>>,
+    pub b: Vec<DMatrix<f64>>,
+}
+
+impl DynamicVertices {
+    pub(crate) fn new(p: &Polytope) -> Self {
+        Self {
+            a: p.vertices.iter().map(|v| dynamic(&v.a)).collect(),
+            b: p.vertices.iter().map(|v| dynamic(&v.b)).collect(),
+        }
+    }
+}
+
+/// Lemma 2, initial condition: `[1 e0'; e0 X] >= m I`.
+pub(crate) fn impose_initial_error(problem: &mut LmiProblem, x: &AffineMatrix, e0: &[f64; 3]) {
+    let one = AffineMatrix::identity(1, 1.0);
+    let col = AffineMatrix::constant(&DMatrix::from_column_slice(3, 1, e0));
+    let block = AffineMatrix::block(&[&[&one, &col.transpose()], &[&col, x]]);
+    problem.psd(block.minus(&AffineMatrix::identity(4, SOLVER_MARGIN)));
+}
+
+/// Lemma 2, input bound for one rule: `[X M_i'; M_i sigma^2 I] >= m I`, with `sigma^2 I` given as
+/// an affine matrix so that sigma^2 may be a decision variable.
+pub(crate) fn impose_input_bound(
+    problem: &mut LmiProblem,
+    x: &AffineMatrix,
+    m_i: &AffineMatrix,
+    sigma2_i: &AffineMatrix,
+) {
+    let block = AffineMatrix::block(&[&[x, &m_i.transpose()], &[m_i, sigma2_i]]);
+    problem.psd(block.minus(&AffineMatrix::identity(5, SOLVER_MARGIN)));
+}
+
+/// The invariant ellipsoid inside the box: `X_kk <= b_k^2` for each face pair `|e_k| <= b_k`.
+pub(crate) fn impose_ellipsoid_in_box(problem: &mut LmiProblem, x: &AffineMatrix, bounds: &[f64; 3]) {
+    for (k, b) in bounds.iter().enumerate() {
+        let face = AffineMatrix::from_fn(1, 1, |_, _| x.get(k, k).clone());
+        problem.psd(AffineMatrix::identity(1, b * b - SOLVER_MARGIN).minus(&face));
+    }
+}
+
+/// `X >= c I`: positivity (with c the margin) or, for the homogeneous problems, a normalisation.
+pub(crate) fn impose_lower_bound(problem: &mut LmiProblem, x: &AffineMatrix, c: f64) {
+    problem.psd(x.clone().minus(&AffineMatrix::identity(x.rows(), c)));
+}

@@ -1,0 +1,236 @@
+//! Synthesis of certified PDC and TS-observer gains from a specification.
+
+pub(crate) mod lemmas;
+pub(crate) mod nearest;
+pub(crate) mod observer;
+pub(crate) mod pdc;
+pub(crate) mod search;
+
+use crate::certificate::{ControllerCertificate, ObserverCertificate};
+use crate::matrix::{to_rows, Rows};
+use crate::polytope::{Polytope, PremiseBounds};
+use crate::specification::ValidSpec;
+use pdc::{ControllerProblem, SigmaSquared};
+use search::{certified_controller, certified_observer, Search, SolverRun};
+use serde::{Deserialize, Serialize};
+
+/// How the rules are numbered and how memberships are computed, spelled out for controllers.
+pub(crate) const RULE_ORDER: &str = "rule i (1..16): k = i - 1 = b1 b2 b3 b4 in binary (b1 most significant); bit p = 1 takes the upper bound of premise p, 0 the lower";
+pub(crate) const MEMBERSHIP: &str = "h_i = product over p of (b_p ? g_p : 1 - g_p), g_p = clamp((n_p - lo_p) / (hi_p - lo_p), 0, 1); premises n = (w_r, v_r*sinc(e_theta), e_y, e_x) with measured e_x, e_y";
+
+/// The polytope as a controller needs it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PolytopeReport {
+    pub rule_order: String,
+    pub membership: String,
+    pub premises: Vec<PremiseBounds>,
+}
+
+impl PolytopeReport {
+    pub fn new(p: &Polytope) -> Self {
+        Self { rule_order: RULE_ORDER.into(), membership: MEMBERSHIP.into(), premises: p.premises.to_vec() }
+    }
+}
+
+/// PDC law u_B = -sum h_i F_i e: gains in rule order, 2x3 row-major, and the Lyapunov matrix X.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ControllerGains {
+    pub gains: Vec<Rows>,
+    pub lyapunov_x: Rows,
+}
+
+/// TS observer gains in rule order, 3x3 row-major, and the Lyapunov matrix P.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObserverGains {
+    pub gains: Vec<Rows>,
+    pub lyapunov_p: Rows,
+}
+
+/// The re-check of every LMI, and the solver runs it judged.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Certificate {
+    pub holds: bool,
+    pub method: String,
+    pub controller: ControllerCertificate,
+    pub observer: ObserverCertificate,
+    /// Recorded, never trusted alone.
+    pub solver_runs: Vec<SolverRun>,
+}
+
+/// A certified synthesis.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Synthesis {
+    pub polytope: PolytopeReport,
+    pub controller: ControllerGains,
+    pub observer: ObserverGains,
+    pub certificate: Certificate,
+}
+
+/// One condition family that has no solution.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct FailedCondition {
+    /// `lemma1_decay_rate`, `lemma2_input_limit`, `ellipsoid_in_box`, `lemma3_observer`, or
+    /// `undecided` when the solver could neither solve nor refute.
+    pub condition: String,
+    pub reason: String,
+}
+
+/// The closest settings that are feasible (each certified), `None` where none exists.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct NearestFeasible {
+    /// Smallest sigma^2 for the requested decay rate.
+    pub sigma_squared: Option<f64>,
+    /// Largest decay rate for the requested sigma^2.
+    pub decay_rate: Option<f64>,
+    /// Largest observer decay rate, when Lemma 3 is what failed.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub observer_decay_rate: Option<f64>,
+}
+
+/// Why a request has no certified gains, and what would have.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Infeasibility {
+    pub failed: Vec<FailedCondition>,
+    pub nearest_feasible: NearestFeasible,
+    pub solver_runs: Vec<SolverRun>,
+}
+
+/// Certified gains, or an infeasibility report: both are answers.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "status", rename_all = "snake_case")]
+pub enum Outcome {
+    Certified(Box<Synthesis>),
+    Infeasible(Box<Infeasibility>),
+}
+
+pub(crate) const CERTIFICATE_METHOD: &str = "every LMI of Lemma 1 (16 diagonal + 240 ordered pairs), Lemma 2 (initial error and 16 input blocks), X > 0, Lemma 3 (256) and P > 0 rebuilt from the returned gains and Lyapunov matrices in f64 and judged by symmetric eigenvalues against the stated margin";
+
+/// The Lemma 1 + 2 problem a specification asks for.
+pub fn controller_problem<'a>(spec: &ValidSpec, polytope: &'a Polytope) -> ControllerProblem<'a> {
+    ControllerProblem {
+        polytope,
+        decay_rate: spec.decay_rate,
+        sigma_squared: SigmaSquared::Fixed(spec.input_limit.sigma_squared),
+        initial_error: spec.input_limit.initial_error,
+        ellipsoid_box: spec.require_ellipsoid_in_box.then(|| spec.error_box.bounds()),
+    }
+}
+
+/// Synthesises and certifies controller and observer gains, or explains why there are none.
+pub fn synthesize(spec: &ValidSpec) -> Outcome {
+    let polytope = Polytope::from_spec(spec);
+    let problem = controller_problem(spec, &polytope);
+    let mut runs = Vec::new();
+    let controller = certified_controller(&problem, spec.error_box.bounds(), &mut runs);
+    let observer = certified_observer(&polytope, spec.observer.decay_rate, &mut runs);
+    match (controller, observer) {
+        (Search::Certified(c, cc), Search::Certified(o, oc)) => Outcome::Certified(Box::new(Synthesis {
+            polytope: PolytopeReport::new(&polytope),
+            controller: ControllerGains {
+                gains: c.gains.iter().map(to_rows).collect(),
+                lyapunov_x: to_rows(&c.x),
+            },
+            observer: ObserverGains {
+                gains: o.gains.iter().map(to_rows).collect(),
+                lyapunov_p: to_rows(&o.p),
+            },
+            certificate: Certificate {
+                holds: cc.holds && oc.holds,
+                method: CERTIFICATE_METHOD.into(),
+                controller: cc,
+                observer: oc,
+                solver_runs: runs,
+            },
+        })),
+        (controller, observer) => {
+            Outcome::Infeasible(Box::new(explain(spec, &problem, controller, observer, runs)))
+        }
+    }
+}
+
+fn explain<C, K, O, L>(
+    spec: &ValidSpec,
+    problem: &ControllerProblem,
+    controller: Search<C, K>,
+    observer: Search<O, L>,
+    runs: Vec<SolverRun>,
+) -> Infeasibility {
+    let mut failed = Vec::new();
+    let mut nearest = NearestFeasible::default();
+    let mut scratch = Vec::new();
+    let b = spec.error_box.bounds();
+    match controller {
+        Search::Certified(..) => {}
+        Search::Undecided(why) => failed
+            .push(FailedCondition { condition: "undecided".into(), reason: format!("Lemma 1 + 2: {why}") }),
+        Search::Infeasible => {
+            failed.push(controller_failure(spec, problem, b, &mut scratch));
+            nearest.sigma_squared = nearest::smallest_sigma_squared(problem, b, &mut scratch);
+            nearest.decay_rate = nearest::largest_decay_rate(problem, b, &mut scratch);
+        }
+    }
+    match observer {
+        Search::Certified(..) => {}
+        Search::Undecided(why) => {
+            failed.push(FailedCondition { condition: "undecided".into(), reason: format!("Lemma 3: {why}") })
+        }
+        Search::Infeasible => {
+            failed.push(FailedCondition {
+                condition: "lemma3_observer".into(),
+                reason: format!(
+                    "no TS observer reaches the observer decay rate {} on this polytope",
+                    spec.observer.decay_rate
+                ),
+            });
+            nearest.observer_decay_rate = nearest::largest_observer_decay_rate(
+                problem.polytope,
+                spec.observer.decay_rate,
+                &mut scratch,
+            );
+        }
+    }
+    Infeasibility { failed, nearest_feasible: nearest, solver_runs: runs }
+}
+
+/// Tells which part of Lemma 1 + 2 (+ box) has no solution, by dropping parts in turn.
+fn controller_failure(
+    spec: &ValidSpec,
+    problem: &ControllerProblem,
+    b: [f64; 3],
+    runs: &mut Vec<SolverRun>,
+) -> FailedCondition {
+    let lemma1 = ControllerProblem {
+        sigma_squared: SigmaSquared::Unconstrained,
+        ellipsoid_box: None,
+        ..problem.clone()
+    };
+    if !certified_controller(&lemma1, b, runs).is_certified() {
+        return FailedCondition {
+            condition: "lemma1_decay_rate".into(),
+            reason: format!(
+                "no PDC gains reach the decay rate {} on this polytope, whatever the input limit",
+                spec.decay_rate
+            ),
+        };
+    }
+    if problem.ellipsoid_box.is_some() {
+        let without_box = ControllerProblem { ellipsoid_box: None, ..problem.clone() };
+        if certified_controller(&without_box, b, runs).is_certified() {
+            return FailedCondition {
+                condition: "ellipsoid_in_box".into(),
+                reason:
+                    "Lemma 1 + 2 hold, but no invariant ellipsoid that meets them fits inside the error box"
+                        .into(),
+            };
+        }
+    }
+    FailedCondition {
+        condition: "lemma2_input_limit".into(),
+        reason: format!(
+            "the decay rate {} needs more input than sigma^2 = {} allows from the initial error {:?} (Lemma 1 alone is feasible)",
+            spec.decay_rate, spec.input_limit.sigma_squared, spec.input_limit.initial_error
+        ),
+    }
+}

@@ -1,0 +1,180 @@
+//! Lemma 1 (decay rate) with Lemma 2 (input limit): PDC gains F_i = M_i X^-1.
+//!
+//! Two encodings of the same conditions. The *full* one has X and all 16 M_i free and imposes all
+//! 256 + 17 LMIs. The *symmetric* one uses the symmetry (T, S) of the vertex set
+//! ([`Polytope::mirror`]): it imposes X = T X T and M_s(i) = S M_i T, which makes LMI (i, j)
+//! equivalent to LMI (s(i), s(j)) so only one of each pair is kept: half the variables and cones.
+//! The initial-error LMI is not invariant (T e(0) != e(0)), so the symmetric problem is a
+//! *restriction*: its solutions are valid (and are re-checked on all LMIs), but its infeasibility
+//! proves nothing until the full problem confirms it.
+
+use super::lemmas::{self, DynamicVertices};
+use crate::lmi::{AffineMatrix, LmiProblem, SolverReport, SolverSettings, Var, VarSpace, Verdict};
+use crate::matrix::dynamic;
+use crate::polytope::{symmetry_s, symmetry_t, Polytope, RULES};
+use nalgebra::{Matrix2x3, Matrix3};
+
+/// Whether sigma^2 is given, or the smallest one is sought, or Lemma 2 is left out altogether.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SigmaSquared {
+    Fixed(f64),
+    Minimize,
+    /// Lemma 1 alone (homogeneous in X and M, so X >= I fixes the scale): used to tell which
+    /// condition makes a request infeasible.
+    Unconstrained,
+}
+
+/// The numbers Lemma 1 + 2 depend on.
+#[derive(Clone, Debug)]
+pub struct ControllerProblem<'a> {
+    pub polytope: &'a Polytope,
+    pub decay_rate: f64,
+    pub sigma_squared: SigmaSquared,
+    pub initial_error: [f64; 3],
+    /// Impose the invariant ellipsoid inside this box (|e_k| <= b_k), when given.
+    pub ellipsoid_box: Option<[f64; 3]>,
+}
+
+/// Which encoding to use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Encoding {
+    Full,
+    Symmetric,
+}
+
+/// The solver's candidate: gains and Lyapunov matrix (not yet certified).
+#[derive(Clone, Debug)]
+pub struct ControllerCandidate {
+    pub verdict: Verdict,
+    pub gains: Vec<Matrix2x3<f64>>,
+    pub x: Matrix3<f64>,
+    pub sigma_squared: f64,
+    pub report: SolverReport,
+}
+
+struct Layout {
+    x: AffineMatrix,
+    m: Vec<AffineMatrix>,
+    sigma2: Option<Var>,
+}
+
+impl ControllerProblem<'_> {
+    /// Builds the LMI program; `None` when the symmetric encoding is asked of an asymmetric polytope.
+    fn build(&self, encoding: Encoding) -> Option<(LmiProblem, Layout)> {
+        let mut vs = VarSpace::new();
+        let (x, m, firsts) = match encoding {
+            Encoding::Full => {
+                let x = vs.symmetric(3);
+                let m: Vec<_> = (0..RULES).map(|_| vs.matrix(2, 3)).collect();
+                (x, m, (0..RULES).collect::<Vec<_>>())
+            }
+            Encoding::Symmetric => {
+                let mirror = self.polytope.mirror()?;
+                let t = symmetry_t();
+                // X = T X T zeroes the entries where T's signs differ.
+                let x = vs.symmetric_with(3, |r, c| t[(r, r)] * t[(c, c)] > 0.0);
+                let firsts: Vec<usize> = (0..RULES).filter(|&i| i < mirror[i]).collect();
+                let mut m = vec![AffineMatrix::zeros(2, 3); RULES];
+                let (s, t) = (dynamic(&symmetry_s()), dynamic(&t));
+                for &i in &firsts {
+                    m[i] = vs.matrix(2, 3);
+                    m[mirror[i]] = m[i].lmul(&s).rmul(&t);
+                }
+                (x, m, firsts)
+            }
+        };
+        let sigma2 = match self.sigma_squared {
+            SigmaSquared::Fixed(_) | SigmaSquared::Unconstrained => None,
+            SigmaSquared::Minimize => Some(vs.scalar()),
+        };
+        let sigma2_i = match (self.sigma_squared, sigma2) {
+            (SigmaSquared::Fixed(s2), _) => Some(AffineMatrix::identity(2, s2)),
+            (_, Some(v)) => Some(AffineMatrix::diagonal(2, &crate::lmi::AffineExpr::var(v))),
+            _ => None,
+        };
+
+        let dv = DynamicVertices::new(self.polytope);
+        let mut problem = LmiProblem::new(vs.count());
+        let x_floor = if sigma2_i.is_some() { lemmas::SOLVER_MARGIN } else { 1.0 };
+        lemmas::impose_lower_bound(&mut problem, &x, x_floor);
+        let y =
+            |i: usize, j: usize| lemmas::controller_upsilon(&dv.a[i], &dv.b[i], &x, &m[j], self.decay_rate);
+        lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&firsts, RULES), y);
+        if let Some(sigma2_i) = &sigma2_i {
+            lemmas::impose_initial_error(&mut problem, &x, &self.initial_error);
+            for &i in &firsts {
+                lemmas::impose_input_bound(&mut problem, &x, &m[i], sigma2_i);
+            }
+        }
+        if let Some(bounds) = &self.ellipsoid_box {
+            lemmas::impose_ellipsoid_in_box(&mut problem, &x, bounds);
+        }
+        if let Some(v) = sigma2 {
+            problem.minimize(v, 1.0);
+        }
+        Some((problem, Layout { x, m, sigma2 }))
+    }
+
+    /// Solves one encoding at one accuracy; `None` when the encoding does not apply.
+    pub fn solve(&self, encoding: Encoding, settings: SolverSettings) -> Option<ControllerCandidate> {
+        let (problem, layout) = self.build(encoding)?;
+        let sol = problem.solve(settings);
+        let x = Matrix3::from_fn(|r, c| layout.x.get(r, c).eval(&sol.x));
+        let gains = match x.try_inverse() {
+            Some(xi) if sol.verdict == Verdict::Candidate => {
+                layout.m.iter().map(|m| Matrix2x3::from_fn(|r, c| m.get(r, c).eval(&sol.x)) * xi).collect()
+            }
+            _ => vec![Matrix2x3::zeros(); RULES],
+        };
+        let sigma_squared = match (self.sigma_squared, layout.sigma2) {
+            (SigmaSquared::Fixed(s), _) => s,
+            (_, Some(v)) => sol.x[v],
+            _ => f64::INFINITY,
+        };
+        let verdict = if gains.iter().all(|f| f.iter().all(|v| v.is_finite())) {
+            sol.verdict
+        } else {
+            Verdict::Undecided
+        };
+        Some(ControllerCandidate { verdict, gains, x, sigma_squared, report: sol.report })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::input::from_json;
+    use crate::specification::Specification;
+
+    /// The symmetric encoding is a restriction, but on the paper's case it loses (almost) nothing:
+    /// the smallest sigma^2 of both encodings agree (NOTES.md found 1e-5 with two other stacks).
+    /// Tolerance 1e-4 relative: both are solved to Clarabel's default 1e-8 gap on a problem whose
+    /// optimum is about 11.5.
+    #[test]
+    fn symmetric_and_full_encodings_agree_on_the_smallest_sigma_squared() {
+        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
+        let spec = spec.validate().unwrap();
+        let polytope = Polytope::from_spec(&spec);
+        let problem = ControllerProblem {
+            polytope: &polytope,
+            decay_rate: spec.decay_rate,
+            sigma_squared: SigmaSquared::Minimize,
+            initial_error: spec.input_limit.initial_error,
+            ellipsoid_box: None,
+        };
+        let full = problem.solve(Encoding::Full, SolverSettings::ACCURATE).unwrap();
+        let sym = problem.solve(Encoding::Symmetric, SolverSettings::ACCURATE).unwrap();
+        assert_eq!((full.verdict, sym.verdict), (Verdict::Candidate, Verdict::Candidate));
+        assert!(sym.sigma_squared >= full.sigma_squared * (1.0 - 1e-6), "a restriction cannot do better");
+        let rel = (sym.sigma_squared - full.sigma_squared) / full.sigma_squared;
+        assert!(rel < 1e-4, "{} vs {}", sym.sigma_squared, full.sigma_squared);
+        // The symmetric solution really is symmetric: X = T X T, M_s(i) = S M_i T.
+        let t = symmetry_t();
+        assert!((t * sym.x * t - sym.x).norm() < 1e-12);
+        let mirror = polytope.mirror().unwrap();
+        for (f, &j) in sym.gains.iter().zip(&mirror) {
+            let mapped = symmetry_s() * f * t;
+            assert!((mapped - sym.gains[j]).norm() < 1e-9 * (1.0 + f.norm()));
+        }
+    }
+}

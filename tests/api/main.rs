@@ -1,0 +1,11 @@
+//! Black-box tests of the service: the real binary serving on 127.0.0.1, driven over HTTP (one
+//! test binary, so the suite links once).
+
+#[path = "../common/mod.rs"]
+mod common;
+
+mod openapi;
+mod pipeline;
+mod robot;
+mod service;
+mod verification;

@@ -1,0 +1,10 @@
+//! Black-box tests of the command line (`synth`, `certify`, `simulate`, ...) and of the numbers
+//! it prints against independent checks: the paper's figures, exact re-checks, a second method.
+
+#[path = "../common/mod.rs"]
+mod common;
+
+mod independent_certificate;
+mod paper_case;
+mod request;
+mod simulation;
