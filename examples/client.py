@@ -16,7 +16,7 @@ CASES is either --v-r V --w-r W --e EX EY ETHETA, or --cases FILE (a JSON list o
 Prints JSON {"table_id", "kid", "u": [v, w]} (a list of them for --cases) and exits 0; a rejected
 table prints {"accepted": false, "reason": ...} and exits 1; bad usage exits 2.
 
-The memberships and the law are exactly those of src/runtime.rs:
+The memberships and the law are exactly those of core/src/controller.rs:
   premises n = (w_r, v_r*sinc(e_theta), e_y, e_x), grades g_p = clamp((n_p - lo_p)/(hi_p - lo_p), 0, 1),
   h_i = prod_p (b_p ? g_p : 1 - g_p) with k = i - 1 = b1 b2 b3 b4 (b1 the most significant bit),
   u = (v_r cos(e_theta), w_r) - sum_i h_i F_i e.
@@ -236,7 +236,7 @@ def verified_table(token, keys, allow_expired):
     return kid, table
 
 
-# --- the controller, exactly as src/runtime.rs -----------------------------------------------
+# --- the controller, exactly as core/src/controller.rs -----------------------------------------------
 
 def memberships(bounds, v_r, w_r, e):
     n = [w_r, v_r * sinc(e[2]), e[1], e[0]]

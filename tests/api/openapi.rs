@@ -16,7 +16,7 @@ fn the_committed_openapi_document_is_current() {
     let committed = std::fs::read_to_string(&path).unwrap_or_default();
     assert!(
         committed == generated,
-        "openapi/openapi.json is stale: run UPDATE_OPENAPI=1 cargo test --test openapi"
+        "openapi/openapi.json is stale: run UPDATE_OPENAPI=1 cargo test --test api openapi"
     );
     let doc: serde_json::Value = serde_json::from_str(&generated).unwrap();
     for path in [

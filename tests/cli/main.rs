@@ -6,5 +6,6 @@ mod common;
 
 mod independent_certificate;
 mod paper_case;
+mod readme;
 mod request;
 mod simulation;
