@@ -29,8 +29,8 @@ pub struct VerifiedTable {
     specification: TableSpecification,
     valid: ValidSpec,
     synthesis: Synthesis,
-    verification: SimulationReport,
-    report_svg: Option<String>,
+    /// The verification's report and traces (the traces are what `report.svg` draws).
+    verification: Simulation,
 }
 
 impl VerifiedTable {
@@ -43,18 +43,19 @@ impl VerifiedTable {
     }
 
     pub fn verification(&self) -> &SimulationReport {
-        &self.verification
+        &self.verification.report
     }
 
-    /// The figures of the verification (`report.svg`); `None` when they could not be drawn
-    /// within [`crate::plot::MAX_REPORT_BYTES`].
-    pub fn report_svg(&self) -> Option<&str> {
-        self.report_svg.as_deref()
+    /// Draws the verification's figures (`report.svg`): only for a caller that keeps
+    /// them. `None` when they cannot be drawn within [`crate::plot::MAX_REPORT_BYTES`].
+    pub fn draw_report(&self) -> Option<String> {
+        crate::plot::report(&self.verification)
     }
 
     /// The table, with where it comes from: the caller's clock, key and version.
     pub fn into_table(self, provenance: Provenance) -> GainTable {
-        GainTable::new(self.specification, &self.valid, &self.synthesis, self.verification, provenance)
+        let Self { specification, valid, synthesis, verification, .. } = self;
+        GainTable::new(specification, &valid, &synthesis, verification.report, provenance)
     }
 }
 
@@ -91,7 +92,7 @@ pub fn simulate(request: &SimulationRequest, effort: Effort) -> Result<Simulatio
 }
 
 /// Validates (planning the trajectory unless `planned` already holds it), synthesizes and
-/// certifies, then verifies by simulation and draws the report.
+/// certifies, then verifies by simulation.
 pub fn make_table(
     request: TableSpecification,
     planned: Option<Trajectory>,
@@ -112,12 +113,5 @@ pub fn make_table(
             verification: simulation.report,
         })));
     }
-    let report_svg = crate::plot::report(&simulation);
-    Ok(VerifiedTable {
-        specification: request,
-        valid: valid.spec,
-        synthesis,
-        verification: simulation.report,
-        report_svg,
-    })
+    Ok(VerifiedTable { specification: request, valid: valid.spec, synthesis, verification: simulation })
 }

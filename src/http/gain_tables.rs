@@ -254,7 +254,9 @@ async fn plan_synthesize_and_store(
     // Validation too runs on the solver thread: it plans the verification trajectory (the
     // paper's when none is given: ~6 ms) unless `planned` holds it already.
     let effort = Effort { verification_threads: SOLVER_THREADS };
-    let verified = match admission.run(ctx, move || pdc_core::make_table(request, planned, effort)).await? {
+    // The report is drawn on the solver thread too, and only for a verified table.
+    let made = move || pdc_core::make_table(request, planned, effort).map(|v| (v.draw_report(), v));
+    let (report_svg, verified) = match admission.run(ctx, made).await? {
         Ok(verified) => verified,
         Err(Refusal::Infeasible(i)) => {
             ctx.remember_infeasible(&hash, Arc::new((*i).clone()));
@@ -269,7 +271,6 @@ async fn plan_synthesize_and_store(
             })
         }
     };
-    let report_svg = verified.report_svg().map(str::to_owned);
     if report_svg.is_none() {
         tracing::warn!(
             limit = pdc_core::plot::MAX_REPORT_BYTES,
