@@ -64,12 +64,17 @@ pub struct PdcController {
     k: Vec<Matrix3<f64>>,
 }
 
+/// What the controller does with a premise outside its bounds, as tables and exports say it.
+pub const OUTSIDE_PREMISE_BOUNDS: &str = "a premise outside its bounds has its grade clamped to [0, 1]: the law uses the nearest point of the polytope, which the certificate covers, though the TS model there no longer equals the plant; the verification reports the time spent so";
+
 /// The premises after clipping to their bounds, and the memberships they give.
 #[derive(Clone, Copy, Debug)]
 pub struct Scheduling {
     pub h: [f64; RULES],
     /// Clipped premises: sum h_i A_i and sum h_i B_i are Eq. 4 at these values.
     pub z: [f64; 4],
+    /// Whether a premise lay outside its bounds (and was clipped).
+    pub outside: bool,
 }
 
 impl PdcController {
@@ -83,8 +88,10 @@ impl PdcController {
         let n = crate::polytope::premises(v_r, w_r, &[e.x, e.y, e.z]);
         let mut g = [0.0; 4];
         let mut z = [0.0; 4];
+        let mut outside = false;
         for p in 0..4 {
             let (lo, hi) = self.bounds[p];
+            outside |= !(lo..=hi).contains(&n[p]);
             g[p] = ((n[p] - lo) / (hi - lo)).clamp(0.0, 1.0);
             z[p] = lo + g[p] * (hi - lo);
         }
@@ -100,7 +107,7 @@ impl PdcController {
             }
             len *= 2;
         }
-        Scheduling { h, z }
+        Scheduling { h, z, outside }
     }
 
     /// `u_B = -sum h_i F_i e_hat`.

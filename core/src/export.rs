@@ -103,6 +103,9 @@ pub fn ros2_params(table: &GainTable, node: &str) -> String {
     param("not_after", quoted(table.not_after.as_deref().unwrap_or("")));
     param("rule_order", quoted(&table.rule_order));
     param("membership", quoted(&table.membership.definition));
+    // What the runtime does outside the polytope: a controller must do the same.
+    param("outside_premise_bounds", quoted("clamp"));
+    param("outside_premise_bounds_note", quoted(crate::controller::OUTSIDE_PREMISE_BOUNDS));
     param("rules", table.controller.gains.len().to_string());
     let names: Vec<String> = table.membership.premises.iter().map(|b| quoted(&b.name)).collect();
     param("premise_names", format!("[{}]", names.join(", ")));
@@ -161,6 +164,8 @@ pub fn c_header(table: &GainTable) -> String {
     let _ = writeln!(h, "/* Generated: do not edit. Verify the JWS before trusting these numbers. */");
     let _ = writeln!(h, "/* {} */", c_comment(&table.rule_order));
     let _ = writeln!(h, "/* {} */", c_comment(&table.membership.definition));
+    let _ =
+        writeln!(h, "/* Outside the polytope: {} */", c_comment(crate::controller::OUTSIDE_PREMISE_BOUNDS));
     let _ = writeln!(h, "#ifndef {guard}\n#define {guard}\n");
     let _ = writeln!(h, "#define PDC_TABLE_ID {}", quoted(&table.id));
     let _ = writeln!(h, "#define PDC_SPECIFICATION_HASH {}", quoted(&p.specification_hash));
@@ -169,6 +174,8 @@ pub fn c_header(table: &GainTable) -> String {
     let rules = table.controller.gains.len();
     let _ = writeln!(h, "#define PDC_RULES {rules}");
     let _ = writeln!(h, "#define PDC_PREMISES {}", table.membership.premises.len());
+    let _ = writeln!(h, "/* 1: a premise outside [lo, hi] has its grade clamped to [0, 1] */");
+    let _ = writeln!(h, "#define PDC_PREMISE_GRADES_CLAMPED 1");
     let _ = writeln!(h, "#define PDC_PREDICTOR_ENABLED {}\n", u8::from(table.predictor.gain.is_some()));
     let names: Vec<&str> = table.membership.premises.iter().map(|b| b.name.as_str()).collect();
     let _ = writeln!(h, "/* Premise bounds, in order: {} */", c_comment(&names.join(", ")));

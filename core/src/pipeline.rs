@@ -11,7 +11,7 @@ use crate::specification::ValidSpec;
 use crate::synthesis::{synthesize, Infeasibility, Outcome, Synthesis};
 use crate::table_specification::TableSpecification;
 use crate::trajectory::Trajectory;
-use crate::verification::failed_case;
+use crate::verification::{failed_case, Verification};
 
 /// How much of the machine the pipeline may use: the caller decides (the service gives a
 /// synthesis one thread, so that it never takes more cores than it was admitted for).
@@ -29,8 +29,8 @@ pub struct VerifiedTable {
     specification: TableSpecification,
     valid: ValidSpec,
     synthesis: Synthesis,
-    /// The verification's report and traces (the traces are what `report.svg` draws).
-    verification: Simulation,
+    /// Every scenario's report and traces (the traces are what `report.svg` draws).
+    verification: Verification,
 }
 
 impl VerifiedTable {
@@ -43,19 +43,22 @@ impl VerifiedTable {
     }
 
     pub fn verification(&self) -> &SimulationReport {
-        &self.verification.report
+        self.verification.report()
     }
 
     /// Draws the verification's figures (`report.svg`): only for a caller that keeps
     /// them. `None` when they cannot be drawn within [`crate::plot::MAX_REPORT_BYTES`].
     pub fn draw_report(&self) -> Option<String> {
-        crate::plot::report(&self.verification)
+        crate::plot::verification_report(
+            &self.verification,
+            crate::verification::prescribed_case(&self.valid),
+        )
     }
 
     /// The table, with where it comes from: the caller's clock, key and version.
     pub fn into_table(self, provenance: Provenance) -> GainTable {
         let Self { specification, valid, synthesis, verification, .. } = self;
-        GainTable::new(specification, &valid, &synthesis, verification.report, provenance)
+        GainTable::new(specification, &valid, &synthesis, verification.nominal.report, provenance)
     }
 }
 
@@ -75,7 +78,9 @@ pub enum Refusal {
 pub struct FailedVerification {
     /// The case the table would prescribe to robots, which diverged.
     pub case: Case,
-    /// When it left the error box (s), else the simulated time.
+    /// The first scenario it diverged in (0: the nominal one).
+    pub scenario: usize,
+    /// When it diverged (s).
     pub at: f64,
     pub synthesis: Synthesis,
     pub verification: SimulationReport,
@@ -103,15 +108,17 @@ pub fn make_table(
         Outcome::Infeasible(i) => return Err(Refusal::Infeasible(i)),
         Outcome::Certified(s) => *s,
     };
-    let simulation = crate::verification::simulate(&valid, &synthesis, effort.verification_threads)
+    let mut verification = crate::verification::simulate(&valid, &synthesis, effort.verification_threads)
         .map_err(Refusal::Invalid)?;
-    if let Some((case, metrics)) = failed_case(&valid.spec, &simulation.report) {
+    verification.nominal.report.reference = Some(valid.reference.clone());
+    if let Some((case, scenario, at)) = failed_case(&valid.spec, &verification) {
         return Err(Refusal::VerificationFailed(Box::new(FailedVerification {
             case,
-            at: metrics.diverged_at.unwrap_or(metrics.simulated_time),
+            scenario,
+            at,
             synthesis,
-            verification: simulation.report,
+            verification: verification.nominal.report,
         })));
     }
-    Ok(VerifiedTable { specification: request, valid: valid.spec, synthesis, verification: simulation })
+    Ok(VerifiedTable { specification: request, valid: valid.spec, synthesis, verification })
 }

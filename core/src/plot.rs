@@ -4,6 +4,7 @@
 
 use crate::simulation::cases::{Case, TracePoint};
 use crate::simulation::Simulation;
+use crate::verification::Verification;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -151,18 +152,79 @@ pub const MAX_REPORT_BYTES: usize = 4 * 1024 * 1024;
 /// All panels in one figure: a row per case, columns path, velocities, errors; `None` when it
 /// cannot be drawn or would exceed [`MAX_REPORT_BYTES`].
 pub fn report(sim: &Simulation) -> Option<String> {
-    let rows = sim.traces.len().max(1);
+    figure(sim, &[])
+}
+
+/// A table's `report.svg`: [`report`] of the nominal scenario, then a row with the envelope of
+/// every scenario (each run light, the nominal dark) for the prescribed case and the TS
+/// observer.
+pub(crate) fn verification_report(v: &Verification, prescribed: Case) -> Option<String> {
+    let mut cases = vec![prescribed];
+    if prescribed != Case::TsObserver {
+        cases.push(Case::TsObserver);
+    }
+    figure(&v.nominal, &cases.iter().map(|&c| (c, envelope_runs(v, c))).collect::<Vec<_>>())
+}
+
+/// The traces of `case` in every scenario, the nominal first.
+fn envelope_runs(v: &Verification, case: Case) -> Vec<&[TracePoint]> {
+    std::iter::once(&v.nominal)
+        .chain(&v.scenarios)
+        .filter_map(|s| s.traces.iter().find(|(c, _)| *c == case).map(|(_, t)| t.as_slice()))
+        .collect()
+}
+
+/// The case rows of [`report`], then one row of envelopes (when any are given).
+fn figure(sim: &Simulation, envelopes: &[(Case, Vec<&[TracePoint]>)]) -> Option<String> {
+    let case_rows = sim.traces.len().max(1);
+    let rows = case_rows + usize::from(!envelopes.is_empty());
     render(1500, 380 * rows as u32, |area| {
-        let cells = area.split_evenly((rows, PANELS.len()));
+        let (top, bottom) = area.split_vertically(380 * case_rows as u32);
+        let cells = top.split_evenly((case_rows, PANELS.len()));
         for (r, (case, trace)) in sim.traces.iter().enumerate() {
             for (c, (_, panel)) in PANELS.iter().enumerate() {
                 panel(&cells[r * PANELS.len() + c], *case, trace)?;
+            }
+        }
+        if !envelopes.is_empty() {
+            let cells = bottom.split_evenly((1, envelopes.len()));
+            for (cell, (case, runs)) in cells.iter().zip(envelopes) {
+                envelope(cell, *case, runs)?;
             }
         }
         Ok(())
     })
     .ok()
     .filter(|svg| svg.len() <= MAX_REPORT_BYTES)
+}
+
+/// The position error over time in every scenario: each run light, the nominal (first) dark.
+fn envelope(area: &Area, case: Case, runs: &[&[TracePoint]]) -> Result<()> {
+    let error = |p: &TracePoint| (p.t, p.error[0].hypot(p.error[1]));
+    let xs = range(runs.iter().flat_map(|r| r.iter().map(|p| p.t)));
+    let ys = range(runs.iter().flat_map(|r| r.iter().map(|p| error(p).1)).chain([0.0]));
+    let mut c = ChartBuilder::on(area)
+        .caption(format!("{}: position error, {} scenarios", case.name(), runs.len()), ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(50)
+        .build_cartesian_2d(xs, ys)?;
+    c.configure_mesh().x_desc("t (s)").y_desc("|e_xy| (m)").light_line_style(WHITE.mix(0.0)).draw()?;
+    for (i, run) in runs.iter().enumerate().rev() {
+        let points = distinct_pixels(&run.iter().map(error).collect::<Vec<_>>(), |p| c.backend_coord(p));
+        let style = if i == 0 { ROBOT.stroke_width(2) } else { SECOND.mix(0.35).stroke_width(1) };
+        let series = c.draw_series(LineSeries::new(points, style))?;
+        if i <= 1 {
+            let (label, style) = if i == 0 {
+                ("nominal", ROBOT.stroke_width(2))
+            } else {
+                ("scenarios", SECOND.mix(0.35).stroke_width(1))
+            };
+            series.label(label).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], style));
+        }
+    }
+    c.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    Ok(())
 }
 
 #[cfg(test)]

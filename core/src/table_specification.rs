@@ -2,15 +2,19 @@
 //! trajectory (which may supply the velocity bounds) and simulation settings for verification.
 
 use crate::input::InputError;
-use crate::simulation::{Plan, SimulationSettings};
+use crate::simulation::Plan;
 use crate::specification::{Specification, ValidSpec};
+use crate::trajectory::reference::{default_reference, given_reference};
+use crate::trajectory::ReferenceChoice;
 use crate::trajectory::{Trajectory, TrajectoryRequest};
 use crate::verification::prescribed_case;
+use crate::verification::VerificationSettings;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 /// The paper's reference (two parts of 1.73 m): the verification trajectory when none is given.
-pub(crate) const PAPER_TRAJECTORY: &str = include_str!("../../fixtures/trajectory/paper-1.73m.json");
+#[cfg(test)]
+pub(crate) use crate::trajectory::reference::PAPER_TRAJECTORY;
 
 /// The specification fields, plus optional `trajectory` and `simulation` objects.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -20,7 +24,7 @@ pub struct TableSpecification {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trajectory: Option<TrajectoryRequest>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub simulation: Option<SimulationSettings>,
+    pub simulation: Option<VerificationSettings>,
     /// RFC 3339 instant after which robots refuse the table (signed and hashed with the rest).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub not_after: Option<String>,
@@ -38,8 +42,11 @@ pub struct ValidTableSpecification {
     pub spec: ValidSpec,
     /// The planned reference (the paper's when none was given).
     pub trajectory: Trajectory,
-    pub trajectory_given: bool,
-    pub simulation: SimulationSettings,
+    /// Which reference, and how it was fitted to the polytope.
+    pub reference: ReferenceChoice,
+    pub simulation: VerificationSettings,
+    /// The seed of the verification's scenarios (see [`crate::verification::base_seed`]).
+    pub seed: u64,
 }
 
 fn nested<T: serde::de::DeserializeOwned>(key: &str, value: serde_json::Value) -> Result<T, InputError> {
@@ -55,7 +62,7 @@ pub struct UnplannedSpecification {
     /// The specification's fields as sent (`velocity_bounds` possibly absent).
     fields: serde_json::Map<String, serde_json::Value>,
     trajectory: Option<TrajectoryRequest>,
-    simulation: Option<SimulationSettings>,
+    simulation: Option<VerificationSettings>,
     not_after: Option<String>,
 }
 
@@ -77,7 +84,7 @@ impl UnplannedSpecification {
             .filter(|v| !v.is_null())
             .map(|v| nested("trajectory", v))
             .transpose()?;
-        let simulation: Option<SimulationSettings> = fields
+        let simulation: Option<VerificationSettings> = fields
             .remove("simulation")
             .filter(|v| !v.is_null())
             .map(|v| nested("simulation", v))
@@ -166,7 +173,7 @@ impl UnplannedSpecification {
         struct Canonical<'a> {
             fields: &'a serde_json::Map<String, serde_json::Value>,
             trajectory: &'a Option<TrajectoryRequest>,
-            simulation: &'a Option<SimulationSettings>,
+            simulation: &'a Option<VerificationSettings>,
             not_after: &'a Option<String>,
         }
         let canonical = Canonical {
@@ -233,18 +240,21 @@ impl TableSpecification {
         planned: Option<Trajectory>,
     ) -> Result<ValidTableSpecification, InputError> {
         let spec = self.check_fields()?;
-        let trajectory_given = self.trajectory.is_some();
-        let trajectory = match (planned, self.trajectory) {
-            (Some(t), Some(_)) => t,
-            (_, Some(t)) => t.plan().map_err(|e| e.within("trajectory"))?,
-            (_, None) => paper_trajectory(),
+        let seed_hash = self.hash();
+        let simulation = self.simulation.unwrap_or_default();
+        let bounds = &spec.velocity_bounds;
+        let (trajectory, reference) = match (planned, self.trajectory) {
+            (Some(t), Some(_)) => given_reference(t, bounds, simulation.slow_down_to_fit)?,
+            (_, Some(t)) => {
+                let t = t.plan().map_err(|e| e.within("trajectory"))?;
+                given_reference(t, bounds, simulation.slow_down_to_fit)?
+            }
+            (_, None) => default_reference(bounds)?,
         };
-        let simulation = self
-            .simulation
-            .unwrap_or_else(|| SimulationSettings { slow_down_to_fit: true, ..Default::default() });
         // Check the settings now, so a bad value is a 4xx before any synthesis runs.
-        Plan::check(&spec, &trajectory, &simulation)?;
-        Ok(ValidTableSpecification { spec, trajectory, trajectory_given, simulation })
+        Plan::check(&spec, &trajectory, &simulation.simulation(crate::controller::Pose::zeros()))?;
+        let seed = crate::verification::base_seed(&simulation, &seed_hash);
+        Ok(ValidTableSpecification { spec, trajectory, reference, simulation, seed })
     }
 }
 
@@ -271,7 +281,7 @@ pub struct TableSpecificationDoc {
     /// The reference the gains are verified on (default: the paper's, slowed to fit).
     trajectory: Option<crate::trajectory::TrajectoryRequest>,
     /// Verification settings (default: 1 ms, the paper's initial pose, slowed to fit, no noise).
-    simulation: Option<crate::simulation::SimulationSettings>,
+    simulation: Option<VerificationSettings>,
     /// RFC 3339 instant after which robots refuse the table (part of the hash and of the table).
     #[schema(format = DateTime)]
     not_after: Option<String>,
@@ -288,13 +298,6 @@ impl TableSpecification {
     pub fn hash(&self) -> String {
         hex::encode(Sha256::digest(self.canonical_json()))
     }
-}
-
-/// The paper's reference, planned (~6 ms).
-fn paper_trajectory() -> Trajectory {
-    let request: TrajectoryRequest =
-        crate::input::from_json(PAPER_TRAJECTORY).expect("the embedded trajectory parses");
-    request.plan().expect("the embedded trajectory plans")
 }
 
 #[cfg(test)]

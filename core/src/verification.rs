@@ -1,14 +1,387 @@
-//! The verification of certified gains: the closed-loop simulation of the table's reference with
-//! delayed outputs, and its verdict. The certificate proves the LMIs; the verification shows the
-//! gains, the observers and the predictor running on the reference a robot will follow.
+//! The verification of certified gains: closed-loop simulations of the table's reference with
+//! delayed, noisy outputs, over a seeded set of scenarios, and the verdict. The certificate
+//! proves the LMIs; the verification shows the gains, the observers and the predictor running
+//! where the certificate promises convergence, under the conditions a robot meets: a camera's
+//! noise, a delay that is not exactly tau, a start anywhere in the certified region.
 
-use crate::input::InputError;
-use crate::simulation::cases::Case;
+use crate::controller::{Pose, OUTSIDE_PREMISE_BOUNDS};
+use crate::input::{non_negative, InputError};
+use crate::matrix::from_rows;
+use crate::simulation::cases::{Case, Noise};
 use crate::simulation::metrics::Metrics;
-use crate::simulation::{Plan, Simulation, SimulationReport};
-use crate::specification::Specification;
+use crate::simulation::{Plan, RunConditions, Simulation, SimulationReport, SimulationSettings};
+use crate::specification::{Specification, ValidSpec};
 use crate::synthesis::Synthesis;
 use crate::table_specification::ValidTableSpecification;
+use nalgebra::{Matrix3, Vector3};
+use rand::{rngs::StdRng, Rng, SeedableRng};
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+/// Scenarios a table's verification runs by default: the nominal one and 15 drawn.
+pub(crate) const DEFAULT_SCENARIOS: usize = 16;
+/// Most scenarios one request may ask for (each is four closed loops over the whole reference).
+pub(crate) const MAX_SCENARIOS: usize = 64;
+/// The actual delay is drawn in tau (1 -/+ band); the default band is +-25%.
+pub(crate) const DEFAULT_DELAY_BAND: f64 = 0.25;
+/// Drawn delays stay below this fraction of the predictor's largest tolerated delay pi/(2l).
+const TOLERATED_DELAY_FRACTION: f64 = 0.9;
+
+/// A lab camera's noise: 2 mm in position, 0.01 rad in heading (standard deviations).
+pub(crate) fn camera_noise() -> Option<Noise> {
+    Some(Noise { position_std: 0.002, heading_std: 0.01, seed: None })
+}
+
+fn default_scenarios() -> usize {
+    DEFAULT_SCENARIOS
+}
+
+fn default_delay_band() -> f64 {
+    DEFAULT_DELAY_BAND
+}
+
+/// How a table is verified: all optional, realistic by default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct VerificationSettings {
+    /// Fixed RK4 step (s); inputs are held over a step. Delays are rounded to whole steps.
+    #[serde(default = "crate::simulation::default_step")]
+    pub step: f64,
+    /// Measurement noise of every scenario but the ideal case (default: a lab camera, 2 mm and
+    /// 0.01 rad; `null` turns it off). Without a seed, one is derived from the specification's
+    /// hash, so a table is reproducible byte for byte; each scenario adds its index.
+    #[serde(default = "camera_noise")]
+    pub noise: Option<Noise>,
+    /// `printed` reproduces Eq. 22 as printed (it diverges).
+    #[serde(default)]
+    pub predictor_sign: crate::controller::PredictorSign,
+    /// Slow a given `trajectory` uniformly until it fits the polytope's velocity bounds; without
+    /// it, a trajectory that leaves them is refused (the default reference is always fitted).
+    #[serde(default)]
+    pub slow_down_to_fit: bool,
+    #[serde(default = "crate::simulation::all_cases")]
+    pub cases: Vec<Case>,
+    /// How many scenarios decide the verdict (1 to 64, default 16): the nominal one (the
+    /// specification's initial error, delay tau) and the rest drawn.
+    #[serde(default = "default_scenarios")]
+    pub scenarios: usize,
+    /// The measurements' actual delay is drawn uniformly in tau (1 -/+ delay_band), 0 to 0.9
+    /// (default 0.25), and always below 0.9 of the predictor's largest tolerated delay.
+    #[serde(default = "default_delay_band")]
+    pub delay_band: f64,
+}
+
+impl Default for VerificationSettings {
+    fn default() -> Self {
+        Self {
+            step: crate::simulation::default_step(),
+            noise: camera_noise(),
+            predictor_sign: Default::default(),
+            slow_down_to_fit: false,
+            cases: crate::simulation::all_cases(),
+            scenarios: DEFAULT_SCENARIOS,
+            delay_band: DEFAULT_DELAY_BAND,
+        }
+    }
+}
+
+impl VerificationSettings {
+    /// Every check that needs neither the trajectory nor the gains.
+    pub fn check(&self) -> Result<(), InputError> {
+        if !(1..=MAX_SCENARIOS).contains(&self.scenarios) {
+            return Err(InputError::new(
+                "simulation.scenarios",
+                format!("must be from 1 to {MAX_SCENARIOS} (each scenario is four closed loops)"),
+            ));
+        }
+        let band = non_negative("simulation.delay_band", self.delay_band)?;
+        if band > 0.9 {
+            return Err(InputError::new("simulation.delay_band", "must not exceed 0.9"));
+        }
+        self.simulation(Pose::zeros()).check()
+    }
+
+    /// The settings of one plain simulation from the nominal initial pose (the scenarios are
+    /// run on top of it).
+    pub(crate) fn simulation(&self, initial_pose: Pose) -> SimulationSettings {
+        SimulationSettings {
+            step: self.step,
+            initial_pose: crate::simulation::InitialPose {
+                x: initial_pose.x,
+                y: initial_pose.y,
+                theta: initial_pose.z,
+            },
+            noise: self.noise,
+            predictor_sign: self.predictor_sign,
+            slow_down_to_fit: self.slow_down_to_fit,
+            cases: self.cases.clone(),
+        }
+    }
+}
+
+/// The robot's pose whose tracking error from `reference` is `e` (the inverse of
+/// [`crate::controller::tracking_error`]).
+pub(crate) fn pose_at_error(reference: &Pose, e: &Vector3<f64>) -> Pose {
+    let theta = reference.z - e.z;
+    let (s, c) = theta.sin_cos();
+    let (dx, dy) = (c * e.x - s * e.y, s * e.x + c * e.y);
+    Pose::new(reference.x - dx, reference.y - dy, theta)
+}
+
+/// One scenario's conditions, as the table lists them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Scenario {
+    /// 0 is the nominal scenario (the specification's initial error, delay tau).
+    pub index: usize,
+    /// The initial tracking error (e_x, e_y, e_theta).
+    pub initial_error: [f64; 3],
+    /// The measurements' delay simulated (s, whole steps).
+    pub delay: f64,
+    /// This scenario's noise seed (`null` without noise).
+    pub noise_seed: Option<u64>,
+    /// Each case's RMS position error in this scenario (m; `null` when it diverged).
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub rms_position_error: std::collections::BTreeMap<String, Option<f64>>,
+}
+
+/// p50, p95 and max of one metric over the scenarios (nearest rank).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Spread {
+    pub p50: f64,
+    pub p95: f64,
+    pub max: f64,
+}
+
+impl Spread {
+    fn of(mut values: Vec<f64>) -> Self {
+        values.sort_by(f64::total_cmp);
+        let rank = |q: f64| values[((q * values.len() as f64).ceil() as usize).clamp(1, values.len()) - 1];
+        Self { p50: rank(0.5), p95: rank(0.95), max: values[values.len() - 1] }
+    }
+}
+
+/// One case over every scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct CaseSpread {
+    pub rms_position_error: Spread,
+    pub max_position_error: Spread,
+    pub rms_heading_error: Spread,
+    pub max_heading_error: Spread,
+    pub time_outside_error_box: Spread,
+    pub time_over_input_limit: Spread,
+    /// Time a premise spent outside its bounds (the grades clamped, see the controller).
+    pub time_outside_premise_bounds: Spread,
+    /// Scenarios in which this case diverged.
+    pub diverged: usize,
+    /// The scenario with the largest RMS position error (a diverged one first).
+    pub worst_scenario: usize,
+}
+
+impl CaseSpread {
+    fn of(runs: &[&Metrics]) -> Self {
+        let spread = |f: fn(&Metrics) -> f64| Spread::of(runs.iter().map(|m| f(m)).collect());
+        let badness = |m: &Metrics| (m.diverged, m.rms_position_error);
+        let worst_scenario = (0..runs.len())
+            .max_by(|&a, &b| {
+                let (da, ra) = badness(runs[a]);
+                let (db, rb) = badness(runs[b]);
+                da.cmp(&db).then(ra.total_cmp(&rb))
+            })
+            .unwrap_or(0);
+        Self {
+            rms_position_error: spread(|m| m.rms_position_error),
+            max_position_error: spread(|m| m.max_position_error),
+            rms_heading_error: spread(|m| m.rms_heading_error),
+            max_heading_error: spread(|m| m.max_heading_error),
+            time_outside_error_box: spread(|m| m.time_outside_error_box),
+            time_over_input_limit: spread(|m| m.time_over_input_limit),
+            time_outside_premise_bounds: spread(|m| m.time_outside_premise_bounds),
+            diverged: runs.iter().filter(|m| m.diverged).count(),
+            worst_scenario,
+        }
+    }
+}
+
+/// The TS observer's RMS position error over the predictor's, at p50 and p95 of each.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Ratio {
+    pub p50: f64,
+    pub p95: f64,
+}
+
+/// Every scenario a table was verified in, and each case's spread over them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ScenarioReport {
+    /// How the scenarios were drawn, in one line.
+    pub method: String,
+    /// The seed everything was drawn from (the noise's, else from the specification's hash).
+    pub seed: u64,
+    pub delay_band: f64,
+    /// The largest level c of e' X^-1 e <= c inside the error box: drawn errors lie inside it.
+    pub level: f64,
+    pub list: Vec<Scenario>,
+    /// Per simulated case, e.g. `cases.predictor.rms_position_error.p95`.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub cases: std::collections::BTreeMap<String, CaseSpread>,
+    /// What the predictor earns: the TS observer's RMS position error over the predictor's.
+    pub ts_observer_over_predictor_rms: Option<Ratio>,
+}
+
+/// A verification: the nominal simulation (with its traces, for the figures), the report with
+/// every scenario, and every scenario's simulation for the envelope of the figures.
+#[derive(Clone, Debug)]
+pub(crate) struct Verification {
+    pub(crate) nominal: Simulation,
+    pub(crate) scenarios: Vec<Simulation>,
+}
+
+impl Verification {
+    pub(crate) fn report(&self) -> &SimulationReport {
+        &self.nominal.report
+    }
+}
+
+/// The seed of a table's draws: the noise's when given, else the first 64 bits of the
+/// specification hash (so equal specifications draw equal scenarios).
+pub(crate) fn base_seed(settings: &VerificationSettings, specification_hash: &str) -> u64 {
+    settings
+        .noise
+        .and_then(|n| n.seed)
+        .unwrap_or_else(|| u64::from_str_radix(&specification_hash[..16], 16).expect("a hash is hex"))
+}
+
+/// The largest c with {e' X^-1 e <= c} inside the box: per axis the ellipsoid reaches
+/// sqrt(c X_kk), so c = min_k b_k^2 / X_kk.
+fn largest_level(x: &Matrix3<f64>, bounds: [f64; 3]) -> f64 {
+    (0..3).map(|k| bounds[k] * bounds[k] / x[(k, k)]).fold(f64::INFINITY, f64::min)
+}
+
+/// A drawn scenario: its initial error, its delay (s) and its noise seed.
+type Drawn = (Vector3<f64>, f64, Option<u64>);
+
+/// Draws the scenarios: the nominal one, then initial errors uniform in the level set (a
+/// uniform direction, radius by the cube root of a uniform), delays stratified over the band.
+fn draw(
+    spec: &ValidSpec,
+    x: &Matrix3<f64>,
+    settings: &VerificationSettings,
+    seed: u64,
+) -> (f64, Vec<Drawn>) {
+    let level = largest_level(x, spec.error_box.bounds());
+    let chol = x.cholesky().map(|c| c.l()).unwrap_or_else(Matrix3::zeros);
+    let tau = spec.delay.tau;
+    let tolerated = crate::predictor::analyze(tau, spec.delay.predictor_gain)
+        .largest_tolerated_delay
+        .map_or(f64::INFINITY, |d| TOLERATED_DELAY_FRACTION * d);
+    let hi = (tau * (1.0 + settings.delay_band)).min(tolerated);
+    let lo = (tau * (1.0 - settings.delay_band)).min(hi);
+    let mut rng = StdRng::seed_from_u64(seed);
+    let noise_seed = |k: usize| settings.noise.map(|_| seed.wrapping_add(k as u64));
+    let mut list = vec![(Vector3::from(spec.input_limit.initial_error), tau, noise_seed(0))];
+    // Delays stratified over the band (one stratum per drawn scenario, drawn in its middle
+    // half, in shuffled order): they cover the band and differ by half a stratum at least.
+    let drawn = settings.scenarios.saturating_sub(1);
+    let mut strata: Vec<usize> = (0..drawn).collect();
+    for i in (1..strata.len()).rev() {
+        strata.swap(i, rng.random_range(0..=i));
+    }
+    for (k, stratum) in (1..settings.scenarios).zip(strata) {
+        let direction = Vector3::from_fn(|_, _| rng.sample::<f64, _>(StandardNormal));
+        let radius = rng.random::<f64>().cbrt() * level.sqrt();
+        let e = chol * direction.normalize() * radius;
+        let within = 0.25 + 0.5 * rng.random::<f64>();
+        let delay = lo + (hi - lo).max(0.0) * (stratum as f64 + within) / drawn as f64;
+        list.push((e, delay, noise_seed(k)));
+    }
+    (level, list)
+}
+
+/// Verifies certified gains: every scenario, every requested case, on `threads` threads.
+pub(crate) fn simulate(
+    request: &ValidTableSpecification,
+    synthesis: &Synthesis,
+    threads: usize,
+) -> Result<Verification, InputError> {
+    let (f, k) =
+        crate::given_gains::gains_from_rows(&synthesis.controller.gains, Some(&synthesis.observer.gains))?;
+    let settings = &request.simulation;
+    let start = request.trajectory.sample(0.0);
+    let start = Pose::new(start.x, start.y, start.theta);
+    let e0 = Vector3::from(request.spec.input_limit.initial_error);
+    let simulation = settings.simulation(pose_at_error(&start, &e0));
+    let plan = Plan::for_gains(&request.spec, f, k, request.trajectory.clone(), simulation)?;
+    let x: Matrix3<f64> = from_rows("controller.lyapunov_x", &synthesis.controller.lyapunov_x)?;
+    let (level, drawn) = draw(&request.spec, &x, settings, request.seed);
+    let dt = plan.step();
+    let reference = plan.reference_start();
+    let runs: Vec<RunConditions> = drawn
+        .iter()
+        .map(|(e, delay, seed)| RunConditions {
+            initial_pose: pose_at_error(&reference, e),
+            delay_steps: (delay / dt).round() as usize,
+            noise: settings.noise.map(|n| Noise { seed: *seed, ..n }),
+        })
+        .collect();
+    let mut simulations = plan.run_all(&runs, threads);
+    let list: Vec<Scenario> = drawn
+        .iter()
+        .zip(&runs)
+        .zip(&simulations)
+        .enumerate()
+        .map(|(index, (((e, _, seed), run), simulation))| Scenario {
+            index,
+            initial_error: [e.x, e.y, e.z],
+            delay: run.delay_steps as f64 * dt,
+            noise_seed: *seed,
+            rms_position_error: settings
+                .cases
+                .iter()
+                .filter_map(|&c| simulation.report.cases.get(c).map(|m| (c, m)))
+                .map(|(c, m)| (c.name().to_string(), (!m.diverged).then_some(m.rms_position_error)))
+                .collect(),
+        })
+        .collect();
+    let cases = settings
+        .cases
+        .iter()
+        .map(|&case| {
+            let runs: Vec<&Metrics> = simulations.iter().filter_map(|s| s.report.cases.get(case)).collect();
+            (case.name().to_string(), CaseSpread::of(&runs))
+        })
+        .collect::<std::collections::BTreeMap<_, _>>();
+    let ratio = match (cases.get("ts_observer"), cases.get("predictor")) {
+        (Some(ts), Some(p)) => Some(Ratio {
+            p50: ts.rms_position_error.p50 / p.rms_position_error.p50,
+            p95: ts.rms_position_error.p95 / p.rms_position_error.p95,
+        }),
+        _ => None,
+    };
+    let mut nominal = simulations.remove(0);
+    nominal.report.scenarios = Some(ScenarioReport {
+        method: format!(
+            "scenario 0: the specification's initial error, delay tau; 1..{}: initial errors uniform \
+             in {{e' X^-1 e <= level}} (the largest level set inside the error box, where the \
+             certificate promises convergence), delays stratified over tau (1 -/+ delay_band), below {} \
+             of the predictor's largest tolerated delay, noise seeded by seed + index; {}",
+            settings.scenarios.saturating_sub(1),
+            TOLERATED_DELAY_FRACTION,
+            OUTSIDE_PREMISE_BOUNDS
+        ),
+        seed: request.seed,
+        delay_band: settings.delay_band,
+        level,
+        list,
+        cases,
+        ts_observer_over_predictor_rms: ratio,
+    });
+    Ok(Verification { nominal, scenarios: simulations })
+}
 
 /// The case a table prescribes to robots: the predictor observer when there is a delay to
 /// compensate, else the TS observer.
@@ -20,28 +393,14 @@ pub(crate) fn prescribed_case(spec: &Specification) -> Case {
     }
 }
 
-/// The verification's verdict: the prescribed case, when it was simulated and diverged. Such
-/// gains are certified but not fit to run (e.g. the reference leaves the polytope with the
-/// slow-down turned off), so no table is signed. Other cases may diverge: raw delayed feedback
-/// is the baseline the observers are compared with.
-pub(crate) fn failed_case(spec: &Specification, report: &SimulationReport) -> Option<(Case, Metrics)> {
+/// The verification's verdict: the prescribed case, when it diverged in any scenario (they all
+/// decide), with the first scenario it diverged in and when. Such gains are certified but not
+/// fit to run, so no table is signed. Other cases may diverge: raw delayed feedback is the
+/// baseline the observers are compared with.
+pub(crate) fn failed_case(spec: &Specification, verification: &Verification) -> Option<(Case, usize, f64)> {
     let case = prescribed_case(spec);
-    let metrics = match case {
-        Case::Predictor => report.cases.predictor.as_ref(),
-        _ => report.cases.ts_observer.as_ref(),
-    }?;
-    metrics.diverged.then(|| (case, metrics.clone()))
-}
-
-/// Verifies certified gains by simulating the request's reference with them, on `threads`
-/// threads (see [`Plan::run_on`]).
-pub(crate) fn simulate(
-    request: &ValidTableSpecification,
-    synthesis: &Synthesis,
-    threads: usize,
-) -> Result<Simulation, InputError> {
-    let (f, k) =
-        crate::given_gains::gains_from_rows(&synthesis.controller.gains, Some(&synthesis.observer.gains))?;
-    let plan = Plan::for_gains(&request.spec, f, k, request.trajectory.clone(), request.simulation.clone())?;
-    Ok(plan.run_on(threads))
+    std::iter::once(&verification.nominal).chain(&verification.scenarios).enumerate().find_map(|(i, s)| {
+        let m = s.report.cases.get(case)?;
+        m.diverged.then(|| (case, i, m.diverged_at.unwrap_or(m.simulated_time)))
+    })
 }

@@ -11,6 +11,8 @@ fn tables_carry_their_verification_and_serve_its_report() {
     let server = Server::start(dir.path(), &[]);
     let mut request = read_fixture("paper-feasible/request.json");
     request["trajectory"] = read_fixture("trajectory/paper-1.73m.json");
+    // The paper's reference turns faster than this polytope's w_max: slowed on request.
+    request["simulation"] = serde_json::json!({"slow_down_to_fit": true});
     let response = server.post("/v1/gain-tables", &request.to_string());
     assert_eq!(response.status().as_u16(), 201);
     let doc: Value = response.json().unwrap();

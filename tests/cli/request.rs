@@ -18,7 +18,8 @@ fn velocity_bounds_may_come_from_the_trajectory() {
         serde_json::from_value(read_fixture("trajectory/paper-1.73m.json")).unwrap();
     assert_eq!(req.specification.velocity_bounds, traj.plan().unwrap().bounds());
     let valid = req.validate().unwrap();
-    assert!(valid.trajectory_given);
+    let reference = serde_json::to_value(&valid.reference).unwrap();
+    assert_eq!((reference["source"].as_str(), reference["slow_down"].as_f64()), (Some("given"), Some(1.0)));
     // Bounds that are given win over the trajectory's.
     let mut given = with_trajectory();
     given["velocity_bounds"] = json!({"v_min": 0.01, "v_max": 1.0, "w_max": 4.0});

@@ -83,7 +83,8 @@ fn seeded_noise_is_reproducible() {
     let a = run(&req).cases.ts_observer.unwrap();
     let b = run(&req).cases.ts_observer.unwrap();
     assert_eq!(a, b);
-    req.simulation.noise.as_mut().unwrap().seed += 1;
+    let seed = &mut req.simulation.noise.as_mut().unwrap().seed;
+    *seed = Some(seed.unwrap() + 1);
     assert_ne!(run(&req).cases.ts_observer.unwrap(), a);
 }
 

@@ -457,7 +457,7 @@ fn check_profile_races(service: &Service, a: &str, b: &str) {
 }
 
 #[test]
-fn paper_tables_take_at_most_100_kb_each_and_serve_their_reports_without_holding_reads() {
+fn paper_tables_take_at_most_128_kib_each_and_serve_their_reports_without_holding_reads() {
     let _alone = crate::LOADED.blocking_lock();
     let dir = data_dir();
     let service = Service::start(dir.path());
@@ -476,5 +476,6 @@ fn paper_tables_take_at_most_100_kb_each_and_serve_their_reports_without_holding
         .sum();
     let per_table = size / ids.len() as u64;
     eprintln!("database: {size} bytes for {} tables, {per_table} bytes per table", ids.len());
-    assert!(per_table <= 100 * 1024, "{per_table} bytes per table");
+    // The table (with its 16 scenarios) and its report.svg (with their envelope), zstd-19.
+    assert!(per_table <= 128 * 1024, "{per_table} bytes per table");
 }

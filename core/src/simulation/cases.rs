@@ -47,7 +47,10 @@ pub struct Noise {
     pub position_std: f64,
     /// Standard deviation on theta (rad).
     pub heading_std: f64,
-    pub seed: u64,
+    /// The generator's seed; a table's verification derives one from the specification's hash
+    /// when none is given (every scenario then has its own).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
 }
 
 /// One recorded instant, for the plots.
@@ -67,7 +70,11 @@ pub(crate) struct Loop<'a> {
     pub controller: &'a PdcController,
     pub predictor: Option<PredictorObserver>,
     pub dt: f64,
+    /// The delay the measurements have (steps).
     pub delay_steps: usize,
+    /// The delay the predictor is built for (tau, in steps): a robot knows tau, not the delay
+    /// its camera has today.
+    pub model_delay_steps: usize,
     pub initial_pose: Pose,
     pub noise: Option<Noise>,
     pub sigma_squared: f64,
@@ -105,7 +112,7 @@ impl Sensor {
         let noise = noise.map(|n| {
             let p = Normal::new(0.0, n.position_std).expect("validated std");
             let h = Normal::new(0.0, n.heading_std).expect("validated std");
-            (StdRng::seed_from_u64(n.seed), p, h)
+            (StdRng::seed_from_u64(n.seed.unwrap_or(0)), p, h)
         });
         // Before t = 0 the robot stood at its initial pose: the line starts filled with one
         // (noisy) measurement of it.
@@ -145,16 +152,17 @@ impl Loop<'_> {
         let mut q = self.initial_pose;
         let mut e_hat = tracking_error(&self.references[0].pose, &sensor.initial());
         let mut q_hat = sensor.initial();
-        let mut history = DelayLine::new(delay, q_hat);
+        let model_delay = if case == Case::Ideal { 0 } else { self.model_delay_steps };
+        let mut history = DelayLine::new(model_delay, q_hat);
         for (n, r) in self.references.iter().enumerate() {
             let t = n as f64 * self.dt;
             let measured = sensor.measure(n, q);
-            let (e_control, u_b, u) = match case {
+            let (e_control, u_b, u, outside) = match case {
                 Case::Ideal | Case::RawDelayed => {
                     let e = tracking_error(&r.pose, &measured);
                     let s = self.controller.schedule(r.v, r.w, &e);
                     let u_b = self.controller.feedback(&s, &e);
-                    (e, u_b, self.controller.command(r, &e, &u_b))
+                    (e, u_b, self.controller.command(r, &e, &u_b), s.outside)
                 }
                 Case::TsObserver => {
                     let e = tracking_error(&r.pose, &measured);
@@ -164,7 +172,7 @@ impl Loop<'_> {
                     let model = self.controller.observer_model(&s);
                     let current = e_hat;
                     e_hat = rk4(&e_hat, self.dt, |x| model.rate(x, &u_b, &e));
-                    (current, u_b, u)
+                    (current, u_b, u, s.outside)
                 }
                 Case::Predictor => {
                     let predictor = self.predictor.expect("the predictor case has a predictor");
@@ -175,7 +183,7 @@ impl Loop<'_> {
                     let delayed = history.push(n, q_hat);
                     let c = predictor.correction(&measured, &delayed);
                     q_hat = predictor.step(&q_hat, &u, &c, self.dt);
-                    (e, u_b, u)
+                    (e, u_b, u, s.outside)
                 }
             };
             let e_true = tracking_error(&r.pose, &q);
@@ -189,7 +197,7 @@ impl Loop<'_> {
                     error: [e_true.x, e_true.y, e_true.z],
                 });
             }
-            if !acc.record(t, &e_true, &u_b) || !e_control.iter().all(|x| x.is_finite()) {
+            if !acc.record(t, &e_true, &u_b, outside) || !e_control.iter().all(|x| x.is_finite()) {
                 break;
             }
             q = rk4_unicycle(&q, &u, &Vector3::zeros(), self.dt);

@@ -23,6 +23,9 @@ pub struct Metrics {
     pub time_over_input_limit: f64,
     /// Time with the error outside the error box the gains are certified on.
     pub time_outside_error_box: f64,
+    /// Time with a premise outside its bounds, where the controller clamps its grade (the
+    /// reference's speeds or the errors left the polytope).
+    pub time_outside_premise_bounds: f64,
     pub diverged: bool,
     /// When the run was stopped for diverging.
     pub diverged_at: Option<f64>,
@@ -60,6 +63,7 @@ impl Accumulator {
                 max_feedback_input: 0.0,
                 time_over_input_limit: 0.0,
                 time_outside_error_box: 0.0,
+                time_outside_premise_bounds: 0.0,
                 diverged: false,
                 diverged_at: None,
                 simulated_time: 0.0,
@@ -68,7 +72,13 @@ impl Accumulator {
     }
 
     /// Records one step; returns false when the run has diverged and must stop.
-    pub(crate) fn record(&mut self, t: f64, e: &Vector3<f64>, u_b: &Vector2<f64>) -> bool {
+    pub(crate) fn record(
+        &mut self,
+        t: f64,
+        e: &Vector3<f64>,
+        u_b: &Vector2<f64>,
+        outside_premises: bool,
+    ) -> bool {
         let pos = (e.x * e.x + e.y * e.y).sqrt();
         let head = e.z.abs();
         if !(pos.is_finite() && head.is_finite()) || pos > DIVERGENCE_POSITION_ERROR {
@@ -94,6 +104,9 @@ impl Accumulator {
         let b = self.error_box;
         if e.x.abs() > b[0] || e.y.abs() > b[1] || e.z.abs() > b[2] {
             m.time_outside_error_box += self.dt;
+        }
+        if outside_premises {
+            m.time_outside_premise_bounds += self.dt;
         }
         m.simulated_time = t;
         true

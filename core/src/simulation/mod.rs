@@ -38,11 +38,11 @@ pub struct InitialPose {
     pub theta: f64,
 }
 
-fn default_step() -> f64 {
+pub(crate) fn default_step() -> f64 {
     1e-3
 }
 
-fn all_cases() -> Vec<Case> {
+pub(crate) fn all_cases() -> Vec<Case> {
     Case::ALL.to_vec()
 }
 
@@ -129,6 +129,13 @@ pub struct SimulationReport {
     pub noise: Option<Noise>,
     #[serde(flatten)]
     pub cases: CaseMetrics,
+    /// A table's verification: every scenario, and the spread of each case's metrics over them
+    /// (the cases above are the nominal scenario). Absent for a plain simulation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scenarios: Option<crate::verification::ScenarioReport>,
+    /// A table's verification: the reference it ran on and how it was fitted to the polytope.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference: Option<crate::trajectory::ReferenceChoice>,
 }
 
 /// Metrics keyed by case, e.g. `predictor.rms_position_error`; only the cases simulated.
@@ -315,11 +322,15 @@ impl Plan {
         settings: &SimulationSettings,
     ) -> Result<(PolytopeFit, f64, Trajectory), InputError> {
         let fit = fit(&trajectory.bounds(), &spec.velocity_bounds);
-        let slow_down = match (settings.slow_down_to_fit, fit.slow_down_factor) {
-            (true, Some(k)) => k,
-            _ => 1.0,
+        // Slowed relative to any slow-down already applied (a table's reference comes fitted).
+        let trajectory = match (settings.slow_down_to_fit, fit.slow_down_factor) {
+            (true, Some(k)) if k < 1.0 => {
+                let applied = trajectory.slow_down();
+                trajectory.slowed(applied * k)
+            }
+            _ => trajectory,
         };
-        let trajectory = trajectory.slowed(slow_down);
+        let slow_down = trajectory.slow_down();
         let steps = (trajectory.duration() / settings.step).ceil();
         if steps > MAX_STEPS as f64 {
             return Err(InputError::new(
@@ -336,74 +347,128 @@ impl Plan {
     /// Runs the requested cases on `threads` threads (at least one: the caller's; they are
     /// independent). How many is the caller's choice: the core has no default.
     pub fn run_on(&self, threads: usize) -> Simulation {
-        let dt = self.settings.step;
-        let references = &self.references;
+        let mut runs = self.run_all(&[self.nominal()], threads);
+        runs.pop().expect("one run per conditions")
+    }
+
+    /// The conditions the settings describe: their initial pose, the delay tau (rounded to whole
+    /// steps) and their noise.
+    pub(crate) fn nominal(&self) -> RunConditions {
         let p = &self.settings.initial_pose;
-        let eb = &self.spec.error_box;
-        let lp = Loop {
-            references,
+        RunConditions {
+            initial_pose: Pose::new(p.x, p.y, p.theta),
+            delay_steps: self.delay_steps,
+            noise: self.settings.noise,
+        }
+    }
+
+    /// Where the reference starts (the pose an initial tracking error is measured from).
+    pub(crate) fn reference_start(&self) -> Pose {
+        self.references[0].pose
+    }
+
+    pub(crate) fn step(&self) -> f64 {
+        self.settings.step
+    }
+
+    /// Runs every requested case under each of `runs`, on `threads` threads; one simulation per
+    /// conditions, in order. The controller keeps the nominal delay (its predictor is built for
+    /// tau) whatever delay the measurements really have.
+    pub(crate) fn run_all(&self, runs: &[RunConditions], threads: usize) -> Vec<Simulation> {
+        let loops: Vec<Loop> = runs.iter().map(|r| self.loop_for(r)).collect();
+        let mut results = run_cases(&loops, &self.settings.cases, threads).into_iter();
+        runs.iter()
+            .map(|run| {
+                let mut metrics = CaseMetrics::default();
+                let mut traces = Vec::new();
+                for (case, (m, t)) in results.by_ref().take(self.settings.cases.len()) {
+                    metrics.set(case, m);
+                    traces.push((case, t));
+                }
+                Simulation { report: self.report(run, metrics), traces }
+            })
+            .collect()
+    }
+
+    fn loop_for(&self, run: &RunConditions) -> Loop<'_> {
+        Loop {
+            references: &self.references,
             controller: &self.controller,
             predictor: self
                 .predictor
                 .gain
                 .map(|gain| PredictorObserver { gain, sign: self.settings.predictor_sign }),
-            dt,
-            delay_steps: self.delay_steps,
-            initial_pose: Pose::new(p.x, p.y, p.theta),
-            noise: self.settings.noise,
+            dt: self.settings.step,
+            delay_steps: run.delay_steps,
+            model_delay_steps: self.delay_steps,
+            initial_pose: run.initial_pose,
+            noise: run.noise,
             sigma_squared: self.spec.input_limit.sigma_squared,
-            error_box: eb.bounds(),
-            trace_every: (references.len() / MAX_TRACE_POINTS).max(1),
-        };
-        let results = run_cases(&lp, &self.settings.cases, threads);
-        let mut metrics = CaseMetrics::default();
-        let mut traces = Vec::new();
-        for (case, (m, t)) in results {
-            metrics.set(case, m);
-            traces.push((case, t));
+            error_box: self.spec.error_box.bounds(),
+            trace_every: (self.references.len() / MAX_TRACE_POINTS).max(1),
         }
-        Simulation {
-            report: SimulationReport {
-                tau: self.spec.delay.tau,
-                simulated_delay: self.delay_steps as f64 * dt,
-                step: dt,
-                predictor_analysis: self.predictor.clone(),
-                predictor_sign: self.settings.predictor_sign,
-                fit: self.fit.clone(),
-                slow_down: self.slow_down,
-                duration: self.trajectory.duration(),
-                initial_pose: self.settings.initial_pose,
-                noise: self.settings.noise,
-                cases: metrics,
-            },
-            traces,
+    }
+
+    fn report(&self, run: &RunConditions, cases: CaseMetrics) -> SimulationReport {
+        let dt = self.settings.step;
+        let q = run.initial_pose;
+        SimulationReport {
+            tau: self.spec.delay.tau,
+            simulated_delay: run.delay_steps as f64 * dt,
+            step: dt,
+            predictor_analysis: self.predictor.clone(),
+            predictor_sign: self.settings.predictor_sign,
+            fit: self.fit.clone(),
+            slow_down: self.slow_down,
+            duration: self.trajectory.duration(),
+            initial_pose: InitialPose { x: q.x, y: q.y, theta: q.z },
+            noise: run.noise,
+            cases,
+            scenarios: None,
+            reference: None,
         }
     }
 }
 
-/// Runs the cases on `threads` threads (the caller's and `threads - 1` more), each taking the
-/// next case from a queue ordered by expected cost (observer cases first), so that the threads
-/// finish close together.
-fn run_cases(lp: &Loop, cases: &[Case], threads: usize) -> Vec<(Case, (Metrics, Vec<TracePoint>))> {
+/// One closed-loop run's conditions: where the robot starts, the delay its measurements really
+/// have (in steps), and their noise. A plan's nominal run takes them from its settings; a
+/// verification draws more ([`crate::verification`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct RunConditions {
+    pub(crate) initial_pose: Pose,
+    pub(crate) delay_steps: usize,
+    pub(crate) noise: Option<Noise>,
+}
+
+/// Runs every case of every loop on `threads` threads (the caller's and `threads - 1` more),
+/// each taking the next (loop, case) from a queue ordered by expected cost (observer cases
+/// first), so that the threads finish close together. Results come loop by loop, each in the
+/// order of `cases`.
+fn run_cases(loops: &[Loop], cases: &[Case], threads: usize) -> Vec<(Case, (Metrics, Vec<TracePoint>))> {
     let cost = |c: &Case| match c {
         Case::TsObserver => 0,
         Case::Predictor => 1,
         Case::Ideal => 2,
         Case::RawDelayed => 3,
     };
-    let mut queue: Vec<(usize, Case)> = cases.iter().copied().enumerate().collect();
-    queue.sort_by_key(|(_, c)| cost(c));
+    let mut queue: Vec<(usize, &Loop, Case)> = loops
+        .iter()
+        .flat_map(|lp| cases.iter().map(move |&case| (lp, case)))
+        .enumerate()
+        .map(|(order, (lp, case))| (order, lp, case))
+        .collect();
+    queue.sort_by_key(|(order, _, c)| (cost(c), *order));
     let next = std::sync::atomic::AtomicUsize::new(0);
     let work = || {
         let mut done = Vec::new();
         loop {
             let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            let Some(&(order, case)) = queue.get(i) else { return done };
+            let Some(&(order, lp, case)) = queue.get(i) else { return done };
             done.push((order, case, lp.run(case)));
         }
     };
     let mut all = std::thread::scope(|scope| {
-        let others: Vec<_> = (1..threads.min(cases.len())).map(|_| scope.spawn(work)).collect();
+        let others: Vec<_> = (1..threads.min(queue.len())).map(|_| scope.spawn(work)).collect();
         let mut mine = work();
         for other in others {
             mine.extend(other.join().expect("a simulation case does not panic"));

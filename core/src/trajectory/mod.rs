@@ -1,6 +1,9 @@
 //! The reference trajectory: C^3 Bezier segments timed under acceleration limits (Section 2.3).
 
 pub(crate) mod bezier;
+pub(crate) mod reference;
+
+pub(crate) use reference::ReferenceChoice;
 pub(crate) mod profile;
 
 use crate::input::{finite, non_negative, positive, InputError};
@@ -287,6 +290,11 @@ impl Trajectory {
 
     /// The same path, every speed times `factor` (0 < factor <= 1): accelerations scale by
     /// factor^2, so the limits still hold.
+    /// The slow-down factor applied to the planned profile (1 when none).
+    pub(crate) fn slow_down(&self) -> f64 {
+        self.slow_down
+    }
+
     pub fn slowed(mut self, factor: f64) -> Self {
         self.slow_down = factor;
         self

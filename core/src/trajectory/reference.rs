@@ -1,0 +1,146 @@
+//! The reference a table is verified on. Outside the premise bounds the TS model no longer
+//! equals the plant, so a simulation there verifies nothing the certificate covers: the
+//! reference keeps v in [v_min, v_max] and |w| <= w_max at every node, or there is no table.
+
+use super::{fit, Trajectory, TrajectoryRequest};
+use crate::input::InputError;
+use crate::specification::VelocityBounds;
+use serde::{Deserialize, Serialize};
+
+/// The paper's reference (two parts of 1.73 m): the verification trajectory when it fits.
+pub(crate) const PAPER_TRAJECTORY: &str = include_str!("../../../fixtures/trajectory/paper-1.73m.json");
+
+/// The share of w_max the steady reference turns at, at its sharpest.
+const STEADY_TURN_SHARE: f64 = 0.8;
+
+/// Where the reference comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum ReferenceSource {
+    /// The request's own `trajectory`.
+    Given,
+    /// The paper's reference, slowed uniformly when that alone fits it.
+    Paper,
+    /// The paper's path at a steady speed, scaled in space and speed to fit the bounds: the
+    /// default when slowing the paper's reference cannot (its speeds span 0.02 to 0.755 m/s, a
+    /// ratio few velocity bounds allow).
+    SteadyPaperPath,
+}
+
+/// The reference a table was verified on: its parameters, not its samples.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ReferenceChoice {
+    pub source: ReferenceSource,
+    /// The uniform slow-down applied (speeds times it; 1 when none).
+    pub slow_down: f64,
+    /// The planned request when the service chose the reference (a given one is in the
+    /// specification); plan it and slow it by `slow_down` to get the reference again.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub request: Option<TrajectoryRequest>,
+    /// The reference's own bounds, inside the polytope's.
+    pub bounds: VelocityBounds,
+}
+
+impl ReferenceChoice {
+    fn new(source: ReferenceSource, trajectory: &Trajectory, request: Option<TrajectoryRequest>) -> Self {
+        Self { source, slow_down: trajectory.slow_down(), request, bounds: trajectory.bounds() }
+    }
+}
+
+fn paper_request() -> TrajectoryRequest {
+    crate::input::from_json(PAPER_TRAJECTORY).expect("the embedded trajectory parses")
+}
+
+/// Why a reference cannot be used, naming `field`.
+fn outside(field: &str, reference: &VelocityBounds, polytope: &VelocityBounds, advice: &str) -> InputError {
+    let f = fit(reference, polytope);
+    InputError::new(
+        field,
+        format!(
+            "the reference leaves the polytope's velocity bounds (v from {:.4} to {:.4} m/s, |w| up to \
+             {:.4} rad/s; v below v_min by {:.4}, above v_max by {:.4}, w above w_max by {:.4}): {advice}",
+            reference.v_min, reference.v_max, reference.w_max, f.v_below_min, f.v_above_max, f.w_above_max
+        ),
+    )
+}
+
+/// A request's own reference: used when it fits, slowed when the request asks for it and that
+/// fits it, refused (`trajectory`, with the excess) otherwise.
+pub(crate) fn given_reference(
+    trajectory: Trajectory,
+    polytope: &VelocityBounds,
+    slow_down_to_fit: bool,
+) -> Result<(Trajectory, ReferenceChoice), InputError> {
+    let f = fit(&trajectory.bounds(), polytope);
+    let trajectory = match (f.fits, slow_down_to_fit, f.slow_down_factor) {
+        (true, ..) => trajectory,
+        (false, true, Some(k)) => trajectory.slowed(k),
+        (false, true, None) => {
+            let advice = "no uniform slow-down fits it (slowing lowers v_min too); widen velocity_bounds";
+            return Err(outside("trajectory", &trajectory.bounds(), polytope, advice));
+        }
+        (false, false, _) => {
+            let advice = "widen velocity_bounds, or set simulation.slow_down_to_fit";
+            return Err(outside("trajectory", &trajectory.bounds(), polytope, advice));
+        }
+    };
+    let choice = ReferenceChoice::new(super::reference::ReferenceSource::Given, &trajectory, None);
+    Ok((trajectory, choice))
+}
+
+/// The default reference for a polytope: the paper's when a uniform slow-down fits it, else the
+/// paper's path at a steady speed scaled to fit; a field-named error when neither does.
+pub(crate) fn default_reference(
+    polytope: &VelocityBounds,
+) -> Result<(Trajectory, ReferenceChoice), InputError> {
+    let paper = paper_request().plan().expect("the embedded trajectory plans");
+    let f = fit(&paper.bounds(), polytope);
+    if let Some(k) = f.fits.then_some(1.0).or(f.slow_down_factor) {
+        // A hair slower than the factor that meets a bound exactly: rounding must not put the
+        // sharpest turn 1e-16 rad/s over w_max.
+        let trajectory = paper.slowed(k * (1.0 - 1e-9));
+        return Ok((trajectory.clone(), ReferenceChoice::new(ReferenceSource::Paper, &trajectory, None)));
+    }
+    let request = steady_path(polytope);
+    let trajectory = request.plan().map_err(|e| e.within("velocity_bounds"))?;
+    if !fit(&trajectory.bounds(), polytope).fits {
+        let advice = "neither the paper's reference slowed down nor its path at a steady speed fits \
+                      these bounds; give a `trajectory` that does";
+        return Err(outside("velocity_bounds", &trajectory.bounds(), polytope, advice));
+    }
+    let choice = ReferenceChoice::new(ReferenceSource::SteadyPaperPath, &trajectory, Some(request));
+    Ok((trajectory, choice))
+}
+
+/// The paper's path with every waypoint at 1 m/s, a gentle tangential and a generous radial
+/// acceleration limit (so the speed stays within 1% of 1 m/s), then scaled: speeds by r (the
+/// geometric middle of what the speed bounds allow) and lengths by k, so that the sharpest turn
+/// reaches [`STEADY_TURN_SHARE`] of w_max (w scales by r/k, accelerations by r^2/k).
+fn steady_path(polytope: &VelocityBounds) -> TrajectoryRequest {
+    let mut unit = paper_request();
+    for segment in &mut unit.segments {
+        segment.start.v = 1.0;
+        segment.end.v = 1.0;
+    }
+    unit.max_tangential_acceleration = 0.01;
+    unit.max_radial_acceleration = 100.0;
+    let own = unit.plan().expect("the steady paper path plans").bounds();
+    let r = ((polytope.v_min / own.v_min) * (polytope.v_max / own.v_max)).sqrt();
+    let k = r * own.w_max / (STEADY_TURN_SHARE * polytope.w_max);
+    let mut scaled = unit;
+    for segment in &mut scaled.segments {
+        for w in [&mut segment.start, &mut segment.end] {
+            w.x *= k;
+            w.y *= k;
+            w.v *= r;
+        }
+        segment.d_start = segment.d_start.map(|d| d * k);
+        segment.d_end = segment.d_end.map(|d| d * k);
+    }
+    scaled.max_tangential_acceleration *= r * r / k;
+    scaled.max_radial_acceleration *= r * r / k;
+    scaled.sample_period *= k / r;
+    scaled
+}
