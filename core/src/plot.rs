@@ -198,6 +198,9 @@ fn figure(sim: &Simulation, envelopes: &[(Case, Vec<&[TracePoint]>)]) -> Option<
     .filter(|svg| svg.len() <= MAX_REPORT_BYTES)
 }
 
+/// Most vertices of one light run in an envelope.
+const ENVELOPE_POINTS: usize = 200;
+
 /// The position error over time in every scenario: each run light, the nominal (first) dark.
 fn envelope(area: &Area, case: Case, runs: &[&[TracePoint]]) -> Result<()> {
     let error = |p: &TracePoint| (p.t, p.error[0].hypot(p.error[1]));
@@ -211,7 +214,11 @@ fn envelope(area: &Area, case: Case, runs: &[&[TracePoint]]) -> Result<()> {
         .build_cartesian_2d(xs, ys)?;
     c.configure_mesh().x_desc("t (s)").y_desc("|e_xy| (m)").light_line_style(WHITE.mix(0.0)).draw()?;
     for (i, run) in runs.iter().enumerate().rev() {
-        let points = distinct_pixels(&run.iter().map(error).collect::<Vec<_>>(), |p| c.backend_coord(p));
+        // The light runs at most ENVELOPE_POINTS vertices each: a band of 15 lines reads the
+        // same, and the report stays small (each run at full resolution adds ~60 KB to it).
+        let every = if i == 0 { 1 } else { run.len().div_ceil(ENVELOPE_POINTS).max(1) };
+        let thinned: Vec<(f64, f64)> = run.iter().step_by(every).map(error).collect();
+        let points = distinct_pixels(&thinned, |p| c.backend_coord(p));
         let style = if i == 0 { ROBOT.stroke_width(2) } else { SECOND.mix(0.35).stroke_width(1) };
         let series = c.draw_series(LineSeries::new(points, style))?;
         if i <= 1 {

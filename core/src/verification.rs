@@ -267,12 +267,7 @@ type Drawn = (Vector3<f64>, f64, Option<u64>);
 
 /// Draws the scenarios: the nominal one, then initial errors uniform in the level set (a
 /// uniform direction, radius by the cube root of a uniform), delays stratified over the band.
-fn draw(
-    spec: &ValidSpec,
-    x: &Matrix3<f64>,
-    settings: &VerificationSettings,
-    seed: u64,
-) -> (f64, Vec<Drawn>) {
+fn draw(spec: &ValidSpec, x: &Matrix3<f64>, settings: &VerificationSettings, seed: u64) -> (f64, Vec<Drawn>) {
     let level = largest_level(x, spec.error_box.bounds());
     let chol = x.cholesky().map(|c| c.l()).unwrap_or_else(Matrix3::zeros);
     let tau = spec.delay.tau;

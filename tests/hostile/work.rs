@@ -82,7 +82,10 @@ fn a_bad_field_beside_a_trajectory_is_refused_before_planning() {
 
 /// Issue 10's acceptance: 120 concurrent POSTs whose 64-segment trajectory supplies the velocity
 /// bounds each get their answer (201, 200 or 503) within 5 s, and `/healthz` keeps a p99 under
-/// 50 ms meanwhile. Before, planning ran before admission: 503s took up to 39 s.
+/// 50 ms meanwhile. Before, planning ran before admission: 503s took up to 39 s. Since issue 11
+/// a job verifies 16 scenarios on the 25 s reference (about 1.3 s on the test profile), so the
+/// bound on the tables made is in jobs: the last admitted waits for the 4 queued before it and
+/// its own; every 503 still comes at once.
 #[test]
 fn planning_waits_for_admission() {
     let _alone = crate::LOADED.blocking_lock();
@@ -91,6 +94,11 @@ fn planning_waits_for_admission() {
     let token = server.token();
     let url = server.url("/v1/gain-tables");
     let bodies: Vec<String> = (0..120).map(planned_request).collect();
+    // One job alone: what each admitted request costs on this machine now.
+    let started = Instant::now();
+    let alone = server.post("/v1/gain-tables", &planned_request(1000));
+    assert_eq!(alone.status().as_u16(), 201);
+    let job = started.elapsed();
     let stop = std::sync::atomic::AtomicBool::new(false);
     // One client (one runtime thread) for all: 120 clients would be 120 more threads competing
     // with the service for the two cores.
@@ -135,13 +143,17 @@ fn planning_waits_for_admission() {
     assert!(answers.iter().all(|a| [201, 200, 503].contains(&a.0)), "{answers:?}");
     assert!(created >= 1, "at least one table was made: {answers:?}");
     assert!(refused >= 80, "the queue holds 5, most of the rest are refused: {refused} refused");
-    assert!(slowest < Duration::from_secs(5), "slowest answer {slowest:?}");
+    let slowest_refusal = answers.iter().filter(|a| a.0 == 503).map(|a| a.1).max().unwrap();
+    assert!(slowest_refusal < Duration::from_secs(1), "slowest 503 {slowest_refusal:?}");
+    let bound = (job * 5 + Duration::from_secs(2)).max(Duration::from_secs(5));
+    assert!(slowest < bound, "slowest answer {slowest:?}, one job {job:?}");
     let mut health = health;
     health.sort();
     let p99 = health[(health.len() * 99 / 100).min(health.len() - 1)];
     let median = health[health.len() / 2];
     eprintln!(
-        "120 planned POSTs: {created} created, {refused} refused, slowest answer {slowest:?}; \
+        "120 planned POSTs: {created} created, {refused} refused, slowest answer {slowest:?} \
+         (one job {job:?}), slowest 503 {slowest_refusal:?}; \
          /healthz median {median:?}, p99 {p99:?} over {} probes",
         health.len()
     );
