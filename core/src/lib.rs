@@ -60,4 +60,5 @@ pub mod stages {
     pub use crate::synthesis::controller_problem;
     pub use crate::synthesis::pdc::Encoding;
     pub use crate::synthesis::search::{certified_controller, certified_observer, Search};
+    pub use crate::verification::{run_scenarios, Verification};
 }

@@ -280,7 +280,7 @@ pub struct TableSpecificationDoc {
     require_ellipsoid_in_box: bool,
     /// The reference the gains are verified on (default: the paper's, slowed to fit).
     trajectory: Option<crate::trajectory::TrajectoryRequest>,
-    /// Verification settings (default: 1 ms, the paper's initial pose, slowed to fit, no noise).
+    /// Verification settings (default: 1 ms, 16 scenarios, camera noise, delays within +-25%).
     simulation: Option<VerificationSettings>,
     /// RFC 3339 instant after which robots refuse the table (part of the hash and of the table).
     #[schema(format = DateTime)]

@@ -236,7 +236,7 @@ pub struct ScenarioReport {
 /// A verification: the nominal simulation (with its traces, for the figures), the report with
 /// every scenario, and every scenario's simulation for the envelope of the figures.
 #[derive(Clone, Debug)]
-pub(crate) struct Verification {
+pub struct Verification {
     pub(crate) nominal: Simulation,
     pub(crate) scenarios: Vec<Simulation>,
 }
@@ -298,7 +298,8 @@ fn draw(spec: &ValidSpec, x: &Matrix3<f64>, settings: &VerificationSettings, see
 }
 
 /// Verifies certified gains: every scenario, every requested case, on `threads` threads.
-pub(crate) fn simulate(
+/// [`crate::make_table`] calls it; it is public for the benchmark of the default scenario set.
+pub fn run_scenarios(
     request: &ValidTableSpecification,
     synthesis: &Synthesis,
     threads: usize,
