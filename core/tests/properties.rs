@@ -38,6 +38,9 @@ proptest! {
         match synthesize(&valid) {
             Outcome::Certified(s) => {
                 prop_assert!(s.certificate.holds);
+                // The published numbers are proven exactly too (never Certified otherwise).
+                prop_assert!(s.certificate.exact.holds, "{:?}", s.certificate.exact.failed);
+                prop_assert_eq!(s.certificate.exact.checked, if spec.require_ellipsoid_in_box { 536 } else { 533 });
                 prop_assert!(s.certificate.controller.lemma1_pairs.worst_margin >= s.certificate.controller.margin);
                 prop_assert_eq!(s.controller.gains.len(), 16);
                 if spec.require_ellipsoid_in_box {

@@ -5,6 +5,8 @@
 //! A family holds when its worst margin is at least [`CERTIFIED_MARGIN`]; margins are signed so
 //! that positive is good (`-lambda_max` for a `< 0` condition, `lambda_min` for a `> 0` one).
 
+pub(crate) mod exact;
+
 use crate::matrix::sym_eigenvalues;
 use crate::polytope::{Polytope, RULES};
 use nalgebra::{DMatrix, Matrix2x3, Matrix3};

@@ -6,6 +6,7 @@ pub(crate) mod observer;
 pub(crate) mod pdc;
 pub(crate) mod search;
 
+use crate::certificate::exact::{prove_exact, ExactCertificate, ExactClaim};
 use crate::certificate::{ControllerCertificate, ObserverCertificate};
 use crate::matrix::{to_rows, Rows};
 use crate::polytope::{Polytope, PremiseBounds};
@@ -53,6 +54,10 @@ pub struct Certificate {
     pub method: String,
     pub controller: ControllerCertificate,
     pub observer: ObserverCertificate,
+    /// The exact proof of the published numbers (`certificate::exact`). A table made before it
+    /// existed reads as not proven.
+    #[serde(default)]
+    pub exact: ExactCertificate,
     /// Recorded, never trusted alone.
     pub solver_runs: Vec<SolverRun>,
 }
@@ -105,7 +110,7 @@ pub enum Outcome {
     Infeasible(Box<Infeasibility>),
 }
 
-pub(crate) const CERTIFICATE_METHOD: &str = "every LMI of Lemma 1 (16 diagonal + 240 ordered pairs), Lemma 2 (initial error and 16 input blocks), X > 0, Lemma 3 (256) and P > 0 rebuilt from the returned gains and Lyapunov matrices in f64 and judged by symmetric eigenvalues against the stated margin";
+pub(crate) const CERTIFICATE_METHOD: &str = "every LMI of Lemma 1 (16 diagonal + 240 ordered pairs), Lemma 2 (initial error and 16 input blocks), X > 0, Lemma 3 (256) and P > 0 rebuilt from the returned gains and Lyapunov matrices in f64 and judged by symmetric eigenvalues against the stated margin; then the same LMIs proven for the published numbers in exact rational arithmetic (`exact`)";
 
 /// The Lemma 1 + 2 problem a specification asks for.
 pub fn controller_problem<'a>(spec: &ValidSpec, polytope: &'a Polytope) -> ControllerProblem<'a> {
@@ -126,27 +131,75 @@ pub fn synthesize(spec: &ValidSpec) -> Outcome {
     let controller = certified_controller(&problem, spec.error_box.bounds(), &mut runs);
     let observer = certified_observer(&polytope, spec.observer.decay_rate, &mut runs);
     match (controller, observer) {
-        (Search::Certified(c, cc), Search::Certified(o, oc)) => Outcome::Certified(Box::new(Synthesis {
-            polytope: PolytopeReport::new(&polytope),
-            controller: ControllerGains {
-                gains: c.gains.iter().map(to_rows).collect(),
-                lyapunov_x: to_rows(&c.x),
-            },
-            observer: ObserverGains {
-                gains: o.gains.iter().map(to_rows).collect(),
-                lyapunov_p: to_rows(&o.p),
-            },
-            certificate: Certificate {
-                holds: cc.holds && oc.holds,
-                method: CERTIFICATE_METHOD.into(),
-                controller: cc,
-                observer: oc,
-                solver_runs: runs,
-            },
-        })),
+        (Search::Certified(c, cc), Search::Certified(o, oc)) => {
+            let polytope = PolytopeReport::new(&polytope);
+            let controller =
+                ControllerGains { gains: c.gains.iter().map(to_rows).collect(), lyapunov_x: to_rows(&c.x) };
+            let observer =
+                ObserverGains { gains: o.gains.iter().map(to_rows).collect(), lyapunov_p: to_rows(&o.p) };
+            // The exact proof, of the very numbers the table publishes.
+            let exact = prove_exact(&exact_claim(spec, &polytope, &controller, &observer));
+            if !exact.holds {
+                return Outcome::Infeasible(Box::new(not_proven(&exact, runs)));
+            }
+            Outcome::Certified(Box::new(Synthesis {
+                polytope,
+                controller,
+                observer,
+                certificate: Certificate {
+                    holds: cc.holds && oc.holds && exact.holds,
+                    method: CERTIFICATE_METHOD.into(),
+                    controller: cc,
+                    observer: oc,
+                    exact,
+                    solver_runs: runs,
+                },
+            }))
+        }
         (controller, observer) => {
             Outcome::Infeasible(Box::new(explain(spec, &problem, controller, observer, runs)))
         }
+    }
+}
+
+/// What the exact certificate proves for published gains of `spec`.
+pub(crate) fn exact_claim<'a>(
+    spec: &ValidSpec,
+    polytope: &'a PolytopeReport,
+    controller: &'a ControllerGains,
+    observer: &'a ObserverGains,
+) -> ExactClaim<'a> {
+    ExactClaim {
+        premises: &polytope.premises,
+        controller_gains: &controller.gains,
+        lyapunov_x: &controller.lyapunov_x,
+        observer_gains: &observer.gains,
+        lyapunov_p: &observer.lyapunov_p,
+        decay_rate: spec.decay_rate,
+        sigma_squared: spec.input_limit.sigma_squared,
+        initial_error: spec.input_limit.initial_error,
+        observer_decay_rate: spec.observer.decay_rate,
+        ellipsoid_box: spec.require_ellipsoid_in_box.then(|| spec.error_box.bounds()),
+    }
+}
+
+/// The f64 certificate held but the exact proof of the published numbers did not: no gains are
+/// published as certified. With the solver's 2x margin this takes an LMI within f64 noise of the
+/// certified margin, so it should never happen; it is reported as `undecided`, not infeasible.
+fn not_proven(exact: &ExactCertificate, runs: Vec<SolverRun>) -> Infeasibility {
+    let shown: Vec<&str> = exact.failed.iter().take(5).map(String::as_str).collect();
+    let more = exact.failed.len().saturating_sub(shown.len());
+    Infeasibility {
+        failed: vec![FailedCondition {
+            condition: "undecided".into(),
+            reason: format!(
+                "the f64 certificate holds, but the exact proof of the published numbers fails at {}{}",
+                shown.join(", "),
+                if more > 0 { format!(" and {more} more") } else { String::new() }
+            ),
+        }],
+        nearest_feasible: NearestFeasible::default(),
+        solver_runs: runs,
     }
 }
 
