@@ -4,8 +4,9 @@
 At start-up a robot fetches its profile's table as a compact JWS
 (GET /v1/profiles/{name}/gain-table, Accept: application/jose), verifies it against the JWKS file
 shipped with the robot (pinned keys, looked up by the header's kid; the service's JWKS is never
-trusted at run time), re-checks the certificate from the table's own matrices, refuses an expired
-table, and only then evaluates the PDC law. Only PyPI packages: requests and cryptography.
+trusted at run time), proves the certificate again from the table's own numbers in exact rational
+arithmetic (every LMI of Lemmas 1-3 with its margin), refuses an expired table, and only then
+evaluates the PDC law. Only PyPI packages: requests and cryptography.
 
 Usage:
   client.py --base URL --profile NAME --jwks JWKS.json [--allow-expired] CASES
@@ -27,13 +28,15 @@ import datetime
 import json
 import math
 import sys
+from fractions import Fraction
 
 import requests
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 RULES = 16
-MARGIN = 1e-6  # the certificate's claimed margin (src/certificate.rs CERTIFIED_MARGIN)
+MARGIN = Fraction(1, 1000000)  # the certificate's margin, exactly (core/src/certificate/exact.rs)
+MU_MIN_ROUNDING = Fraction(1, 2 ** 40)  # mu_min is lowered by this relative amount before proving
 
 
 class Rejected(Exception):
@@ -100,14 +103,37 @@ def check_expiry(table, allow_expired, now=None):
         raise Rejected(f"expiry: expired at {not_after} (now {now.isoformat()})")
 
 
-# --- the certificate, re-checked in plain Python ---------------------------------------------
+# --- the certificate, proven again in exact arithmetic --------------------------------------
+#
+# The table's decimals are written in shortest round-trip form, so json.loads gives back exactly
+# the f64 values that were published, the numbers this robot computes with. Fraction(float) is
+# exact (every f64 is a dyadic rational), so what follows proves every LMI of Lemmas 1-3 for those
+# very numbers, with the margin 1/1000000 as an exact fraction, by LDL^T without square roots in
+# rational arithmetic: no rounding anywhere, as core/src/certificate/exact.rs does it. The
+# polytope is the table's premise bounds, widened to the client's own where they differ, with
+# mu_min = v_min sinc(theta bound) lowered by a relative 2^-40: its f64 carries sin's rounding
+# (a few ulps of 2^-52), so the proven box contains the true premise range.
 
 def sinc(x):
     return 1.0 - x * x / 6.0 if abs(x) < 1e-8 else math.sin(x) / x
 
 
+def exact(v, what):
+    """The number as an exact Fraction (floats convert exactly; NaN and infinities are refused)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise Rejected(f"matrices: {what} = {v!r} is not a finite number")
+    return Fraction(v)
+
+
+def exact_matrix(m, rows, cols, what):
+    if not isinstance(m, list) or len(m) != rows or any(not isinstance(r, list) or len(r) != cols for r in m):
+        raise Rejected(f"matrices: {what} is not a {rows}x{cols} matrix")
+    return [[exact(v, f"{what}[{i}][{j}]") for j, v in enumerate(r)] for i, r in enumerate(m)]
+
+
 def matmul(a, b):
-    return [[sum(a[i][k] * b[k][j] for k in range(len(b))) for j in range(len(b[0]))] for i in range(len(a))]
+    return [[sum((a[i][k] * b[k][j] for k in range(len(b))), Fraction(0)) for j in range(len(b[0]))]
+            for i in range(len(a))]
 
 
 def transpose(a):
@@ -115,7 +141,7 @@ def transpose(a):
 
 
 def add(*ms):
-    return [[sum(m[i][j] for m in ms) for j in range(len(ms[0][0]))] for i in range(len(ms[0]))]
+    return [[sum((m[i][j] for m in ms), Fraction(0)) for j in range(len(ms[0][0]))] for i in range(len(ms[0]))]
 
 
 def scale(a, s):
@@ -123,102 +149,134 @@ def scale(a, s):
 
 
 def sub(a, b):
-    return add(a, scale(b, -1.0))
+    return add(a, scale(b, -1))
 
 
-def at_least(m, margin):
-    """Whether the symmetric part of m is >= margin * I (Cholesky of sym(m) - margin I)."""
-    n = len(m)
-    s = [[0.5 * (m[i][j] + m[j][i]) - (margin if i == j else 0.0) for j in range(n)] for i in range(n)]
-    l = [[0.0] * n for _ in range(n)]
+def positive_definite(s):
+    """LDL^T without square roots, exact: d_j = s_jj - sum_k l_jk^2 d_k must be > 0 for every j."""
+    n = len(s)
+    l = [[Fraction(0)] * n for _ in range(n)]
+    d = [Fraction(0)] * n
     for j in range(n):
-        d = s[j][j] - sum(l[j][k] ** 2 for k in range(j))
-        if not d > 0.0:
+        d[j] = s[j][j] - sum((l[j][k] * l[j][k] * d[k] for k in range(j)), Fraction(0))
+        if d[j] <= 0:
             return False
-        l[j][j] = math.sqrt(d)
         for i in range(j + 1, n):
-            l[i][j] = (s[i][j] - sum(l[i][k] * l[j][k] for k in range(j))) / l[j][j]
+            l[i][j] = (s[i][j] - sum((l[i][k] * l[j][k] * d[k] for k in range(j)), Fraction(0))) / d[j]
     return True
 
 
-def at_most_minus(m, margin):
-    return at_least(scale(m, -1.0), margin)
+def at_least(m, margin=MARGIN):
+    """Whether sym(m) - margin I is positive definite (so sym(m) >= margin I), exactly."""
+    n = len(m)
+    half = Fraction(1, 2)
+    return positive_definite([[(m[i][j] + m[j][i]) * half - (margin if i == j else 0) for j in range(n)]
+                              for i in range(n)])
+
+
+def at_most_minus(m, margin=MARGIN):
+    return at_least(scale(m, -1), margin)
 
 
 def polytope(spec):
     vb, eb = spec["velocity_bounds"], spec["error_box"]
-    premises = [
+    return [
         ("w_r", -vb["w_max"], vb["w_max"]),
         ("v_r_sinc_e_theta", vb["v_min"] * sinc(eb["theta"]), vb["v_max"]),
         ("e_y", -eb["y"], eb["y"]),
         ("e_x", -eb["x"], eb["x"]),
     ]
-    vertices = []
+
+
+def proof_box(spec, published):
+    """The box the LMIs are proven on: the table's bounds and the client's own, outer-most of the two,
+    with mu_min lowered by |mu_min| 2^-40 (exact Fractions)."""
+    own = polytope(spec)
+    if len(published) != 4:
+        raise Rejected("premise_bounds: the table must publish 4 premises")
+    box = []
+    for (name, lo, hi), p in zip(own, published):
+        if p.get("name") != name or abs(p["lo"] - lo) > 1e-12 * max(1.0, abs(lo)) \
+                or abs(p["hi"] - hi) > 1e-12 * max(1.0, abs(hi)):
+            raise Rejected(f"premise_bounds: {p} is not the polytope's ({name}, {lo}, {hi})")
+        box.append([min(exact(p["lo"], name), exact(lo, name)), max(exact(p["hi"], name), exact(hi, name))])
+    box[1][0] -= abs(box[1][0]) * MU_MIN_ROUNDING
+    return box
+
+
+def vertices(box):
+    out = []
     for k in range(RULES):
         upper = [bool(k & 8), bool(k & 4), bool(k & 2), bool(k & 1)]
-        w, mu, e_y, e_x = (p[2] if up else p[1] for p, up in zip(premises, upper))
-        a = [[0.0, w, 0.0], [-w, 0.0, mu], [0.0, 0.0, 0.0]]
-        b = [[-1.0, e_y], [0.0, -e_x], [0.0, -1.0]]
-        vertices.append((a, b))
-    return premises, vertices
+        w, mu, e_y, e_x = (b[1] if up else b[0] for b, up in zip(box, upper))
+        a = [[0, w, 0], [-w, 0, mu], [0, 0, 0]]
+        b = [[-1, e_y], [0, -e_x], [0, -1]]
+        out.append(([[Fraction(v) for v in r] for r in a], [[Fraction(v) for v in r] for r in b]))
+    return out
 
 
 def tuan(y, what):
-    """Tuan's relaxation: Y_ii <= -m I and 2/(r-1) Y_ii + Y_ij + Y_ji <= -m I for i != j."""
-    w = 2.0 / (RULES - 1)
+    """Tuan's relaxation: Y_ii <= -m I and (2/(r-1)) Y_ii + Y_ij + Y_ji <= -m I for i != j, exactly."""
+    w = Fraction(2, RULES - 1)
+    ys = [[y(i, j) for j in range(RULES)] for i in range(RULES)]
     for i in range(RULES):
-        if not at_most_minus(y(i, i), MARGIN):
-            raise Rejected(f"certificate: {what} fails at Y_{i + 1},{i + 1}")
+        if not at_most_minus(ys[i][i]):
+            raise Rejected(f"certificate: {what} fails at Y_{i + 1},{i + 1} (exact)")
     for i in range(RULES):
         for j in range(RULES):
-            if i != j and not at_most_minus(add(scale(y(i, i), w), y(i, j), y(j, i)), MARGIN):
-                raise Rejected(f"certificate: {what} fails at pair Y_{i + 1},{j + 1}")
+            if i != j and not at_most_minus(add(scale(ys[i][i], w), ys[i][j], ys[j][i])):
+                raise Rejected(f"certificate: {what} fails at pair Y_{i + 1},{j + 1} (exact)")
 
 
 def check_certificate(table):
     spec = table["specification"]
-    premises, vertices = polytope(spec)
-    for (name, lo, hi), p in zip(premises, table["membership"]["premises"]):
-        if p["name"] != name or abs(p["lo"] - lo) > 1e-12 * max(1.0, abs(lo)) or abs(p["hi"] - hi) > 1e-12 * max(1.0, abs(hi)):
-            raise Rejected(f"premise_bounds: {p} is not the polytope's ({name}, {lo}, {hi})")
-    f = table["controller"]["gains"]
-    x = table["controller"]["lyapunov_x"]
-    k = table["observer"]["gains"]
-    p = table["observer"]["lyapunov_p"]
-    if len(f) != RULES or len(k) != RULES:
+    vs = vertices(proof_box(spec, table["membership"]["premises"]))
+    if len(table["controller"]["gains"]) != RULES or len(table["observer"]["gains"]) != RULES:
         raise Rejected("matrices: 16 controller and 16 observer gains are required")
-    gamma = spec["decay_rate"]
-    sigma2 = spec["input_limit"]["sigma_squared"]
-    e0 = spec["input_limit"]["initial_error"]
-    alpha = spec["observer"]["decay_rate"]
-    # Lemma 1: Y_ij = (A_i - B_i F_j) X + X (A_i - B_i F_j)' + gamma X.
-    if not at_least(x, MARGIN):
-        raise Rejected("certificate: X > 0 fails")
+    f = [exact_matrix(m, 2, 3, f"controller.gains[{i}]") for i, m in enumerate(table["controller"]["gains"])]
+    x = exact_matrix(table["controller"]["lyapunov_x"], 3, 3, "controller.lyapunov_x")
+    k = [exact_matrix(m, 3, 3, f"observer.gains[{i}]") for i, m in enumerate(table["observer"]["gains"])]
+    p = exact_matrix(table["observer"]["lyapunov_p"], 3, 3, "observer.lyapunov_p")
+    gamma = exact(spec["decay_rate"], "decay_rate")
+    sigma2 = exact(spec["input_limit"]["sigma_squared"], "sigma_squared")
+    e0 = [exact(v, "initial_error") for v in spec["input_limit"]["initial_error"]]
+    alpha = exact(spec["observer"]["decay_rate"], "observer.decay_rate")
+    # Lemma 1: Y_ij = (A_i - B_i F_j) X + X (A_i - B_i F_j)' + gamma X, with X exactly symmetric.
+    if x != transpose(x):
+        raise Rejected("certificate: X is not symmetric")
+    if not at_least(x):
+        raise Rejected("certificate: X > 0 fails (exact)")
 
     def y1(i, j):
-        a, b = vertices[i]
+        a, b = vs[i]
         g = matmul(sub(a, matmul(b, f[j])), x)
         return add(g, transpose(g), scale(x, gamma))
 
     tuan(y1, "Lemma 1")
-    # Lemma 2: [1 e0'; e0 X] >= 0 and [X X F_i'; F_i X sigma^2 I] >= 0.
-    init = [[1.0] + list(e0)] + [[e0[r]] + list(x[r]) for r in range(3)]
-    if not at_least(init, MARGIN):
-        raise Rejected("certificate: Lemma 2 initial error fails")
+    # Lemma 2: [1 e0'; e0 X] >= m I and [X X F_i'; F_i X sigma^2 I] >= m I.
+    init = [[Fraction(1)] + list(e0)] + [[e0[r]] + list(x[r]) for r in range(3)]
+    if not at_least(init):
+        raise Rejected("certificate: Lemma 2 initial error fails (exact)")
     for i in range(RULES):
         fx = matmul(f[i], x)
         xf = transpose(fx)
         block = [list(x[r]) + list(xf[r]) for r in range(3)]
-        block += [list(fx[r]) + [sigma2 if c == r else 0.0 for c in range(2)] for r in range(2)]
-        if not at_least(block, MARGIN):
-            raise Rejected(f"certificate: Lemma 2 input fails at rule {i + 1}")
-    # Lemma 3: P (A_i - K_j) + (A_i - K_j)' P + 2 alpha P < 0.
-    if not at_least(p, MARGIN):
-        raise Rejected("certificate: P > 0 fails")
+        block += [list(fx[r]) + [sigma2 if c == r else Fraction(0) for c in range(2)] for r in range(2)]
+        if not at_least(block):
+            raise Rejected(f"certificate: Lemma 2 input fails at rule {i + 1} (exact)")
+    if spec.get("require_ellipsoid_in_box", False):
+        b = [exact(spec["error_box"][axis], axis) for axis in ("x", "y", "theta")]
+        if any(x[i][i] > b[i] * b[i] for i in range(3)):
+            raise Rejected("certificate: the invariant ellipsoid is not inside the error box")
+    # Lemma 3: P (A_i - K_j) + (A_i - K_j)' P + 2 alpha P <= -m I, with P exactly symmetric.
+    if p != transpose(p):
+        raise Rejected("certificate: P is not symmetric")
+    if not at_least(p):
+        raise Rejected("certificate: P > 0 fails (exact)")
 
     def y3(i, j):
-        g = matmul(p, sub(vertices[i][0], k[j]))
-        return add(g, transpose(g), scale(p, 2.0 * alpha))
+        g = matmul(p, sub(vs[i][0], k[j]))
+        return add(g, transpose(g), scale(p, 2 * alpha))
 
     tuan(y3, "Lemma 3")
     if table.get("certificate", {}).get("holds") is not True:

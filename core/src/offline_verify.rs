@@ -4,9 +4,12 @@
 //! The signature is checked against a pinned key looked up by `kid` (never a key named by the
 //! token itself); then the certificate inside the payload is re-checked from the table's own
 //! matrices: the polytope is rebuilt from `table.specification`, and Lemma 1 + 2 (F_i, X) and
-//! Lemma 3 (K_i, P) are evaluated again by [`crate::certificate`]. Finally `not_after` is compared
-//! with `now`. The table is accepted only when every check holds.
+//! Lemma 3 (K_i, P) are evaluated again by [`crate::certificate`], in f64 and, from the table's
+//! own numbers read as exact rationals, by the exact proof (`exact_certificate`), which a table
+//! nudged below a margin by less than f64 noise fails. Finally `not_after` is compared with `now`.
+//! The table is accepted only when every check holds.
 
+use crate::certificate::exact::{prove_exact, ExactClaim};
 use crate::certificate::{certify_controller, certify_observer, ControllerClaim};
 use crate::gain_table::{table_id, GainTable};
 use crate::given_gains::gains_from_rows;
@@ -326,6 +329,7 @@ fn check_certificate(table: &GainTable, checks: &mut Checks) {
             )
         },
     );
+    check_exact(table, &spec, checks);
     let claimed = table.certificate.holds;
     checks.add(
         "claimed_certificate",
@@ -336,6 +340,41 @@ fn check_certificate(table: &GainTable, checks: &mut Checks) {
             "the table itself says it is not certified"
         },
     );
+}
+
+/// Every LMI proven again in exact arithmetic from the table's published numbers (its premise
+/// bounds, matrices and specification), independently of what the table's certificate says.
+fn check_exact(table: &GainTable, spec: &crate::specification::ValidSpec, checks: &mut Checks) {
+    let claim = ExactClaim {
+        premises: &table.membership.premises,
+        controller_gains: &table.controller.gains,
+        lyapunov_x: &table.controller.lyapunov_x,
+        observer_gains: &table.observer.gains,
+        lyapunov_p: &table.observer.lyapunov_p,
+        decay_rate: spec.decay_rate,
+        sigma_squared: spec.input_limit.sigma_squared,
+        initial_error: spec.input_limit.initial_error,
+        observer_decay_rate: spec.observer.decay_rate,
+        ellipsoid_box: spec.require_ellipsoid_in_box.then(|| spec.error_box.bounds()),
+    };
+    let exact = prove_exact(&claim);
+    let detail = if exact.holds {
+        format!(
+            "all {} conditions of Lemmas 1-3 proven for the table's exact numbers with margin {}",
+            exact.checked, exact.margin
+        )
+    } else {
+        let shown: Vec<&str> = exact.failed.iter().take(8).map(String::as_str).collect();
+        let more = exact.failed.len() - shown.len();
+        format!(
+            "{} of {} conditions fail for the table's exact numbers: {}{}",
+            exact.failed.len(),
+            exact.checked,
+            shown.join(", "),
+            if more > 0 { format!(", and {more} more") } else { String::new() }
+        )
+    };
+    checks.add("exact_certificate", exact.holds, detail);
 }
 
 fn check_expiry(table: &GainTable, now: OffsetDateTime, allow_expired: bool, checks: &mut Checks) {
@@ -448,7 +487,11 @@ mod tests {
         t["observer"]["gains"][0][0][0] = serde_json::json!(-5.0);
         let (jws, key) = signed(&t.to_string(), "EdDSA", 1);
         let r = verify(&jws, &[key], at(NOW), false);
-        assert_eq!(failed(&r), ["controller_certificate", "observer_certificate"], "{r:?}");
+        assert_eq!(
+            failed(&r),
+            ["controller_certificate", "observer_certificate", "exact_certificate"],
+            "{r:?}"
+        );
     }
 
     #[test]
@@ -468,5 +511,87 @@ mod tests {
         assert_eq!(failed(&r), ["expiry"]);
         assert!(r.reasons[0].contains("expired at 2030-01-01T00:00:00Z"));
         assert!(verify(&jws, &keys, at("2030-01-01T00:00:01Z"), true).accepted);
+    }
+
+    /// The Python reference client on `jws` with the pinned `key`: (exit code, its JSON answer).
+    /// `None` when python3 with `requests` and `cryptography` is not there.
+    fn python_client(jws: &str, key: &PinnedKey, name: &str) -> Option<(i32, serde_json::Value)> {
+        use std::process::Command;
+        let ok = Command::new("python3")
+            .args(["-c", "import requests, cryptography"])
+            .output()
+            .is_ok_and(|o| o.status.success());
+        if !ok {
+            eprintln!("SKIPPED the Python reference client: python3 with requests and cryptography is not installed");
+            return None;
+        }
+        let dir = std::env::temp_dir().join(format!("pdc-core-exact-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let x = URL_SAFE_NO_PAD.encode(key.key.to_bytes());
+        let jwks = serde_json::json!({"keys": [{"kty": "OKP", "crv": "Ed25519", "x": x, "kid": key.kid}]});
+        std::fs::write(dir.join("jwks.json"), jwks.to_string()).unwrap();
+        std::fs::write(dir.join("table.jws"), jws).unwrap();
+        let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/client.py");
+        let out = Command::new("python3")
+            .arg(script)
+            .arg("--table")
+            .arg(dir.join("table.jws"))
+            .arg("--jwks")
+            .arg(dir.join("jwks.json"))
+            .args(["--v-r", "0.3", "--w-r", "0.1", "--e", "0.01", "-0.02", "0.3"])
+            .output()
+            .unwrap();
+        std::fs::remove_dir_all(&dir).ok();
+        let answer = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+        Some((out.status.code().unwrap_or(-1), answer))
+    }
+
+    /// One entry moved to the first f64 at which an LMI fails, below the margin by less than
+    /// f64 noise, and signed: the verifier refuses it by the exact proof, naming the LMI, whatever
+    /// the f64 certificate says; one ulp back it is accepted. The Python client draws the same line.
+    #[test]
+    fn a_table_nudged_below_a_margin_fails_the_exact_certificate() {
+        use crate::certificate::exact::nudge::nudge_below_margin;
+        use crate::polytope::Polytope;
+        use crate::synthesis::PolytopeReport;
+        let table: GainTable = serde_json::from_str(table_json()).unwrap();
+        let spec = table.specification.specification.clone().validate().unwrap();
+        let report = PolytopeReport::new(&Polytope::from_spec(&spec));
+        assert_eq!(report.premises, table.membership.premises);
+        let nudged = nudge_below_margin(&spec, &report, &table.controller, &table.observer);
+        let signed_with = |v: f64| {
+            let (controller, observer) = nudged.with(v);
+            let t = GainTable { controller, observer, ..table.clone() };
+            signed(&serde_json::to_string(&t).unwrap(), "EdDSA", 1)
+        };
+        let (jws, key) = signed_with(nudged.fails_at);
+        let r = verify(&jws, std::slice::from_ref(&key), at(NOW), false);
+        let f = failed(&r);
+        assert!(f.contains(&"exact_certificate"), "{r:?}");
+        assert!(
+            f.iter()
+                .all(|n| ["exact_certificate", "controller_certificate", "observer_certificate"].contains(n)),
+            "{f:?}"
+        );
+        let exact = r.checks.iter().find(|c| c.name == "exact_certificate").unwrap();
+        assert!(exact.detail.contains(&nudged.target), "{}", exact.detail);
+        let (good, good_key) = signed_with(nudged.holds_at);
+        let g = verify(&good, std::slice::from_ref(&good_key), at(NOW), false);
+        assert!(g.checks.iter().any(|c| c.name == "exact_certificate" && c.holds), "{g:?}");
+        // The Python client: "lemma3 diagonal Y_5,5" is its "Lemma 3 fails at Y_5,5".
+        let words: Vec<&str> = nudged.target.split(' ').collect();
+        let expected = match words[1] {
+            "diagonal" => format!("{} fails at {}", words[0].replace("lemma", "Lemma "), words[2]),
+            "pair" => format!("{} fails at pair {}", words[0].replace("lemma", "Lemma "), words[2]),
+            _ => format!("Lemma 2 input fails at rule {}", words[3]),
+        };
+        if let Some((code, answer)) = python_client(&jws, &key, "nudged") {
+            assert_eq!(code, 1, "{answer}");
+            let reason = answer["reason"].as_str().unwrap_or_default();
+            assert!(reason.contains(&expected) && reason.contains("exact"), "{expected:?} in {reason:?}");
+        }
+        if let Some((code, answer)) = python_client(&good, &good_key, "good") {
+            assert_eq!(code, 0, "one ulp back the Python client accepts it: {answer}");
+        }
     }
 }
