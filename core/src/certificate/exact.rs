@@ -7,7 +7,7 @@
 //! published (a decimal names its f64 uniquely). Every finite f64 is a dyadic rational
 //! `m 2^e`; [`BigRational::from_float`] converts it without rounding, which is checked (the
 //! rational converts back to the same f64 and its denominator is a power of two). What is proven is
-//! the f64 values, not the real numbers the decimals spell (`0.1` is not the f64 nearest it).
+//! the f64 values, not the real numbers the decimals spell (the f64 of `0.1` is not 1/10).
 //!
 //! **Which polytope.** The vertices come from the table's published premise bounds
 //! (`membership.premises`: w_r, v_r_sinc_e_theta, e_y, e_x). Three of the lower bounds and all
@@ -17,10 +17,11 @@
 //! (libm's `sin` is within 1 ulp, the division and the product add half an ulp each, 2^-52
 //! relative per ulp, so the relative error is below 2^-50). The proof lowers it by a relative
 //! 2^-40 ([`MU_MIN_ROUNDING_BITS`]), a thousand times that error, so the proven box contains both
-//! the true premise range and the published box. Tuan's conditions at the 16 vertices of a box
-//! give `sum_ij h_i h_j Y_ij <= -m I` for every convex weights h, i.e. on the whole box, hence on
-//! the true range inside it: the proof is for the PDC law with sector memberships on the proven
-//! box, the exact TS representation of Eq. 4 there. (A robot grading n2 on the published bound
+//! the true premise range and the published box. Tuan's conditions with margin m at the 16
+//! vertices of a box give `sum_ij h_i h_j Y_ij <= -(m / (2 + w)) I` for all convex weights h
+//! (Tuan's theorem applied to `Y_ij + m/(2 + w) I`), i.e. on the whole box, hence on the true
+//! range inside it: the proof is for the PDC law with sector memberships on the proven box, the
+//! exact TS representation of Eq. 4 there. (A robot grading n2 on the published bound
 //! differs from that law by less than 2^-40 mu_min / (mu_max - mu_min) in one grade, as it differs
 //! from it by the f64 rounding of its own membership arithmetic; no certificate of published
 //! numbers covers a robot's rounding.)
@@ -47,7 +48,8 @@ use crate::matrix::Rows;
 use crate::polytope::{PremiseBounds, RULES};
 use num_bigint::BigInt;
 use num_rational::BigRational;
-use num_traits::{One, Signed, ToPrimitive, Zero};
+use num_traits::float::FloatCore;
+use num_traits::{One, Signed, Zero};
 use serde::{Deserialize, Serialize};
 
 /// The margin every condition is proven with is `1 / MARGIN_DENOMINATOR` (= CERTIFIED_MARGIN).
@@ -132,11 +134,6 @@ fn mul(a: &Mat, b: &Mat) -> Mat {
         }
     }
     out
-}
-
-/// `sa a + sb b` with small integer weights.
-fn comb(sa: i64, a: &Mat, sb: i64, b: &Mat) -> Mat {
-    a.iter().zip(b).map(|(ra, rb)| ra.iter().zip(rb).map(|(x, y)| x * sa + y * sb).collect()).collect()
 }
 
 fn transpose(a: &Mat) -> Mat {
@@ -240,13 +237,34 @@ struct Scale {
     k: u64,
 }
 
-/// An f64 as an exact rational, checked exact: `(numerator, log2 denominator)`.
+/// An f64 as an exact dyadic rational `numerator / 2^k`, checked exact: `(numerator, k)`.
+/// IEEE 754 decoding gives `v = sign mantissa 2^exponent` exactly (what [`BigRational::from_float`]
+/// does, without its gcd); the check multiplies back in f64, where powers of two scale exactly.
 fn dyadic(v: f64) -> Option<(BigInt, u64)> {
-    let r = BigRational::from_float(v)?;
-    let exact = r.to_f64() == Some(v);
-    let log2 = r.denom().bits() - 1;
-    let power_of_two = r.denom().trailing_zeros() == Some(log2);
-    (exact && power_of_two).then(|| (r.numer().clone(), log2))
+    if !v.is_finite() {
+        return None;
+    }
+    if v == 0.0 {
+        return Some((BigInt::zero(), 0));
+    }
+    let (mut mantissa, mut exponent, sign) = FloatCore::integer_decode(v);
+    let zeros = mantissa.trailing_zeros();
+    mantissa >>= zeros;
+    exponent += zeros as i16;
+    let (numerator, k) = if exponent >= 0 {
+        (BigInt::from(mantissa) << exponent.unsigned_abs(), 0)
+    } else {
+        (BigInt::from(mantissa), u64::from(exponent.unsigned_abs()))
+    };
+    // mantissa < 2^53 is an f64; times 2^exponent in steps that stay in range gives v back.
+    let mut back = mantissa as f64;
+    let mut e = i32::from(exponent);
+    while e != 0 {
+        let step = e.clamp(-1000, 1000);
+        back *= 2f64.powi(step);
+        e -= step;
+    }
+    (back == v.abs()).then(|| (numerator * sign, k))
 }
 
 /// The numbers of a claim as dyadic rationals, with names for the error messages.
@@ -387,19 +405,66 @@ fn read(claim: &ExactClaim) -> Result<Integers, String> {
     })
 }
 
-/// Tuan's 16 + 240 conditions `-Y_ii` and `-(w Y_ii + Y_ij + Y_ji)` on `Y_ij = y[i][j] / c`.
-fn prove_tuan(proof: &mut Proof, lemma: &str, y: &[Vec<Mat>], c: &BigInt) {
-    let (wn, wd) = (i64::from(TUAN_NUMERATOR), i64::from(TUAN_DENOMINATOR));
-    let cw = c * wd;
-    for (i, yi) in y.iter().enumerate() {
-        let neg: Mat = yi[i].iter().map(|r| r.iter().map(|v| -v).collect()).collect();
-        proof.at_least_margin(|| format!("{lemma} diagonal Y_{},{}", i + 1, i + 1), &neg, c);
+/// The upper triangle (00, 01, 02, 11, 12, 22) of a symmetric 3x3 integer matrix.
+type Sym3 = [BigInt; 6];
+const UPPER: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+
+/// `k (h + h')` of a 3x3 `h`.
+fn sym_sum(h: &Mat, k: &BigInt) -> Sym3 {
+    UPPER.map(|(r, c)| (&h[r][c] + &h[c][r]) * k)
+}
+
+/// Positive definiteness of a symmetric 3x3 integer matrix by the same fraction-free elimination
+/// as [`integer_positive_definite`], unrolled: the pivots `s00`, `s00 s11 - s01^2` and, for the
+/// last, `s00` times the determinant (the exact division by `s00 > 0` does not change its sign).
+fn sym3_positive_definite(s: &Sym3) -> bool {
+    if !s[0].is_positive() {
+        return false;
     }
-    for (i, yi) in y.iter().enumerate() {
+    let m11 = &s[0] * &s[3] - &s[1] * &s[1];
+    if !m11.is_positive() {
+        return false;
+    }
+    let m12 = &s[0] * &s[4] - &s[1] * &s[2];
+    let m22 = &s[0] * &s[5] - &s[2] * &s[2];
+    (&m11 * &m22 - &m12 * &m12).is_positive()
+}
+
+/// Tuan's 16 + 240 conditions `-Y_ii - m I > 0` and `-(w Y_ii + Y_ij + Y_ji) - m I > 0`, given
+/// `z[i][j] = 2 c MARGIN_DENOMINATOR sym(Y_ij)` (the upper triangle of `MARGIN_DENOMINATOR (N + N')`
+/// for `Y_ij = N / c`): times `2 c MARGIN_DENOMINATOR` (and the pairs times 15), `-z_ii - 2c I` and
+/// `-(2 z_ii + 15 z_ij + 15 z_ji) - 30 c I`.
+fn prove_tuan(proof: &mut Proof, lemma: &str, z: &[Vec<Sym3>], c: &BigInt) {
+    let (wn, wd) = (i64::from(TUAN_NUMERATOR), i64::from(TUAN_DENOMINATOR));
+    let two_c = c * 2;
+    let two_cw = &two_c * wd;
+    let on_diagonal = |k: usize| UPPER[k].0 == UPPER[k].1;
+    for (i, zi) in z.iter().enumerate() {
+        let s: Sym3 = std::array::from_fn(|k| if on_diagonal(k) { -&zi[i][k] - &two_c } else { -&zi[i][k] });
+        proof.record(|| format!("{lemma} diagonal Y_{},{}", i + 1, i + 1), sym3_positive_definite(&s));
+    }
+    // -(wn z_ii) - 2 c wd I per i, and -wd (z_ij + z_ji), shared by the pairs (i, j) and (j, i).
+    let first: Vec<Sym3> = z
+        .iter()
+        .enumerate()
+        .map(|(i, zi)| {
+            std::array::from_fn(|k| {
+                let v = -(&zi[i][k] * wn);
+                if on_diagonal(k) {
+                    v - &two_cw
+                } else {
+                    v
+                }
+            })
+        })
+        .collect();
+    let mixed = |i: usize, j: usize| -> Sym3 { std::array::from_fn(|k| -((&z[i][j][k] + &z[j][i][k]) * wd)) };
+    let mixed: Vec<Vec<Sym3>> = (0..RULES).map(|i| (0..i).map(|j| mixed(i, j)).collect()).collect();
+    for (i, fi) in first.iter().enumerate() {
         for j in (0..RULES).filter(|&j| j != i) {
-            // -(w Y_ii + Y_ij + Y_ji) times wd: -(wn Y_ii + wd Y_ij + wd Y_ji), over c wd.
-            let sum = comb(-wn, &yi[i], -wd, &comb(1, &yi[j], 1, &y[j][i]));
-            proof.at_least_margin(|| format!("{lemma} pair Y_{},{}", i + 1, j + 1), &sum, &cw);
+            let m = &mixed[i.max(j)][i.min(j)];
+            let s: Sym3 = std::array::from_fn(|k| &fi[k] + &m[k]);
+            proof.record(|| format!("{lemma} pair Y_{},{}", i + 1, j + 1), sym3_positive_definite(&s));
         }
     }
 }
@@ -424,24 +489,30 @@ fn prove_integers(proof: &mut Proof, n: &Integers) {
     let d = &n.d;
     let d2 = d * d;
     let d3 = &d2 * d;
+    let md = &proof.margin.clone();
     // Controller: X symmetric, X > 0 (X = x / D).
     proof.record(|| "X symmetric".into(), n.x == transpose(&n.x));
     proof.at_least_margin(|| "X > 0".into(), &n.x, d);
-    // Lemma 1: D^2 G = D (D A_i) - (D B_i)(D F_j); D^3 Y_ij = (D^2 G)(D X) + transposed + D gamma X.
-    let gamma_x = scaled(&n.x, &(d * &n.gamma));
-    let da: Vec<Mat> = n.a.iter().map(|a| scaled(a, d)).collect();
-    let y: Vec<Vec<Mat>> = (0..RULES)
-        .map(|i| {
-            (0..RULES)
-                .map(|j| {
-                    let g = comb(1, &da[i], -1, &mul(&n.b[i], &n.f[j]));
-                    let gx = mul(&g, &n.x);
-                    comb(1, &comb(1, &gx, 1, &transpose(&gx)), 1, &gamma_x)
-                })
-                .collect()
-        })
+    // Lemma 1, times D^3: Y_ij = H + H' + D gamma X with H = D (A_i X) - B_i (F_j X), hats dropped
+    // (D^2 G X = (D A_i - B_i F_j) X over D^3). Only sym(Y) is tested: z_ij = MD (Y_ij + Y_ij')
+    // = U_i - V_ij with U_i = 2 MD sym2(D A_i X) + MD D gamma sym2(X), V_ij = 2 MD sym2(B_i F_j X)
+    // and sym2(H) = H + H'. B_i depends on the rule's last two bits only (its e_y and e_x).
+    let two_md = md * 2;
+    let gamma_x = sym_sum(&n.x, &(d * &n.gamma * md));
+    let u: Vec<Sym3> =
+        n.a.iter()
+            .map(|a| {
+                let h = sym_sum(&mul(a, &n.x), &(d * &two_md));
+                std::array::from_fn(|k| &h[k] + &gamma_x[k])
+            })
+            .collect();
+    let fx: Vec<Mat> = n.f.iter().map(|f| mul(f, &n.x)).collect();
+    let v: Vec<Vec<Sym3>> =
+        (0..4).map(|bits| fx.iter().map(|fx| sym_sum(&mul(&n.b[bits], fx), &two_md)).collect()).collect();
+    let z: Vec<Vec<Sym3>> = (0..RULES)
+        .map(|i| (0..RULES).map(|j| std::array::from_fn(|k| &u[i][k] - &v[i & 3][j][k])).collect())
         .collect();
-    prove_tuan(proof, "lemma1", &y, &d3);
+    prove_tuan(proof, "lemma1", &z, &d3);
     // Lemma 2, initial error: [1 e0'; e0 X] = [D, e0'; e0, X] / D.
     let mut init = zeros(4, 4);
     init[0][0] = d.clone();
@@ -454,8 +525,7 @@ fn prove_integers(proof: &mut Proof, n: &Integers) {
     // Lemma 2, input blocks: [X (F X)'; F X sigma^2 I] = [D X, (F X)'; F X, D sigma^2 I] / D^2.
     let dx = scaled(&n.x, d);
     let ds2 = d * &n.sigma2;
-    for (i, f) in n.f.iter().enumerate() {
-        let fx = mul(f, &n.x);
+    for (i, fx) in fx.iter().enumerate() {
         let mut block = zeros(5, 5);
         for r in 0..3 {
             block[r][..3].clone_from_slice(&dx[r]);
@@ -474,21 +544,24 @@ fn prove_integers(proof: &mut Proof, n: &Integers) {
             proof.record(|| format!("ellipsoid in box {axis}"), d * &n.x[k][k] <= &b[k] * &b[k]);
         }
     }
-    // Observer: P symmetric, P > 0, Lemma 3: D^2 Y_ij = P (D A_i - K_j) + transposed + 2 alpha P.
+    // Observer: P symmetric, P > 0, Lemma 3 times D^2: Y_ij = H + H' + 2 alpha P with
+    // H = P A_i - P K_j.
     proof.record(|| "P symmetric".into(), n.p == transpose(&n.p));
     proof.at_least_margin(|| "P > 0".into(), &n.p, d);
-    let alpha_p = scaled(&n.p, &(&n.alpha * 2));
-    let y: Vec<Vec<Mat>> = (0..RULES)
-        .map(|i| {
-            (0..RULES)
-                .map(|j| {
-                    let g = mul(&n.p, &comb(1, &n.a[i], -1, &n.k[j]));
-                    comb(1, &comb(1, &g, 1, &transpose(&g)), 1, &alpha_p)
-                })
-                .collect()
-        })
+    // z_ij = MD (Y_ij + Y_ij') = 2 MD sym2(P A_i) + 2 MD alpha sym2(P) - 2 MD sym2(P K_j).
+    let alpha_p = sym_sum(&n.p, &(&n.alpha * &two_md));
+    let u: Vec<Sym3> =
+        n.a.iter()
+            .map(|a| {
+                let h = sym_sum(&mul(&n.p, a), &two_md);
+                std::array::from_fn(|k| &h[k] + &alpha_p[k])
+            })
+            .collect();
+    let v: Vec<Sym3> = n.k.iter().map(|k| sym_sum(&mul(&n.p, k), &two_md)).collect();
+    let z: Vec<Vec<Sym3>> = (0..RULES)
+        .map(|i| (0..RULES).map(|j| std::array::from_fn(|k| &u[i][k] - &v[j][k])).collect())
         .collect();
-    prove_tuan(proof, "lemma3", &y, &d2);
+    prove_tuan(proof, "lemma3", &z, &d2);
 }
 
 /// Test support: a table nudged to just below the margin, shared with the verifier's tests.
@@ -983,16 +1056,19 @@ mod tests {
 
     #[test]
     fn floats_convert_exactly() {
-        for v in [0.1, -0.0088, 1e-300, 5e-324, f64::MAX, 0.0, -3.0, 2.5529] {
+        for v in [0.1, -0.0088, 1e-300, 5e-324, f64::MAX, 0.0, -0.0, -3.0, 2.5529, 1.5e300] {
             let (n, k) = dyadic(v).unwrap();
-            let r = BigRational::new(n, BigInt::one() << k);
+            let r = BigRational::new(n.clone(), BigInt::one() << k);
             assert_eq!(r, BigRational::from_float(v).unwrap());
-            assert_eq!(r.to_f64(), Some(v));
+            assert_eq!(num_traits::ToPrimitive::to_f64(&r), Some(v));
+            assert!(k == 0 || n.bits() <= 53 && n.trailing_zeros() == Some(0), "reduced: {v}");
         }
         // 0.1 is not 1/10: the f64 is what is proven.
         let (n, k) = dyadic(0.1).unwrap();
         assert_ne!(BigRational::new(n, BigInt::one() << k), q(1, 10));
         assert!(dyadic(f64::NAN).is_none() && dyadic(f64::INFINITY).is_none());
+        // Zero is 0 / 1, not 0 / 2^1075: it must not inflate the common denominator.
+        assert_eq!(dyadic(-0.0), Some((BigInt::zero(), 0)));
     }
 
     #[test]
