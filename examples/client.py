@@ -215,16 +215,17 @@ def vertices(box):
     return out
 
 
-def tuan(y, what):
-    """Tuan's relaxation: Y_ii <= -m I and (2/(r-1)) Y_ii + Y_ij + Y_ji <= -m I for i != j, exactly."""
+def tuan(ys, what):
+    """Tuan's relaxation on ys[i][j] = Y_ij: Y_ii <= -m I and (2/(r-1)) Y_ii + Y_ij + Y_ji <= -m I
+    for i != j, exactly."""
     w = Fraction(2, RULES - 1)
-    ys = [[y(i, j) for j in range(RULES)] for i in range(RULES)]
     for i in range(RULES):
         if not at_most_minus(ys[i][i]):
             raise Rejected(f"certificate: {what} fails at Y_{i + 1},{i + 1} (exact)")
     for i in range(RULES):
+        wy = scale(ys[i][i], w)
         for j in range(RULES):
-            if i != j and not at_most_minus(add(scale(ys[i][i], w), ys[i][j], ys[j][i])):
+            if i != j and not at_most_minus(add(wy, ys[i][j], ys[j][i])):
                 raise Rejected(f"certificate: {what} fails at pair Y_{i + 1},{j + 1} (exact)")
 
 
@@ -246,22 +247,19 @@ def check_certificate(table):
         raise Rejected("certificate: X is not symmetric")
     if not at_least(x):
         raise Rejected("certificate: X > 0 fails (exact)")
-
-    def y1(i, j):
-        a, b = vs[i]
-        g = matmul(sub(a, matmul(b, f[j])), x)
-        return add(g, transpose(g), scale(x, gamma))
-
-    tuan(y1, "Lemma 1")
+    # Y_ij = S(A_i X) - S(B_i F_j X) + gamma X with S(M) = M + M'; B_i depends on i's last two bits.
+    fx = [matmul(fj, x) for fj in f]
+    ax = [add(m, transpose(m), scale(x, gamma)) for m in (matmul(a, x) for a, _ in vs)]
+    bfx = [[add(m, transpose(m)) for m in (matmul(vs[bits][1], fxj) for fxj in fx)] for bits in range(4)]
+    tuan([[sub(ax[i], bfx[i & 3][j]) for j in range(RULES)] for i in range(RULES)], "Lemma 1")
     # Lemma 2: [1 e0'; e0 X] >= m I and [X X F_i'; F_i X sigma^2 I] >= m I.
     init = [[Fraction(1)] + list(e0)] + [[e0[r]] + list(x[r]) for r in range(3)]
     if not at_least(init):
         raise Rejected("certificate: Lemma 2 initial error fails (exact)")
     for i in range(RULES):
-        fx = matmul(f[i], x)
-        xf = transpose(fx)
+        xf = transpose(fx[i])
         block = [list(x[r]) + list(xf[r]) for r in range(3)]
-        block += [list(fx[r]) + [sigma2 if c == r else Fraction(0) for c in range(2)] for r in range(2)]
+        block += [list(fx[i][r]) + [sigma2 if c == r else Fraction(0) for c in range(2)] for r in range(2)]
         if not at_least(block):
             raise Rejected(f"certificate: Lemma 2 input fails at rule {i + 1} (exact)")
     if spec.get("require_ellipsoid_in_box", False):
@@ -273,12 +271,10 @@ def check_certificate(table):
         raise Rejected("certificate: P is not symmetric")
     if not at_least(p):
         raise Rejected("certificate: P > 0 fails (exact)")
-
-    def y3(i, j):
-        g = matmul(p, sub(vs[i][0], k[j]))
-        return add(g, transpose(g), scale(p, 2 * alpha))
-
-    tuan(y3, "Lemma 3")
+    # Y_ij = S(P A_i) - S(P K_j) + 2 alpha P.
+    pa = [add(m, transpose(m), scale(p, 2 * alpha)) for m in (matmul(p, a) for a, _ in vs)]
+    pk = [add(m, transpose(m)) for m in (matmul(p, kj) for kj in k)]
+    tuan([[sub(pa[i], pk[j]) for j in range(RULES)] for i in range(RULES)], "Lemma 3")
     if table.get("certificate", {}).get("holds") is not True:
         raise Rejected("certificate: the table itself says it is not certified")
 
