@@ -1,4 +1,5 @@
-//! The paper's case (feasible variant): Lemma 1 + 2, Lemma 3, and the certificate re-check.
+//! The paper's case (feasible variant): Lemma 1 + 2, Lemma 3, the certificate re-check in f64 and
+//! the exact proof of the published numbers.
 //! Run with `OPENBLAS_NUM_THREADS=1 cargo bench --bench synthesis`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -8,8 +9,9 @@ use pdc_core::stages::Encoding;
 use pdc_core::stages::Polytope;
 use pdc_core::stages::{certified_controller, certified_observer, Search};
 use pdc_core::stages::{certify_controller, certify_observer, ControllerClaim};
-use pdc_core::synthesize;
+use pdc_core::stages::{prove_exact, ExactClaim};
 use pdc_core::Specification;
+use pdc_core::{synthesize, Outcome};
 use std::hint::black_box;
 
 fn paper_case(c: &mut Criterion) {
@@ -55,6 +57,24 @@ fn paper_case(c: &mut Criterion) {
             black_box(certify_controller(&claim, &ctrl.gains, &ctrl.x));
             black_box(certify_observer(&polytope, &obs.gains, &obs.p, spec.observer.decay_rate))
         })
+    });
+    // Every LMI of Lemmas 1-3 proven in exact arithmetic from the numbers a table publishes.
+    let Outcome::Certified(published) = synthesize(&spec) else { panic!("feasible") };
+    let claim = ExactClaim {
+        premises: &published.polytope.premises,
+        controller_gains: &published.controller.gains,
+        lyapunov_x: &published.controller.lyapunov_x,
+        observer_gains: &published.observer.gains,
+        lyapunov_p: &published.observer.lyapunov_p,
+        decay_rate: spec.decay_rate,
+        sigma_squared: spec.input_limit.sigma_squared,
+        initial_error: spec.input_limit.initial_error,
+        observer_decay_rate: spec.observer.decay_rate,
+        ellipsoid_box: None,
+    };
+    assert!(prove_exact(&claim).holds);
+    group.bench_function("exact_certificate_paper_feasible", |b| {
+        b.iter(|| black_box(prove_exact(black_box(&claim))))
     });
     group.bench_function("synthesize_end_to_end", |b| b.iter(|| black_box(synthesize(&spec))));
     group.finish();
