@@ -161,7 +161,14 @@ fn robot_side_verification_exports_and_reference_client() {
         assert_eq!(report["kid"], kid);
         let names: Vec<&str> =
             report["checks"].as_array().unwrap().iter().map(|c| c["name"].as_str().unwrap()).collect();
-        for name in ["signature", "identity", "controller_certificate", "observer_certificate", "expiry"] {
+        for name in [
+            "signature",
+            "identity",
+            "controller_certificate",
+            "observer_certificate",
+            "exact_certificate",
+            "expiry",
+        ] {
             assert!(names.contains(&name), "{name} in {names:?}");
         }
     }
@@ -169,6 +176,7 @@ fn robot_side_verification_exports_and_reference_client() {
     assert_rejected(verify(&payload_file, &pin, &[]), "signature");
     assert_rejected(verify(&signature_file, &pin, &[]), "signature");
     assert_rejected(verify(&edited_file, &pin, &[]), "controller_certificate");
+    assert_rejected(verify(&edited_file, &pin, &[]), "exact_certificate: ");
     assert_rejected(verify(&expired_file, &pin, &[]), "expired at 2001-01-01T00:00:00Z");
     let (code, report, _) = verify(&expired_file, &pin, &["--allow-expired"]);
     assert_eq!((code, &report["accepted"]), (0, &json!(true)), "{report}");

@@ -110,6 +110,8 @@ fn a_table_is_created_signed_and_survives_kill_9_restart_and_key_rotation() {
     assert!((gain - 1.0 / (std::f64::consts::E * 0.132)).abs() < 1e-12);
     assert_eq!(table["predictor"]["tau"], 0.132);
     assert_eq!(table["certificate"]["holds"], true);
+    assert_eq!(table["certificate"]["exact"]["holds"], true, "{}", table["certificate"]["exact"]);
+    assert_eq!(table["certificate"]["exact"]["margin"], "1/1000000");
     // The contract's paths: verification metrics per case at the top of `verification`.
     for case in ["predictor", "ts_observer"] {
         assert!(table["verification"][case]["rms_position_error"].as_f64().is_some(), "{case}");
