@@ -22,10 +22,9 @@ fn paper_simulation(c: &mut Criterion) {
 }
 
 fn default_verification(c: &mut Criterion) {
-    let request = pdc_core::TableSpecification::from_json(include_str!(
-        "../../fixtures/paper-feasible/request.json"
-    ))
-    .unwrap();
+    let request =
+        pdc_core::TableSpecification::from_json(include_str!("../../fixtures/paper-feasible/request.json"))
+            .unwrap();
     let valid = request.validate().unwrap();
     let pdc_core::Outcome::Certified(synthesis) = pdc_core::synthesize(&valid.spec) else {
         panic!("the paper's feasible case is certified")

@@ -108,8 +108,9 @@ pub fn make_table(
         Outcome::Infeasible(i) => return Err(Refusal::Infeasible(i)),
         Outcome::Certified(s) => *s,
     };
-    let mut verification = crate::verification::run_scenarios(&valid, &synthesis, effort.verification_threads)
-        .map_err(Refusal::Invalid)?;
+    let mut verification =
+        crate::verification::run_scenarios(&valid, &synthesis, effort.verification_threads)
+            .map_err(Refusal::Invalid)?;
     verification.nominal.report.reference = Some(valid.reference.clone());
     if let Some((case, scenario, at)) = failed_case(&valid.spec, &verification) {
         return Err(Refusal::VerificationFailed(Box::new(FailedVerification {
