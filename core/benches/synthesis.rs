@@ -60,18 +60,8 @@ fn paper_case(c: &mut Criterion) {
     });
     // Every LMI of Lemmas 1-3 proven in exact arithmetic from the numbers a table publishes.
     let Outcome::Certified(published) = synthesize(&spec) else { panic!("feasible") };
-    let claim = ExactClaim {
-        premises: &published.polytope.premises,
-        controller_gains: &published.controller.gains,
-        lyapunov_x: &published.controller.lyapunov_x,
-        observer_gains: &published.observer.gains,
-        lyapunov_p: &published.observer.lyapunov_p,
-        decay_rate: spec.decay_rate,
-        sigma_squared: spec.input_limit.sigma_squared,
-        initial_error: spec.input_limit.initial_error,
-        observer_decay_rate: spec.observer.decay_rate,
-        ellipsoid_box: None,
-    };
+    let claim =
+        ExactClaim::new(&spec, &published.polytope.premises, &published.controller, &published.observer);
     assert!(prove_exact(&claim).holds);
     group.bench_function("exact_certificate_paper_feasible", |b| {
         b.iter(|| black_box(prove_exact(black_box(&claim))))

@@ -33,17 +33,17 @@ pub fn unicycle(q: &Pose, u: &Vector2<f64>) -> Pose {
     Vector3::new(u.x * c, u.x * s, u.y)
 }
 
-/// One RK4 step of the unicycle with input `u` and a constant drift `c` held over `dt`
-/// (`q' = (v cos theta, v sin theta, w) + c`). Exactly the classical RK4 stages, written out: with
-/// theta' constant, stages 2 and 3 share their heading, so three `sin_cos` serve four stages.
-pub fn rk4_unicycle(q: &Pose, u: &Vector2<f64>, c: &Vector3<f64>, dt: f64) -> Pose {
+/// The unicycle over `dt` with input `u` and a constant drift `c` held (`q' = (v cos theta,
+/// v sin theta, w) + c`), integrated exactly: the heading turns at the constant rate
+/// `w + c_theta`, so the position moves along a circular arc whose chord is
+/// `v dt sinc(rate dt / 2)` at the mid-step heading. Exact where RK4 is fourth order, and one
+/// `sin_cos` where RK4 needs three: a held input is what a controller's zero-order hold applies.
+pub fn unicycle_step(q: &Pose, u: &Vector2<f64>, c: &Vector3<f64>, dt: f64) -> Pose {
     let rate = u.y + c.z;
-    let (s1, c1) = q.z.sin_cos();
-    let (s2, c2) = (q.z + 0.5 * dt * rate).sin_cos();
-    let (s4, c4) = (q.z + dt * rate).sin_cos();
-    let dx = u.x * (c1 + 4.0 * c2 + c4) / 6.0 + c.x;
-    let dy = u.x * (s1 + 4.0 * s2 + s4) / 6.0 + c.y;
-    Vector3::new(q.x + dt * dx, q.y + dt * dy, q.z + dt * rate)
+    let half = 0.5 * dt * rate;
+    let (s, co) = (q.z + half).sin_cos();
+    let chord = u.x * dt * crate::polytope::sinc(half);
+    Vector3::new(q.x + chord * co + c.x * dt, q.y + chord * s + c.y * dt, q.z + dt * rate)
 }
 
 /// One RK4 step of `q' = f(q)` over `dt`.
@@ -178,7 +178,7 @@ impl PredictorObserver {
 
     /// One step of the predictor over `dt` with command `u` and correction `c` held.
     pub fn step(&self, q_hat: &Pose, u: &Vector2<f64>, c: &Vector3<f64>, dt: f64) -> Pose {
-        rk4_unicycle(q_hat, u, c, dt)
+        unicycle_step(q_hat, u, c, dt)
     }
 }
 
@@ -208,11 +208,22 @@ mod tests {
     }
 
     #[test]
-    fn the_written_out_unicycle_step_is_classical_rk4() {
+    fn the_exact_unicycle_step_agrees_with_fine_rk4_and_the_circle() {
+        // A second method: classical RK4 on 1000 substeps has error ~ (1e-5)^4 per unit time.
         let q = Vector3::new(0.3, -0.2, 2.9);
         let (u, c) = (Vector2::new(0.7, -2.1), Vector3::new(0.01, -0.02, 0.3));
-        let generic = rk4(&q, 1e-2, |x| unicycle(x, &u) + c);
-        assert!((rk4_unicycle(&q, &u, &c, 1e-2) - generic).norm() < 1e-15);
+        let mut fine = q;
+        for _ in 0..1000 {
+            fine = rk4(&fine, 1e-5, |x| unicycle(x, &u) + c);
+        }
+        assert!((unicycle_step(&q, &u, &c, 1e-2) - fine).norm() < 1e-14);
+        // Straight ahead (rate 0): the sinc's limit, exactly v dt along the heading.
+        let straight = unicycle_step(&Pose::zeros(), &Vector2::new(2.0, 0.0), &Vector3::zeros(), 0.5);
+        assert_eq!(straight, Vector3::new(1.0, 0.0, 0.0));
+        // v = 1, w = 1 for pi/2 in one step: a quarter of the unit circle, (1, 1, pi/2).
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        let quarter = unicycle_step(&Pose::zeros(), &Vector2::new(1.0, 1.0), &Vector3::zeros(), half_pi);
+        assert!((quarter - Vector3::new(1.0, 1.0, half_pi)).norm() < 1e-15);
     }
 
     #[test]

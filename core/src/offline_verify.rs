@@ -345,18 +345,7 @@ fn check_certificate(table: &GainTable, checks: &mut Checks) {
 /// Every LMI proven again in exact arithmetic from the table's published numbers (its premise
 /// bounds, matrices and specification), independently of what the table's certificate says.
 fn check_exact(table: &GainTable, spec: &crate::specification::ValidSpec, checks: &mut Checks) {
-    let claim = ExactClaim {
-        premises: &table.membership.premises,
-        controller_gains: &table.controller.gains,
-        lyapunov_x: &table.controller.lyapunov_x,
-        observer_gains: &table.observer.gains,
-        lyapunov_p: &table.observer.lyapunov_p,
-        decay_rate: spec.decay_rate,
-        sigma_squared: spec.input_limit.sigma_squared,
-        initial_error: spec.input_limit.initial_error,
-        observer_decay_rate: spec.observer.decay_rate,
-        ellipsoid_box: spec.require_ellipsoid_in_box.then(|| spec.error_box.bounds()),
-    };
+    let claim = ExactClaim::new(spec, &table.membership.premises, &table.controller, &table.observer);
     let exact = prove_exact(&claim);
     let detail = if exact.holds {
         format!(

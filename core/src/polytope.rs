@@ -16,10 +16,13 @@ use serde::{Deserialize, Serialize};
 /// Number of rules: two sector bounds for each of four premises.
 pub(crate) const RULES: usize = 16;
 
-/// `sin(x)/x`, continuous at 0.
+/// `sin(x)/x`, continuous at 0. Below |x| = 0.05 its Taylor series to x^6, whose remainder
+/// x^8/9! is under 1.1e-16 (half an ulp of 1): as accurate as `sin(x)/x`, without the `sin`
+/// (heading errors and a step's turn are mostly that small).
 pub(crate) fn sinc(x: f64) -> f64 {
-    if x.abs() < 1e-8 {
-        1.0 - x * x / 6.0
+    if x.abs() < 0.05 {
+        let x2 = x * x;
+        1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0))
     } else {
         x.sin() / x
     }
@@ -151,6 +154,26 @@ mod tests {
     fn paper() -> Polytope {
         let spec: Specification = from_json(include_str!("../../fixtures/paper/request.json")).unwrap();
         Polytope::from_spec(&spec.validate().unwrap())
+    }
+
+    /// The series branch against `sin(x)/x` in f64 and, independently, against the series to
+    /// x^12 in exact rationals: within 2.3e-16 (two ulps of numbers near 1) on both sides of the
+    /// switch and near 0.
+    #[test]
+    fn sinc_series_is_as_accurate_as_sin_over_x() {
+        use num_rational::BigRational;
+        use num_traits::{FromPrimitive, ToPrimitive};
+        for x in [1e-9, 1e-4, 0.003, 0.02, 0.0499999, 0.05, 0.0500001, 0.3, -0.049] {
+            assert!((sinc(x) - x.sin() / x).abs() < 2.3e-16, "x = {x}");
+            let q = BigRational::from_f64(x).unwrap();
+            let (mut term, mut sum) = (BigRational::from_integer(1.into()), BigRational::from_integer(0.into()));
+            for k in 1..=7i64 {
+                sum += term.clone();
+                term = -term * q.clone() * q.clone() / BigRational::from_integer(((2 * k) * (2 * k + 1)).into());
+            }
+            assert!((sinc(x) - sum.to_f64().unwrap()).abs() < 2.3e-16, "x = {x}");
+        }
+        assert_eq!(sinc(0.0), 1.0);
     }
 
     /// The paper's printed epsilon patterns and mu values (Section 3), rule by rule.

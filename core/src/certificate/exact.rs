@@ -46,6 +46,8 @@
 
 use crate::matrix::Rows;
 use crate::polytope::{PremiseBounds, RULES};
+use crate::specification::ValidSpec;
+use crate::synthesis::{ControllerGains, ObserverGains};
 use num_bigint::BigInt;
 use num_rational::BigRational;
 use num_traits::float::FloatCore;
@@ -111,6 +113,30 @@ pub struct ExactClaim<'a> {
     pub observer_decay_rate: f64,
     /// The error box when the ellipsoid in it is claimed (`require_ellipsoid_in_box`).
     pub ellipsoid_box: Option<[f64; 3]>,
+}
+
+impl<'a> ExactClaim<'a> {
+    /// What the exact certificate proves for the published gains of `spec`, over the published
+    /// premise bounds: the claim a synthesis makes and a robot checks again.
+    pub fn new(
+        spec: &ValidSpec,
+        premises: &'a [PremiseBounds],
+        controller: &'a ControllerGains,
+        observer: &'a ObserverGains,
+    ) -> Self {
+        Self {
+            premises,
+            controller_gains: &controller.gains,
+            lyapunov_x: &controller.lyapunov_x,
+            observer_gains: &observer.gains,
+            lyapunov_p: &observer.lyapunov_p,
+            decay_rate: spec.decay_rate,
+            sigma_squared: spec.input_limit.sigma_squared,
+            initial_error: spec.input_limit.initial_error,
+            observer_decay_rate: spec.observer.decay_rate,
+            ellipsoid_box: spec.require_ellipsoid_in_box.then(|| spec.error_box.bounds()),
+        }
+    }
 }
 
 /// The premise names, in the order the vertex matrices read them.
@@ -571,7 +597,7 @@ pub(crate) mod nudge {
     use crate::certificate::{input_block, lemma1_y, neg_margin, pos_margin, W};
     use crate::polytope::Polytope;
     use crate::specification::ValidSpec;
-    use crate::synthesis::{exact_claim, ControllerGains, ObserverGains, PolytopeReport};
+    use crate::synthesis::{ControllerGains, ObserverGains, PolytopeReport};
     use nalgebra::{Matrix2x3, Matrix3};
 
     /// The table's matrices, nudged.
@@ -717,7 +743,9 @@ pub(crate) mod nudge {
             3 => Lmi::Lemma3Diagonal(at[0]),
             _ => Lmi::Lemma3Pair(at[0], at[1]),
         };
-        let holds = |c: &ControllerGains, o: &ObserverGains| prove_exact(&exact_claim(spec, report, c, o));
+        let holds = |c: &ControllerGains, o: &ObserverGains| {
+            prove_exact(&ExactClaim::new(spec, &report.premises, c, o))
+        };
         assert!(holds(controller, observer).holds, "a certified table to start from");
         // The most sensitive entry, by central differences of the f64 margin.
         let (mut c, mut o) = (controller.clone(), observer.clone());
@@ -790,7 +818,7 @@ mod tests {
     use crate::input::from_json;
     use crate::polytope::Polytope;
     use crate::specification::{Specification, ValidSpec};
-    use crate::synthesis::{exact_claim, synthesize, Outcome, Synthesis};
+    use crate::synthesis::{synthesize, Outcome, Synthesis};
     use std::sync::OnceLock;
 
     const PAPER: &str = include_str!("../../../fixtures/paper-feasible/request.json");
@@ -809,7 +837,7 @@ mod tests {
     }
 
     fn claim_of<'a>(spec: &ValidSpec, s: &'a Synthesis) -> ExactClaim<'a> {
-        exact_claim(spec, &s.polytope, &s.controller, &s.observer)
+        ExactClaim::new(spec, &s.polytope.premises, &s.controller, &s.observer)
     }
 
     fn r(v: f64) -> BigRational {
@@ -1127,14 +1155,14 @@ mod tests {
             nudged.holds_at,
             nudged.fails_at
         );
-        let claim = exact_claim(&spec, &s.polytope, &nudged.controller, &nudged.observer);
+        let claim = ExactClaim::new(&spec, &s.polytope.premises, &nudged.controller, &nudged.observer);
         let e = prove_exact(&claim);
         assert!(!e.holds);
         assert_eq!(e.failed, std::slice::from_ref(&nudged.target), "{} at {}", nudged.entry, nudged.fails_at);
         // The rational reference agrees, and one ulp back the proof holds.
         assert_eq!(reference(&claim), (e.checked, e.failed.clone()));
         let (c, o) = nudged.with(nudged.holds_at);
-        assert!(prove_exact(&exact_claim(&spec, &s.polytope, &c, &o)).holds);
+        assert!(prove_exact(&ExactClaim::new(&spec, &s.polytope.premises, &c, &o)).holds);
         // f64 sees this LMI at the margin to within its own noise: its eigenvalue is off by a few
         // ulps of |S| (~1e-14 here), and the proof box's 2^-40 widening of mu_min moves the LMI
         // by less than mu_min 2^-40 |X| ~ 1e-14. An error of 1e-11 would still hide the verdict.
@@ -1161,7 +1189,7 @@ mod tests {
         let s = paper();
         let mut c = s.controller.clone();
         c.gains[3][1][2] += 50.0;
-        let e = prove_exact(&exact_claim(&spec, &s.polytope, &c, &s.observer));
+        let e = prove_exact(&ExactClaim::new(&spec, &s.polytope.premises, &c, &s.observer));
         assert!(
             !e.holds && e.failed.iter().any(|f| f.contains("Y_4") || f.contains("rule 4")),
             "{:?}",
@@ -1169,20 +1197,20 @@ mod tests {
         );
         let mut bad = s.controller.clone();
         bad.gains[0][0][0] = f64::NAN;
-        let e = prove_exact(&exact_claim(&spec, &s.polytope, &bad, &s.observer));
+        let e = prove_exact(&ExactClaim::new(&spec, &s.polytope.premises, &bad, &s.observer));
         assert_eq!(e.failed, ["controller.gains[0][0][0] = NaN is not a finite number"]);
         bad = s.controller.clone();
         bad.lyapunov_x.pop();
-        let e = prove_exact(&exact_claim(&spec, &s.polytope, &bad, &s.observer));
+        let e = prove_exact(&ExactClaim::new(&spec, &s.polytope.premises, &bad, &s.observer));
         assert_eq!(e.failed, ["controller.lyapunov_x is not a 3x3 matrix"]);
         let mut report = s.polytope.clone();
         report.premises.swap(2, 3);
-        let e = prove_exact(&exact_claim(&spec, &report, &s.controller, &s.observer));
+        let e = prove_exact(&ExactClaim::new(&spec, &report.premises, &s.controller, &s.observer));
         assert!(e.failed[0].starts_with("premises:"), "{:?}", e.failed);
         // An asymmetric X fails as such, even when the LMIs (which see sym(X)) hold.
         let mut asym = s.controller.clone();
         asym.lyapunov_x[0][1] = asym.lyapunov_x[0][1].next_up();
-        let e = prove_exact(&exact_claim(&spec, &s.polytope, &asym, &s.observer));
+        let e = prove_exact(&ExactClaim::new(&spec, &s.polytope.premises, &asym, &s.observer));
         assert!(e.failed.contains(&"X symmetric".to_string()), "{:?}", e.failed);
     }
 
@@ -1237,7 +1265,7 @@ mod tests {
         let report = PolytopeReport::new(polytope);
         let cg = ControllerGains { gains: c.gains.iter().map(to_rows).collect(), lyapunov_x: to_rows(&c.x) };
         let og = ObserverGains { gains: o.gains.iter().map(to_rows).collect(), lyapunov_p: to_rows(&o.p) };
-        (f64_holds, prove_exact(&exact_claim(spec, &report, &cg, &og)))
+        (f64_holds, prove_exact(&ExactClaim::new(spec, &report.premises, &cg, &og)))
     }
 
     /// On random specifications (fixed seed) until 50 are certified (50 of 118 are): the answers

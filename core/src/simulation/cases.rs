@@ -3,7 +3,7 @@
 
 use super::metrics::{Accumulator, Metrics};
 use crate::controller::{
-    rk4, rk4_unicycle, tracking_error, PdcController, Pose, PredictorObserver, Reference,
+    rk4, tracking_error, unicycle_step, PdcController, Pose, PredictorObserver, Reference,
 };
 use nalgebra::Vector3;
 use rand::{rngs::StdRng, SeedableRng};
@@ -186,7 +186,8 @@ impl Loop<'_> {
                     (e, u_b, u, s.outside)
                 }
             };
-            let e_true = tracking_error(&r.pose, &q);
+            // The ideal case measures the true pose: its control error is the true one.
+            let e_true = if case == Case::Ideal { e_control } else { tracking_error(&r.pose, &q) };
             if n % self.trace_every == 0 {
                 trace.push(TracePoint {
                     t,
@@ -200,7 +201,7 @@ impl Loop<'_> {
             if !acc.record(t, &e_true, &u_b, outside) || !e_control.iter().all(|x| x.is_finite()) {
                 break;
             }
-            q = rk4_unicycle(&q, &u, &Vector3::zeros(), self.dt);
+            q = unicycle_step(&q, &u, &Vector3::zeros(), self.dt);
         }
         (acc.finish(), trace)
     }

@@ -41,6 +41,9 @@ pub(crate) struct Accumulator {
     steps: usize,
     sum_pos2: f64,
     sum_head2: f64,
+    max_pos2: f64,
+    last_pos2: f64,
+    max_u2: f64,
     m: Metrics,
 }
 
@@ -53,6 +56,9 @@ impl Accumulator {
             steps: 0,
             sum_pos2: 0.0,
             sum_head2: 0.0,
+            max_pos2: 0.0,
+            last_pos2: 0.0,
+            max_u2: 0.0,
             m: Metrics {
                 rms_position_error: 0.0,
                 max_position_error: 0.0,
@@ -71,7 +77,9 @@ impl Accumulator {
         }
     }
 
-    /// Records one step; returns false when the run has diverged and must stop.
+    /// Records one step; returns false when the run has diverged and must stop. Norms are kept
+    /// squared (their square roots taken once, in [`Self::finish`]): this runs every step of
+    /// every case.
     pub(crate) fn record(
         &mut self,
         t: f64,
@@ -79,26 +87,26 @@ impl Accumulator {
         u_b: &Vector2<f64>,
         outside_premises: bool,
     ) -> bool {
-        let pos = (e.x * e.x + e.y * e.y).sqrt();
+        let pos2 = e.x * e.x + e.y * e.y;
         let head = e.z.abs();
-        if !(pos.is_finite() && head.is_finite()) || pos > DIVERGENCE_POSITION_ERROR {
+        if !(pos2.is_finite() && head.is_finite()) || pos2 > DIVERGENCE_POSITION_ERROR.powi(2) {
             self.m.diverged = true;
             self.m.diverged_at = Some(t);
             return false;
         }
         self.steps += 1;
-        self.sum_pos2 += pos * pos;
+        self.sum_pos2 += pos2;
         self.sum_head2 += head * head;
+        self.max_pos2 = self.max_pos2.max(pos2);
+        self.last_pos2 = pos2;
         let m = &mut self.m;
-        m.max_position_error = m.max_position_error.max(pos);
         m.max_heading_error = m.max_heading_error.max(head);
-        m.final_position_error = pos;
         m.final_heading_error = head;
-        let u = u_b.norm();
-        if u.is_finite() {
-            m.max_feedback_input = m.max_feedback_input.max(u);
+        let u2 = u_b.norm_squared();
+        if u2.is_finite() {
+            self.max_u2 = self.max_u2.max(u2);
         }
-        if u * u > self.sigma_squared {
+        if u2 > self.sigma_squared {
             m.time_over_input_limit += self.dt;
         }
         let b = self.error_box;
@@ -116,6 +124,9 @@ impl Accumulator {
         let n = self.steps.max(1) as f64;
         self.m.rms_position_error = (self.sum_pos2 / n).sqrt();
         self.m.rms_heading_error = (self.sum_head2 / n).sqrt();
+        self.m.max_position_error = self.max_pos2.sqrt();
+        self.m.final_position_error = self.last_pos2.sqrt();
+        self.m.max_feedback_input = self.max_u2.sqrt();
         self.m
     }
 }

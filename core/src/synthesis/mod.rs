@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 /// How the rules are numbered and how memberships are computed, spelled out for controllers.
 pub(crate) const RULE_ORDER: &str = "rule i (1..16): k = i - 1 = b1 b2 b3 b4 in binary (b1 most significant); bit p = 1 takes the upper bound of premise p, 0 the lower";
-pub(crate) const MEMBERSHIP: &str = "h_i = product over p of (b_p ? g_p : 1 - g_p), g_p = clamp((n_p - lo_p) / (hi_p - lo_p), 0, 1); premises n = (w_r, v_r*sinc(e_theta), e_y, e_x) with measured e_x, e_y";
+pub(crate) const MEMBERSHIP: &str = "h_i = product over p of (b_p ? g_p : 1 - g_p), g_p = clamp((n_p - lo_p) / (hi_p - lo_p), 0, 1); premises n = (w_r, v_r*sinc(e_theta), e_y, e_x) with measured e_x, e_y (with the predictor, the predicted pose's: its estimate of the current error)";
 
 /// The polytope as a controller needs it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -138,7 +138,7 @@ pub fn synthesize(spec: &ValidSpec) -> Outcome {
             let observer =
                 ObserverGains { gains: o.gains.iter().map(to_rows).collect(), lyapunov_p: to_rows(&o.p) };
             // The exact proof, of the very numbers the table publishes.
-            let exact = prove_exact(&exact_claim(spec, &polytope, &controller, &observer));
+            let exact = prove_exact(&ExactClaim::new(spec, &polytope.premises, &controller, &observer));
             if !exact.holds {
                 return Outcome::Infeasible(Box::new(not_proven(&exact, runs)));
             }
@@ -159,27 +159,6 @@ pub fn synthesize(spec: &ValidSpec) -> Outcome {
         (controller, observer) => {
             Outcome::Infeasible(Box::new(explain(spec, &problem, controller, observer, runs)))
         }
-    }
-}
-
-/// What the exact certificate proves for published gains of `spec`.
-pub(crate) fn exact_claim<'a>(
-    spec: &ValidSpec,
-    polytope: &'a PolytopeReport,
-    controller: &'a ControllerGains,
-    observer: &'a ObserverGains,
-) -> ExactClaim<'a> {
-    ExactClaim {
-        premises: &polytope.premises,
-        controller_gains: &controller.gains,
-        lyapunov_x: &controller.lyapunov_x,
-        observer_gains: &observer.gains,
-        lyapunov_p: &observer.lyapunov_p,
-        decay_rate: spec.decay_rate,
-        sigma_squared: spec.input_limit.sigma_squared,
-        initial_error: spec.input_limit.initial_error,
-        observer_decay_rate: spec.observer.decay_rate,
-        ellipsoid_box: spec.require_ellipsoid_in_box.then(|| spec.error_box.bounds()),
     }
 }
 
