@@ -112,8 +112,7 @@ impl PdcController {
 
     /// `u_B = -sum h_i F_i e_hat`.
     pub fn feedback(&self, s: &Scheduling, e_hat: &Vector3<f64>) -> Vector2<f64> {
-        let blended = self.f.iter().zip(&s.h).fold(Matrix2x3::zeros(), |acc, (f, &h)| acc + f * h);
-        -(blended * e_hat)
+        -(blend(&self.f, &s.h) * e_hat)
     }
 
     /// The command `u = u_F + u_B` with `u_F = (v_r cos e_theta, w_r)`.
@@ -128,9 +127,22 @@ impl PdcController {
         ObserverModel {
             a: crate::polytope::premise_a(w, mu),
             b: crate::polytope::model_b(e_x, e_y),
-            k: self.k.iter().zip(&s.h).fold(Matrix3::zeros(), |acc, (k, &h)| acc + k * h),
+            k: blend(&self.k, &s.h),
         }
     }
+}
+
+/// `sum h_i M_i`, in four partial sums: a single running sum would chain 16 dependent
+/// additions, and this runs every step of every simulated case.
+fn blend<const R: usize, const C: usize>(
+    m: &[nalgebra::SMatrix<f64, R, C>],
+    h: &[f64; RULES],
+) -> nalgebra::SMatrix<f64, R, C> {
+    let mut partial = [nalgebra::SMatrix::<f64, R, C>::zeros(); 4];
+    for (i, (m, &h)) in m.iter().zip(h).enumerate() {
+        partial[i % 4] += m * h;
+    }
+    (partial[0] + partial[1]) + (partial[2] + partial[3])
 }
 
 /// A_z, B_z and K_z held over one control period.
@@ -209,14 +221,19 @@ mod tests {
 
     #[test]
     fn the_exact_unicycle_step_agrees_with_fine_rk4_and_the_circle() {
-        // A second method: classical RK4 on 1000 substeps has error ~ (1e-5)^4 per unit time.
+        // A second method: classical RK4 on 100 substeps of 1e-4 s, whose truncation error
+        // (~1e-20 per substep) is far below its rounding: 100 additions to a heading near 2.9,
+        // whose ulp is 4.4e-16, so agreement within 1e-13.
         let q = Vector3::new(0.3, -0.2, 2.9);
         let (u, c) = (Vector2::new(0.7, -2.1), Vector3::new(0.01, -0.02, 0.3));
         let mut fine = q;
-        for _ in 0..1000 {
-            fine = rk4(&fine, 1e-5, |x| unicycle(x, &u) + c);
+        for _ in 0..100 {
+            fine = rk4(&fine, 1e-4, |x| unicycle(x, &u) + c);
         }
-        assert!((unicycle_step(&q, &u, &c, 1e-2) - fine).norm() < 1e-14);
+        let exact = unicycle_step(&q, &u, &c, 1e-2);
+        assert!((exact - fine).norm() < 1e-13, "{}", (exact - fine).norm());
+        // One RK4 step of 1e-2 s is off by its truncation error, ~1e-11: the two methods differ.
+        assert!((exact - rk4(&q, 1e-2, |x| unicycle(x, &u) + c)).norm() > 1e-13);
         // Straight ahead (rate 0): the sinc's limit, exactly v dt along the heading.
         let straight = unicycle_step(&Pose::zeros(), &Vector2::new(2.0, 0.0), &Vector3::zeros(), 0.5);
         assert_eq!(straight, Vector3::new(1.0, 0.0, 0.0));

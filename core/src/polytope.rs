@@ -166,10 +166,12 @@ mod tests {
         for x in [1e-9, 1e-4, 0.003, 0.02, 0.0499999, 0.05, 0.0500001, 0.3, -0.049] {
             assert!((sinc(x) - x.sin() / x).abs() < 2.3e-16, "x = {x}");
             let q = BigRational::from_f64(x).unwrap();
-            let (mut term, mut sum) = (BigRational::from_integer(1.into()), BigRational::from_integer(0.into()));
+            let (mut term, mut sum) =
+                (BigRational::from_integer(1.into()), BigRational::from_integer(0.into()));
             for k in 1..=7i64 {
                 sum += term.clone();
-                term = -term * q.clone() * q.clone() / BigRational::from_integer(((2 * k) * (2 * k + 1)).into());
+                term =
+                    -term * q.clone() * q.clone() / BigRational::from_integer(((2 * k) * (2 * k + 1)).into());
             }
             assert!((sinc(x) - sum.to_f64().unwrap()).abs() < 2.3e-16, "x = {x}");
         }

@@ -168,6 +168,9 @@ impl Spread {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CaseSpread {
     pub rms_position_error: Spread,
+    /// Over the scenarios that reached the tracking phase (the run's second half); `null` when
+    /// none did.
+    pub rms_position_error_tracking: Option<Spread>,
     pub max_position_error: Spread,
     pub rms_heading_error: Spread,
     pub max_heading_error: Spread,
@@ -194,6 +197,11 @@ impl CaseSpread {
             .unwrap_or(0);
         Self {
             rms_position_error: spread(|m| m.rms_position_error),
+            rms_position_error_tracking: Some(
+                runs.iter().filter_map(|m| m.rms_position_error_tracking).collect::<Vec<_>>(),
+            )
+            .filter(|v| !v.is_empty())
+            .map(Spread::of),
             max_position_error: spread(|m| m.max_position_error),
             rms_heading_error: spread(|m| m.rms_heading_error),
             max_heading_error: spread(|m| m.max_heading_error),
@@ -214,6 +222,15 @@ pub struct Ratio {
     pub p95: f64,
 }
 
+impl Ratio {
+    /// `a` over `b` at p50 and at p95 (of each spread); none where `b` is exactly 0 (a
+    /// noise-free loop started on the reference can track it exactly).
+    fn of(a: &Spread, b: &Spread) -> Option<Self> {
+        let r = Self { p50: a.p50 / b.p50, p95: a.p95 / b.p95 };
+        (r.p50.is_finite() && r.p95.is_finite()).then_some(r)
+    }
+}
+
 /// Every scenario a table was verified in, and each case's spread over them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
@@ -229,8 +246,13 @@ pub struct ScenarioReport {
     /// Per simulated case, e.g. `cases.predictor.rms_position_error.p95`.
     #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub cases: std::collections::BTreeMap<String, CaseSpread>,
-    /// What the predictor earns: the TS observer's RMS position error over the predictor's.
+    /// What the predictor earns over the whole run: the TS observer's RMS position error over
+    /// the predictor's. From a wide start the transient, which the gains govern and which is the
+    /// same with either observer, dominates both, so this ratio is smaller at p95.
     pub ts_observer_over_predictor_rms: Option<Ratio>,
+    /// The same over the tracking phase (each run's second half), where the delay the observer
+    /// compensates or not is what remains.
+    pub ts_observer_over_predictor_tracking_rms: Option<Ratio>,
 }
 
 /// A verification: the nominal simulation (with its traces, for the figures), the report with
@@ -351,13 +373,13 @@ pub fn run_scenarios(
             (case.name().to_string(), CaseSpread::of(&runs))
         })
         .collect::<std::collections::BTreeMap<_, _>>();
-    let ratio = match (cases.get("ts_observer"), cases.get("predictor")) {
-        (Some(ts), Some(p)) => Some(Ratio {
-            p50: ts.rms_position_error.p50 / p.rms_position_error.p50,
-            p95: ts.rms_position_error.p95 / p.rms_position_error.p95,
-        }),
-        _ => None,
-    };
+    let (ts, predictor) = (cases.get("ts_observer"), cases.get("predictor"));
+    let ratio =
+        ts.zip(predictor).and_then(|(ts, p)| Ratio::of(&ts.rms_position_error, &p.rms_position_error));
+    let tracking_ratio = ts
+        .and_then(|ts| ts.rms_position_error_tracking.as_ref())
+        .zip(predictor.and_then(|p| p.rms_position_error_tracking.as_ref()))
+        .and_then(|(ts, p)| Ratio::of(ts, p));
     let mut nominal = simulations.remove(0);
     nominal.report.scenarios = Some(ScenarioReport {
         method: format!(
@@ -375,6 +397,7 @@ pub fn run_scenarios(
         list,
         cases,
         ts_observer_over_predictor_rms: ratio,
+        ts_observer_over_predictor_tracking_rms: tracking_ratio,
     });
     Ok(Verification { nominal, scenarios: simulations })
 }

@@ -43,15 +43,29 @@ fn the_paper_feasible_table_is_verified_in_sixteen_distinct_scenarios() {
         |case: &str, at: &str| v["scenarios"]["cases"][case]["rms_position_error"][at].as_f64().unwrap();
     assert_ne!(v["predictor"]["rms_position_error"], v["ideal"]["rms_position_error"]);
     assert_ne!(rms("predictor", "p50"), rms("ideal", "p50"));
-    // What the predictor earns over the TS observer (p50 of each): at least 3 times less error.
-    let ratio = &v["scenarios"]["ts_observer_over_predictor_rms"];
-    assert!(ratio["p50"].as_f64().unwrap() >= 3.0, "{ratio}");
+    // What the predictor earns over the TS observer, in the tracking phase (each run's second
+    // half): at least 3 times less error at p50 and at p95, and the ratio is the spreads'.
+    let tracking = |case: &str, at: &str| {
+        v["scenarios"]["cases"][case]["rms_position_error_tracking"][at].as_f64().unwrap()
+    };
+    let ratio = &v["scenarios"]["ts_observer_over_predictor_tracking_rms"];
+    for at in ["p50", "p95"] {
+        assert!(ratio[at].as_f64().unwrap() >= 3.0, "{ratio}");
+        let quotient = tracking("ts_observer", at) / tracking("predictor", at);
+        assert!((ratio[at].as_f64().unwrap() - quotient).abs() < 1e-12, "{at}");
+        // Delays other than tau and noise leave the predictor above the ideal loop there.
+        assert!(tracking("predictor", at) > tracking("ideal", at), "{at}");
+    }
+    // Over the whole run: 3 times at p50 too. At p95 the transients of the widest starts (e(0)
+    // has a 45 degree heading error), which the gains govern, dominate both errors: the
+    // predictor stays within a few per cent of the ideal loop there, so no observer could reach
+    // 3 (the ideal loop itself earns less than 2 over the TS observer); it stays above 1.5.
+    let whole = &v["scenarios"]["ts_observer_over_predictor_rms"];
+    assert!(whole["p50"].as_f64().unwrap() >= 3.0, "{whole}");
     assert!(
-        (ratio["p50"].as_f64().unwrap() - rms("ts_observer", "p50") / rms("predictor", "p50")).abs() < 1e-12
+        (whole["p50"].as_f64().unwrap() - rms("ts_observer", "p50") / rms("predictor", "p50")).abs() < 1e-12
     );
-    // At p95 the transients of the widest starts dominate both RMS errors (the predictor stays
-    // within a few percent of the ideal loop there), so the ratio is smaller, but above 1.5.
-    assert!(ratio["p95"].as_f64().unwrap() > 1.5, "{ratio}");
+    assert!(whole["p95"].as_f64().unwrap() > 1.5, "{whole}");
     assert_eq!(v["scenarios"]["cases"]["predictor"]["diverged"], 0);
     assert_eq!(v["fit"]["fits"], true);
 }

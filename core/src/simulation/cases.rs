@@ -144,7 +144,8 @@ impl Sensor {
 impl Loop<'_> {
     /// Runs one case over the whole reference; stops early when it diverges.
     pub(crate) fn run(&self, case: Case) -> (Metrics, Vec<TracePoint>) {
-        let mut acc = Accumulator::new(self.dt, self.sigma_squared, self.error_box);
+        let duration = self.references.len().saturating_sub(1) as f64 * self.dt;
+        let mut acc = Accumulator::new(self.dt, duration, self.sigma_squared, self.error_box);
         let mut trace = Vec::with_capacity(self.references.len() / self.trace_every + 2);
         let delay = if case == Case::Ideal { 0 } else { self.delay_steps };
         let noise = if case == Case::Ideal { None } else { self.noise };

@@ -11,7 +11,12 @@ pub(crate) const DIVERGENCE_POSITION_ERROR: f64 = 1.0;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Metrics {
+    /// Over the whole run: the initial error's transient included.
     pub rms_position_error: f64,
+    /// Over the run's second half, the tracking phase: the transient from the initial error
+    /// (which the gains, not the observer, govern) is over, and what remains is how well the
+    /// loop follows the reference with the outputs it has. `null` when the run stopped first.
+    pub rms_position_error_tracking: Option<f64>,
     pub max_position_error: f64,
     pub rms_heading_error: f64,
     pub max_heading_error: f64,
@@ -38,6 +43,10 @@ pub(crate) struct Accumulator {
     dt: f64,
     sigma_squared: f64,
     error_box: [f64; 3],
+    /// When the tracking phase starts (s).
+    tracking_from: f64,
+    tracking_steps: usize,
+    sum_tracking_pos2: f64,
     steps: usize,
     sum_pos2: f64,
     sum_head2: f64,
@@ -48,11 +57,15 @@ pub(crate) struct Accumulator {
 }
 
 impl Accumulator {
-    pub(crate) fn new(dt: f64, sigma_squared: f64, error_box: [f64; 3]) -> Self {
+    /// `duration` is the reference's: the tracking phase is its second half.
+    pub(crate) fn new(dt: f64, duration: f64, sigma_squared: f64, error_box: [f64; 3]) -> Self {
         Self {
             dt,
             sigma_squared,
             error_box,
+            tracking_from: 0.5 * duration,
+            tracking_steps: 0,
+            sum_tracking_pos2: 0.0,
             steps: 0,
             sum_pos2: 0.0,
             sum_head2: 0.0,
@@ -61,6 +74,7 @@ impl Accumulator {
             max_u2: 0.0,
             m: Metrics {
                 rms_position_error: 0.0,
+                rms_position_error_tracking: None,
                 max_position_error: 0.0,
                 rms_heading_error: 0.0,
                 max_heading_error: 0.0,
@@ -96,6 +110,10 @@ impl Accumulator {
         }
         self.steps += 1;
         self.sum_pos2 += pos2;
+        if t >= self.tracking_from {
+            self.tracking_steps += 1;
+            self.sum_tracking_pos2 += pos2;
+        }
         self.sum_head2 += head * head;
         self.max_pos2 = self.max_pos2.max(pos2);
         self.last_pos2 = pos2;
@@ -123,10 +141,42 @@ impl Accumulator {
     pub(crate) fn finish(mut self) -> Metrics {
         let n = self.steps.max(1) as f64;
         self.m.rms_position_error = (self.sum_pos2 / n).sqrt();
+        self.m.rms_position_error_tracking = (self.tracking_steps > 0 && !self.m.diverged)
+            .then(|| (self.sum_tracking_pos2 / self.tracking_steps as f64).sqrt());
         self.m.rms_heading_error = (self.sum_head2 / n).sqrt();
         self.m.max_position_error = self.max_pos2.sqrt();
         self.m.final_position_error = self.last_pos2.sqrt();
         self.m.max_feedback_input = self.max_u2.sqrt();
         self.m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Errors 0.1, 0.2, 0.3, 0.4 m at t = 0, 1, 2, 3 on a 3 s reference: the whole run's RMS is
+    /// sqrt(0.30/4), the tracking phase (t >= 1.5) holds 0.3 and 0.4: sqrt(0.25/2). Norms are kept
+    /// squared inside, so the maxima are checked too.
+    #[test]
+    fn whole_run_and_tracking_rms_by_hand() {
+        let mut acc = Accumulator::new(1.0, 3.0, 1.0, [1.0, 1.0, 1.0]);
+        for (k, e) in [0.1, 0.2, 0.3, 0.4].iter().enumerate() {
+            assert!(acc.record(
+                k as f64,
+                &Vector3::new(0.6 * e, 0.8 * e, 0.0),
+                &Vector2::new(*e, 0.0),
+                false
+            ));
+        }
+        let m = acc.finish();
+        assert!((m.rms_position_error - (0.30f64 / 4.0).sqrt()).abs() < 1e-15);
+        assert!((m.rms_position_error_tracking.unwrap() - (0.25f64 / 2.0).sqrt()).abs() < 1e-15);
+        assert!((m.max_position_error - 0.4).abs() < 1e-15 && (m.final_position_error - 0.4).abs() < 1e-15);
+        assert!((m.max_feedback_input - 0.4).abs() < 1e-15);
+        // A run stopped for diverging before the tracking phase has no tracking RMS.
+        let mut early = Accumulator::new(1.0, 3.0, 1.0, [1.0, 1.0, 1.0]);
+        assert!(!early.record(0.0, &Vector3::new(2.0, 0.0, 0.0), &Vector2::zeros(), false));
+        assert_eq!(early.finish().rms_position_error_tracking, None);
     }
 }
