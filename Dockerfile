@@ -14,6 +14,9 @@ COPY --from=build /src/target/release/pdc-gains /usr/local/bin/pdc-gains
 COPY fixtures /usr/share/pdc-gains/fixtures
 # One BLAS thread per solve: the solver's matrices are small, and syntheses run in parallel.
 ENV OPENBLAS_NUM_THREADS=1
+# `docker stop` sends SIGKILL 10 s after SIGTERM: in-flight requests get 8 s to finish, so the
+# service always ends by itself (raise both together, e.g. compose's stop_grace_period).
+ENV PDC_GAINS_SHUTDOWN_TIMEOUT=8s
 USER pdc
 WORKDIR /data
 VOLUME ["/data"]
