@@ -199,7 +199,7 @@ fn figure(sim: &Simulation, envelopes: &[(Case, Vec<&[TracePoint]>)]) -> Option<
 }
 
 /// Most vertices of one light run in an envelope.
-const ENVELOPE_POINTS: usize = 200;
+const ENVELOPE_POINTS: usize = crate::simulation::SCENARIO_TRACE_POINTS;
 
 /// The position error over time in every scenario: each run light, the nominal (first) dark.
 fn envelope(area: &Area, case: Case, runs: &[&[TracePoint]]) -> Result<()> {

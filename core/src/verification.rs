@@ -9,7 +9,10 @@ use crate::input::{non_negative, InputError};
 use crate::matrix::from_rows;
 use crate::simulation::cases::{Case, Noise};
 use crate::simulation::metrics::Metrics;
-use crate::simulation::{Plan, RunConditions, Simulation, SimulationReport, SimulationSettings};
+use crate::simulation::{
+    Plan, RunConditions, Simulation, SimulationReport, SimulationSettings, MAX_TRACE_POINTS,
+    SCENARIO_TRACE_POINTS,
+};
 use crate::specification::{Specification, ValidSpec};
 use crate::synthesis::Synthesis;
 use crate::table_specification::ValidTableSpecification;
@@ -340,10 +343,13 @@ pub fn run_scenarios(
     let reference = plan.reference_start();
     let runs: Vec<RunConditions> = drawn
         .iter()
-        .map(|(e, delay, seed)| RunConditions {
+        .enumerate()
+        .map(|(index, (e, delay, seed))| RunConditions {
             initial_pose: pose_at_error(&reference, e),
             delay_steps: (delay / dt).round() as usize,
             noise: settings.noise.map(|n| Noise { seed: *seed, ..n }),
+            // The nominal run is drawn in full; the others as the envelope's light lines.
+            trace_points: if index == 0 { MAX_TRACE_POINTS } else { SCENARIO_TRACE_POINTS },
         })
         .collect();
     let mut simulations = plan.run_all(&runs, threads);

@@ -23,6 +23,10 @@ use thiserror::Error;
 pub(crate) const MAX_STEPS: usize = 2_000_000;
 /// Most trace points kept per case for the plots.
 pub(crate) const MAX_TRACE_POINTS: usize = 4000;
+/// Most trace points kept per case of a drawn scenario: `report.svg` draws those runs as the
+/// light lines of an envelope, 200 vertices each; recording 4000 would write ~45 MB per default
+/// verification for nothing.
+pub(crate) const SCENARIO_TRACE_POINTS: usize = 200;
 
 /// The paper's experimental initial pose (Section 7): 0.41 m, 0.68 m, 248 deg.
 pub(crate) fn paper_initial_pose() -> InitialPose {
@@ -359,6 +363,7 @@ impl Plan {
             initial_pose: Pose::new(p.x, p.y, p.theta),
             delay_steps: self.delay_steps,
             noise: self.settings.noise,
+            trace_points: MAX_TRACE_POINTS,
         }
     }
 
@@ -405,7 +410,7 @@ impl Plan {
             noise: run.noise,
             sigma_squared: self.spec.input_limit.sigma_squared,
             error_box: self.spec.error_box.bounds(),
-            trace_every: (self.references.len() / MAX_TRACE_POINTS).max(1),
+            trace_every: (self.references.len() / run.trace_points.max(1)).max(1),
         }
     }
 
@@ -438,6 +443,8 @@ pub(crate) struct RunConditions {
     pub(crate) initial_pose: Pose,
     pub(crate) delay_steps: usize,
     pub(crate) noise: Option<Noise>,
+    /// Most trace points to keep per case (for the plots).
+    pub(crate) trace_points: usize,
 }
 
 /// Runs every case of every loop on `threads` threads (the caller's and `threads - 1` more),
