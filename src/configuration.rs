@@ -17,6 +17,12 @@ pub struct ServeArgs {
     /// Directory for the database, the signing keys and the generated API token.
     #[arg(long, env = "PDC_GAINS_DATA_DIR", default_value = "./data")]
     pub data_dir: PathBuf,
+    /// PostgreSQL for tables, profiles and remembered infeasible answers, shared by several
+    /// replicas (`postgres://user:password@host:port/database`). Default: the embedded SQLite
+    /// file in the data dir. With PostgreSQL, `DATA_DIR/keys` must already hold the signing key
+    /// (shared read-only by every replica; see README): none is generated.
+    #[arg(long, env = "PDC_GAINS_DATABASE_URL", value_parser = parse_database_url, hide_env_values = true)]
+    pub database_url: Option<DatabaseUrl>,
     /// File holding the bearer token for writes; generated into the data dir when absent.
     #[arg(long, env = "PDC_GAINS_API_TOKEN_FILE")]
     pub api_token_file: Option<PathBuf>,
@@ -64,6 +70,26 @@ pub struct ServeArgs {
     /// then the process exits anyway.
     #[arg(long, env = "PDC_GAINS_SHUTDOWN_TIMEOUT", default_value = "20s", value_parser = parse_duration)]
     pub shutdown_timeout: Duration,
+}
+
+/// A PostgreSQL URL; its `Debug` hides the password.
+#[derive(Clone, PartialEq, Eq)]
+pub struct DatabaseUrl(pub String);
+
+impl std::fmt::Debug for DatabaseUrl {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("DatabaseUrl(<redacted>)")
+    }
+}
+
+/// `postgres://...` or `postgresql://...` (the only database URLs served).
+pub fn parse_database_url(text: &str) -> Result<DatabaseUrl, String> {
+    let text = text.trim();
+    if text.starts_with("postgres://") || text.starts_with("postgresql://") {
+        Ok(DatabaseUrl(text.to_string()))
+    } else {
+        Err("expected a postgres:// URL (leave the flag out for the embedded SQLite database)".into())
+    }
 }
 
 /// Longest accepted timeout: a day (longer ones are mistakes, and would overflow a deadline).
@@ -120,6 +146,10 @@ mod tests {
         assert_eq!(parse_duration("10s"), Ok(Duration::from_secs(10)));
         assert_eq!(parse_duration("1500ms"), Ok(Duration::from_millis(1500)));
         assert_eq!(parse_duration("2m"), Ok(Duration::from_secs(120)));
+        assert!(parse_database_url("postgres://u:p@127.0.0.1:5432/db").is_ok());
+        assert!(parse_database_url("postgresql://127.0.0.1/db").is_ok());
+        assert!(parse_database_url("sqlite:///tmp/x").is_err());
+        assert!(!format!("{:?}", parse_database_url("postgres://u:secret@h/d").unwrap()).contains("secret"));
         for bad in ["", "0", "0s", "-1", "1.5s", "10h", "25m0", "100000s"] {
             assert!(parse_duration(bad).is_err(), "{bad}");
         }

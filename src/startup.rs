@@ -3,7 +3,7 @@
 use crate::configuration::ServeArgs;
 use crate::http::{app, connections, ApiContext};
 use crate::signing::{Insecure, KeyError, Keyring, Permissions};
-use crate::store::{Store, StoreError};
+use crate::store::{PostgresStore, SqliteStore, Store, StoreError};
 use crate::telemetry::Metrics;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, RwLock};
@@ -22,6 +22,16 @@ pub enum StartupError {
     Keys(#[from] KeyError),
     #[error(transparent)]
     Store(#[from] StoreError),
+    /// With PostgreSQL, replicas share one key directory: generating a key per replica would
+    /// sign with keys the others (and the published JWKS) do not have.
+    #[error(
+        "{dir} holds no signing key (key-NNNN.pem). With --database-url the replicas share one key \
+         directory and none is generated: create it once with `pdc-gains keys rotate --data-dir DIR` \
+         and give every replica DIR/keys (read-only)"
+    )]
+    NoSharedKey { dir: PathBuf },
+    #[error("start-up task failed: {0}")]
+    Task(String),
     #[error("cannot listen on {addr}: {source}")]
     Bind { addr: std::net::SocketAddr, source: std::io::Error },
     #[error("server: {0}")]
@@ -68,6 +78,19 @@ fn api_token(args: &ServeArgs, holds_tables: bool, policy: Permissions) -> Resul
     Ok(token)
 }
 
+/// Whether `dir` holds a `key-NNNN.pem` file (what [`Keyring`] loads).
+fn holds_a_key(dir: &Path) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|entries| {
+        entries.flatten().any(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            name.strip_prefix("key-")
+                .and_then(|n| n.strip_suffix(".pem"))
+                .is_some_and(|n| n.parse::<u32>().is_ok())
+        })
+    })
+}
+
 fn create_data_dir(dir: &Path) -> Result<(), StartupError> {
     std::fs::create_dir_all(dir).map_err(|source| StartupError::DataDir { path: dir.to_path_buf(), source })
 }
@@ -79,13 +102,28 @@ fn create_data_dir(dir: &Path) -> Result<(), StartupError> {
 pub fn context(args: &ServeArgs) -> Result<ApiContext, StartupError> {
     create_data_dir(&args.data_dir)?;
     let policy = Permissions::allowing_insecure(args.allow_insecure_permissions);
-    let store = Store::open(&args.data_dir.join("gain-tables.sqlite"))?;
+    let store: Arc<dyn Store> = match &args.database_url {
+        Some(url) => {
+            let keys = args.data_dir.join("keys");
+            if !holds_a_key(&keys) {
+                return Err(StartupError::NoSharedKey { dir: keys });
+            }
+            if args.api_token_file.is_none() {
+                tracing::warn!(
+                    "--database-url without --api-token-file: this replica uses the token of its own \
+                     data dir; give every replica the same --api-token-file"
+                );
+            }
+            Arc::new(PostgresStore::connect(&url.0)?)
+        }
+        None => Arc::new(SqliteStore::open(&args.data_dir.join("gain-tables.sqlite"))?),
+    };
     let table_kids = store.key_ids()?;
     let keys = Keyring::open_for_tables(&args.data_dir, &table_kids, policy)?;
     let token = api_token(args, !table_kids.is_empty(), policy)?;
     let workers = args.workers();
     Ok(ApiContext {
-        store: Arc::new(store),
+        store,
         keys: Arc::new(keys),
         metrics: Arc::new(Metrics::default()),
         token: Arc::new(token),
@@ -121,7 +159,13 @@ async fn shutdown_signal() {
 pub async fn serve(args: ServeArgs) -> Result<(), StartupError> {
     // Before anything opens a file: the limit decides the connection cap.
     let fd_limit = connections::raise_fd_limit();
-    let ctx = context(&args)?;
+    // On the blocking pool: the stores block (the PostgreSQL one on a runtime of its own).
+    let ctx = {
+        let args = args.clone();
+        tokio::task::spawn_blocking(move || context(&args))
+            .await
+            .map_err(|e| StartupError::Task(e.to_string()))??
+    };
     tracing::info!(kid = %ctx.keys.signing_key().kid, "signing key loaded");
     let metrics = std::sync::Arc::clone(&ctx.metrics);
     let app = app(ctx);

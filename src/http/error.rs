@@ -63,12 +63,17 @@ pub enum ApiError {
 impl From<StoreError> for ApiError {
     fn from(e: StoreError) -> Self {
         match e {
-            StoreError::Full { .. } => Self::InsufficientStorage(e.to_string()),
+            StoreError::Full { .. } | StoreError::DatabaseFull { .. } => {
+                Self::InsufficientStorage(e.to_string())
+            }
             StoreError::Corrupt { .. }
             | StoreError::Replaced { .. }
             | StoreError::ReadOnly { .. }
-            | StoreError::Unavailable { .. } => Self::StoreUnavailable(e.to_string()),
-            StoreError::Sqlite(_) => Self::Internal(e.to_string()),
+            | StoreError::Unavailable { .. }
+            | StoreError::DatabaseUnavailable { .. } => Self::StoreUnavailable(e.to_string()),
+            StoreError::Sqlite(_) | StoreError::Postgres { .. } | StoreError::Migration { .. } => {
+                Self::Internal(e.to_string())
+            }
         }
     }
 }

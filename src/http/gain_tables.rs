@@ -12,7 +12,7 @@ use axum::response::{IntoResponse, Response};
 use pdc_core::InputError;
 use pdc_core::UnplannedSpecification;
 use pdc_core::{is_table_id, table_id, GainTable, Provenance, SolverInfo};
-use pdc_core::{Effort, Refusal};
+use pdc_core::{Effort, Infeasibility, Refusal};
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;
 use std::sync::Arc;
@@ -211,9 +211,39 @@ async fn known(ctx: &ApiContext, hash: &str) -> Result<Option<MadeTable>, ApiErr
     if let Some(table) = find(ctx, &id).await? {
         return Ok(Some(MadeTable { id, table, written: Written::Existed }));
     }
-    match ctx.known_infeasible(hash) {
-        Some(answer) => Err(ApiError::Infeasible(Box::new((*answer).clone()))),
-        None => Ok(None),
+    if let Some(answer) = ctx.known_infeasible(hash) {
+        return Err(ApiError::Infeasible(Box::new((*answer).clone())));
+    }
+    // Another replica (or an earlier run) may have found it infeasible.
+    let key = hash.to_string();
+    let Some(json) = ctx.with_store(move |s| s.infeasible(&key, SERVICE_VERSION)).await? else {
+        return Ok(None);
+    };
+    match serde_json::from_str::<Infeasibility>(&json) {
+        Ok(answer) => {
+            let answer = Arc::new(answer);
+            ctx.remember_infeasible(hash, Arc::clone(&answer));
+            Err(ApiError::Infeasible(Box::new((*answer).clone())))
+        }
+        Err(e) => {
+            tracing::warn!(hash, error = %e, "a remembered infeasibility answer does not parse: solving again");
+            Ok(None)
+        }
+    }
+}
+
+/// The version whose solver found a remembered answer (another version's may answer otherwise).
+const SERVICE_VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// Remembers an infeasibility in memory and in the store. The store's copy spares other
+/// replicas (and the next start) the search; failing to write it costs only that, so it is
+/// logged, and the request still gets its 422.
+async fn remember_infeasible(ctx: &ApiContext, hash: &str, answer: &Infeasibility) {
+    ctx.remember_infeasible(hash, Arc::new(answer.clone()));
+    let json = serde_json::to_string(answer).expect("an infeasibility serializes");
+    let key = hash.to_string();
+    if let Err(e) = ctx.with_store(move |s| s.remember_infeasible(&key, SERVICE_VERSION, &json)).await {
+        tracing::warn!(hash, error = %e, "the infeasibility answer could not be stored (kept in memory)");
     }
 }
 
@@ -259,7 +289,7 @@ async fn plan_synthesize_and_store(
     let (report_svg, verified) = match admission.run(ctx, made).await? {
         Ok(verified) => verified,
         Err(Refusal::Infeasible(i)) => {
-            ctx.remember_infeasible(&hash, Arc::new((*i).clone()));
+            remember_infeasible(ctx, &hash, &i).await;
             return Err(ApiError::Infeasible(i));
         }
         Err(Refusal::Invalid(e)) => return Err(ApiError::InvalidInput(e)),

@@ -60,7 +60,7 @@ fn insert_bounded<V>(map: &RwLock<HashMap<String, V>>, key: &str, value: V) {
 /// Everything a handler needs; cloned per request (all fields are shared).
 #[derive(Clone)]
 pub struct ApiContext {
-    pub store: Arc<Store>,
+    pub store: Arc<dyn Store>,
     pub keys: Arc<Keyring>,
     pub metrics: Arc<Metrics>,
     pub token: Arc<String>,
@@ -111,10 +111,10 @@ impl ApiContext {
     pub async fn with_store<T, F>(&self, f: F) -> Result<T, ApiError>
     where
         T: Send + 'static,
-        F: FnOnce(&Store) -> Result<T, crate::store::StoreError> + Send + 'static,
+        F: FnOnce(&dyn Store) -> Result<T, crate::store::StoreError> + Send + 'static,
     {
         let store = Arc::clone(&self.store);
-        Ok(tokio::task::spawn_blocking(move || f(&store)).await??)
+        Ok(tokio::task::spawn_blocking(move || f(&*store)).await??)
     }
 
     fn token_matches(&self, request: &Request) -> bool {

@@ -82,7 +82,7 @@ pub async fn put_profile(
     // two concurrent PUTs the one kept is the one with the later `updated_at`.
     let (n, t) = (name.clone(), table_id.clone());
     let (written, updated_at) = ctx
-        .with_store(move |s| s.put_profile(&n, &t, super::gain_tables::now_rfc3339))
+        .with_store(move |s| s.put_profile(&n, &t))
         .await?
         .ok_or_else(unknown)?;
     let status = if written == Written::Created { StatusCode::CREATED } else { StatusCode::OK };

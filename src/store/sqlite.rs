@@ -16,106 +16,12 @@ use rusqlite::types::ValueRef;
 use rusqlite::{
     params, Connection, ErrorCode, OpenFlags, OptionalExtension, Transaction, TransactionBehavior,
 };
-use std::io::Write;
+use super::{rfc3339, Store, StoreError, StoredTable, Summary, Svg, Written, MIGRATION_ZSTD_LEVEL};
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Condvar, Mutex, MutexGuard};
 use std::time::Duration;
-use thiserror::Error;
-
-#[derive(Debug, Error)]
-pub enum StoreError {
-    /// Found at start (bounded `quick_check`) or by a query at run time.
-    #[error(
-        "database {path} is corrupt ({detail}); restore it from a backup or move it aside to start empty"
-    )]
-    Corrupt { path: PathBuf, detail: String },
-    /// Deleted, or another file put in its place, since the service opened it: a write now
-    /// would be lost at the next start, so none is acknowledged.
-    #[error("database {path} is gone or was replaced since the service opened it; restart the service")]
-    Replaced { path: PathBuf },
-    #[error("database {path} is read-only ({detail})")]
-    ReadOnly { path: PathBuf, detail: String },
-    /// SQLITE_FULL: the transaction was rolled back, nothing of it is stored.
-    #[error("the disk holding database {path} is full")]
-    Full { path: PathBuf },
-    /// Locked by another process past the busy timeout, or an I/O error.
-    #[error("database {path} is unavailable ({detail})")]
-    Unavailable { path: PathBuf, detail: String },
-    #[error("database: {0}")]
-    Sqlite(#[from] rusqlite::Error),
-}
-
-/// A table as stored: the exact signed JSON bytes and the compact JWS over them.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct StoredTable {
-    pub id: String,
-    pub table_json: String,
-    pub jws: String,
-    pub key_id: String,
-    pub created_at: String,
-}
-
-/// A stored `report.svg`: zstd (what is written now), or the plain text an older version wrote
-/// and that could not be compressed yet (a read-only database is served as it is).
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Svg {
-    Zstd(Vec<u8>),
-    Plain(Vec<u8>),
-}
-
-/// zstd level 19 with its 8 MB window: the four rows of a report repeat the same reference
-/// curves far apart, which gzip's 32 KB window cannot see (paper case: 422 KB of SVG, gzip -9
-/// 86 KB, zstd 19 ~40 KB). Written once (~0.2 s on the blocking pool), read rarely.
-const ZSTD_LEVEL: i32 = 19;
-
-/// The level of the start-up migration of old plain reports: fast, so that a big old database
-/// does not hold the start for long (still within a few KB of level 19).
-const MIGRATION_ZSTD_LEVEL: i32 = 9;
-
-impl Svg {
-    pub fn compress(svg: &str) -> Self {
-        Self::compress_at(svg, ZSTD_LEVEL)
-    }
-
-    fn compress_at(svg: &str, level: i32) -> Self {
-        Self::Zstd(zstd::bulk::compress(svg.as_bytes(), level).expect("compressing in memory"))
-    }
-
-    /// The SVG text, decompressed if need be.
-    pub fn plain(&self) -> std::io::Result<Vec<u8>> {
-        match self {
-            Self::Plain(bytes) => Ok(bytes.clone()),
-            Self::Zstd(bytes) => zstd::stream::decode_all(&bytes[..]),
-        }
-    }
-
-    /// The SVG gzip-compressed (level 6), for HTTP clients that accept gzip but not zstd.
-    pub fn gzip(&self) -> std::io::Result<Vec<u8>> {
-        let plain = self.plain()?;
-        let mut encoder =
-            flate2::write::GzEncoder::new(Vec::with_capacity(plain.len() / 4), flate2::Compression::new(6));
-        encoder.write_all(&plain)?;
-        encoder.finish()
-    }
-}
-
-/// A page of table summaries.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Summary {
-    pub id: String,
-    pub specification_hash: String,
-    pub key_id: String,
-    pub created_at: String,
-}
-
-/// Whether a write made something new.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Written {
-    Created,
-    Existed,
-}
 
 /// Which file a path names.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -174,7 +80,7 @@ impl Drop for Reader<'_> {
 /// each other on a small machine.
 const READERS: usize = 4;
 
-pub struct Store {
+pub struct SqliteStore {
     path: PathBuf,
     identity: Identity,
     /// The `-wal` file's identity at open: deleting it loses what it holds.
@@ -212,6 +118,13 @@ CREATE TABLE IF NOT EXISTS profiles (
 -- Start-up reads the distinct kids to check every table's key is there: without an index that
 -- scans every row (0.4-0.5 s for 5,800 tables), with it a covering-index scan (0.01 s).
 CREATE INDEX IF NOT EXISTS gain_tables_key_id ON gain_tables(key_id);
+-- Infeasibility answers, by specification hash and the service version that found them.
+CREATE TABLE IF NOT EXISTS infeasible_answers (
+    specification_hash TEXT NOT NULL,
+    service_version TEXT NOT NULL,
+    answer_json TEXT NOT NULL,
+    PRIMARY KEY (specification_hash, service_version)
+);
 ";
 
 /// `PRAGMA user_version` of the current schema (1: reports stored zstd-compressed).
@@ -226,7 +139,7 @@ fn is_corruption(e: &rusqlite::Error) -> bool {
     matches!(e.sqlite_error_code(), Some(ErrorCode::DatabaseCorrupt | ErrorCode::NotADatabase))
 }
 
-impl Store {
+impl SqliteStore {
     /// Opens (creating if need be), checks and migrates the database. A corrupt file is refused;
     /// a read-only one is opened for reads (and `/readyz` says it is not ready).
     pub fn open(path: &Path) -> Result<Self, StoreError> {
@@ -482,15 +395,11 @@ impl Store {
         })
     }
 
-    /// Points profile `name` at `table_id`, stamped with `now()` taken under the write lock: of
+    /// Points profile `name` at `table_id`, stamped with the time taken under the write lock: of
     /// two concurrent PUTs, the one committed last has the later `updated_at` and is the one
     /// kept. `None` when the table does not exist; else whether the profile is new, and the time.
-    pub fn put_profile(
-        &self,
-        name: &str,
-        table_id: &str,
-        now: impl FnOnce() -> String,
-    ) -> Result<Option<(Written, String)>, StoreError> {
+    pub fn put_profile(&self, name: &str, table_id: &str) -> Result<Option<(Written, String)>, StoreError> {
+        let now = || rfc3339(time::OffsetDateTime::now_utc());
         self.write(|tx| {
             let exists = |sql: &str, key: &str| tx.query_row(sql, [key], |_| Ok(())).optional().map(|r| r.is_some());
             if !exists("SELECT 1 FROM gain_tables WHERE id = ?1", table_id)? {
@@ -600,7 +509,7 @@ fn writable(path: &Path) -> std::io::Result<()> {
     }
 }
 
-impl Store {
+impl SqliteStore {
     /// The distinct key ids that signed the stored tables: a start refuses when one of them has
     /// no key file, instead of generating a key the stored tables do not verify against.
     pub fn key_ids(&self) -> Result<Vec<String>, StoreError> {
@@ -608,6 +517,74 @@ impl Store {
         let mut stmt = conn.prepare("SELECT DISTINCT key_id FROM gain_tables ORDER BY key_id")?;
         let kids = stmt.query_map([], |r| r.get(0))?.collect::<Result<_, _>>()?;
         Ok(kids)
+    }
+
+    pub fn infeasible(&self, specification_hash: &str, service_version: &str) -> Result<Option<String>, StoreError> {
+        let found = self.read(|c| {
+            c.prepare_cached(
+                "SELECT answer_json FROM infeasible_answers WHERE specification_hash = ?1 AND service_version = ?2",
+            )?
+            .query_row([specification_hash, service_version], |r| r.get(0))
+            .optional()
+        });
+        match found {
+            // A database opened read-only that an older version wrote has no such table: it
+            // remembers no answer.
+            Err(StoreError::Sqlite(e)) if e.to_string().contains("no such table") => Ok(None),
+            other => other,
+        }
+    }
+
+    pub fn remember_infeasible(
+        &self,
+        specification_hash: &str,
+        service_version: &str,
+        answer_json: &str,
+    ) -> Result<(), StoreError> {
+        self.write(|tx| {
+            tx.execute(
+                "INSERT OR IGNORE INTO infeasible_answers (specification_hash, service_version, answer_json)
+                 VALUES (?1, ?2, ?3)",
+                params![specification_hash, service_version, answer_json],
+            )
+        })
+        .map(|_| ())
+    }
+}
+
+impl Store for SqliteStore {
+    fn readiness(&self) -> Result<(), StoreError> {
+        SqliteStore::readiness(self)
+    }
+    fn check_writable(&self) -> Result<(), StoreError> {
+        SqliteStore::check_writable(self)
+    }
+    fn insert_table(&self, t: &StoredTable, hash: &str, report: Option<&Svg>) -> Result<Written, StoreError> {
+        SqliteStore::insert_table(self, t, hash, report)
+    }
+    fn table(&self, id: &str) -> Result<Option<StoredTable>, StoreError> {
+        SqliteStore::table(self, id)
+    }
+    fn report(&self, id: &str) -> Result<Option<Option<Svg>>, StoreError> {
+        SqliteStore::report(self, id)
+    }
+    fn list(&self, after: Option<&str>, limit: u32) -> Result<Vec<Summary>, StoreError> {
+        SqliteStore::list(self, after, limit)
+    }
+    fn put_profile(&self, name: &str, table_id: &str) -> Result<Option<(Written, String)>, StoreError> {
+        SqliteStore::put_profile(self, name, table_id)
+    }
+    fn profile(&self, name: &str) -> Result<Option<String>, StoreError> {
+        SqliteStore::profile(self, name)
+    }
+    fn key_ids(&self) -> Result<Vec<String>, StoreError> {
+        SqliteStore::key_ids(self)
+    }
+    fn infeasible(&self, hash: &str, version: &str) -> Result<Option<String>, StoreError> {
+        SqliteStore::infeasible(self, hash, version)
+    }
+    fn remember_infeasible(&self, hash: &str, version: &str, answer_json: &str) -> Result<(), StoreError> {
+        SqliteStore::remember_infeasible(self, hash, version, answer_json)
     }
 }
 
@@ -625,14 +602,10 @@ mod tests {
         }
     }
 
-    fn now() -> String {
-        "now".into()
-    }
-
     #[test]
     fn tables_are_immutable_and_paged() {
         let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&dir.path().join("db.sqlite")).unwrap();
+        let store = SqliteStore::open(&dir.path().join("db.sqlite")).unwrap();
         assert_eq!(store.insert_table(&table("b"), "h", None).unwrap(), Written::Created);
         let mut other = table("b");
         other.table_json = "{\"x\":1}".into();
@@ -646,24 +619,9 @@ mod tests {
     }
 
     #[test]
-    fn profiles_follow_and_need_a_table() {
-        let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&dir.path().join("db.sqlite")).unwrap();
-        store.insert_table(&table("a"), "h", None).unwrap();
-        assert_eq!(store.put_profile("p", "a", now).unwrap(), Some((Written::Created, "now".into())));
-        assert_eq!(
-            store.put_profile("p", "a", || "later".into()).unwrap(),
-            Some((Written::Existed, "later".into()))
-        );
-        assert_eq!(store.profile("p").unwrap().as_deref(), Some("a"));
-        assert_eq!(store.put_profile("q", "missing", now).unwrap(), None);
-        assert_eq!(store.profile("q").unwrap(), None);
-    }
-
-    #[test]
     fn reports_are_stored_compressed_and_come_back_whole() {
         let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&dir.path().join("db.sqlite")).unwrap();
+        let store = SqliteStore::open(&dir.path().join("db.sqlite")).unwrap();
         let svg: String = (0..2000).map(|i| format!("<line x1=\"{i}\" y1=\"{}\"/>", i % 37)).collect();
         let compressed = Svg::compress(&svg);
         let Svg::Zstd(bytes) = &compressed else { panic!("zstd") };
@@ -695,7 +653,7 @@ mod tests {
             old.execute("INSERT INTO gain_tables VALUES ('a', 'h', '{}', 'a.b.c', 'k', 'now', ?1)", [&svg])
                 .unwrap();
         }
-        let store = Store::open(&path).unwrap();
+        let store = SqliteStore::open(&path).unwrap();
         let back = store.report("a").unwrap().unwrap().unwrap();
         assert!(matches!(back, Svg::Zstd(_)), "compressed by the migration");
         assert_eq!(back.plain().unwrap(), svg.as_bytes());
@@ -707,7 +665,7 @@ mod tests {
     fn no_write_is_committed_once_the_file_is_gone_or_replaced() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("db.sqlite");
-        let store = Store::open(&path).unwrap();
+        let store = SqliteStore::open(&path).unwrap();
         store.insert_table(&table("a"), "h", None).unwrap();
         store.readiness().unwrap();
         std::fs::rename(&path, dir.path().join("moved.sqlite")).unwrap();
@@ -724,7 +682,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("db.sqlite");
         {
-            let store = Store::open(&path).unwrap();
+            let store = SqliteStore::open(&path).unwrap();
             let svg: String = (0..20_000).map(|i| format!("{i:08x}")).collect();
             for i in 0..20 {
                 store
@@ -736,7 +694,7 @@ mod tests {
         let middle = bytes.len() / 2 / 4096 * 4096;
         bytes[middle..middle + 3 * 4096].fill(0xA5);
         std::fs::write(&path, &bytes).unwrap();
-        let Err(e) = Store::open(&path) else { panic!("a corrupt file opened") };
+        let Err(e) = SqliteStore::open(&path) else { panic!("a corrupt file opened") };
         assert!(matches!(e, StoreError::Corrupt { .. }), "{e}");
         assert!(e.to_string().contains(&path.display().to_string()), "{e}");
     }
