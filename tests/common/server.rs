@@ -76,6 +76,11 @@ impl Server {
         request.bearer_auth(self.token())
     }
 
+    /// The process id (to signal a server shared between threads).
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// SIGKILL: no chance to flush anything.
     pub fn kill9(mut self) {
         self.child.kill().unwrap();
