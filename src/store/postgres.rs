@@ -87,6 +87,17 @@ impl Drop for PostgresStore {
     }
 }
 
+/// An error and its causes (tokio-postgres says "error connecting to server"; the cause says why).
+fn with_causes(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        text.push_str(&format!(": {c}"));
+        cause = c.source();
+    }
+    text
+}
+
 /// `host:port/dbname` of a configuration.
 fn describe(config: &tokio_postgres::Config) -> String {
     use tokio_postgres::config::Host;
@@ -168,7 +179,7 @@ impl PostgresStore {
         let target = self.target.clone();
         let Some(db) = e.as_db_error() else {
             // Not an answer of the server: the connection broke, or could not be made.
-            return StoreError::DatabaseUnavailable { target, detail: e.to_string() };
+            return StoreError::DatabaseUnavailable { target, detail: with_causes(&e) };
         };
         let code = db.code().code();
         let detail = format!("{code}: {}", db.message());
