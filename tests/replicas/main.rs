@@ -151,24 +151,15 @@ fn a_table_and_a_profile_written_on_a_are_served_by_b() {
 fn a_replica_on_postgresql_refuses_to_start_without_the_shared_key() {
     let Some(cluster) = Cluster::new() else { return };
     let empty = tempfile::tempdir().unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
+    let child = Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
         .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
         .arg(empty.path())
         .args(["--database-url", &cluster.url])
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let status = loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            break status;
-        }
-        assert!(Instant::now() < deadline, "the replica did not exit");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let mut stderr = String::new();
-    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
-    assert!(!status.success());
+    let (ok, stderr) = exits_within(child, Duration::from_secs(30));
+    assert!(!ok, "started without a key: {stderr}");
     assert!(stderr.contains("holds no signing key") && stderr.contains("keys rotate"), "{stderr}");
     assert!(!empty.path().join("keys").exists(), "no key was generated");
 }
@@ -305,4 +296,79 @@ fn with_postgresql_stopped_writes_are_503_cached_reads_are_served_and_both_recov
     same(&b.get("/v1/profiles/lab/gain-table").text().unwrap(), &other, "B follows A's profile after");
     same(&a.get(&format!("/v1/gain-tables/{}", id_of(&other))).text().unwrap(), &other, "A serves B's table after");
     assert_eq!(cluster.rows(), 2);
+}
+
+/// Waits (bounded) for a process to exit, returning whether it succeeded and its stderr.
+fn exits_within(mut child: std::process::Child, within: Duration) -> (bool, String) {
+    let deadline = Instant::now() + within;
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("the process did not exit within {within:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    (status.success(), stderr)
+}
+
+#[test]
+fn a_replica_does_not_start_while_postgresql_is_unreachable() {
+    let dir = tempfile::tempdir().unwrap();
+    let rotated = Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
+        .args(["keys", "rotate", "--data-dir"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(rotated.status.success());
+    // A port nothing listens on (bound, then released).
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let started = Instant::now();
+    let child = Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg(dir.path())
+        .args(["--database-url", &format!("postgres://postgres:secret-password@127.0.0.1:{port}/db")])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (ok, stderr) = exits_within(child, Duration::from_secs(30));
+    assert!(!ok, "started without its database: {stderr}");
+    assert!(stderr.contains(&format!("127.0.0.1:{port}/db")) && stderr.contains("unavailable"), "{stderr}");
+    assert!(!stderr.contains("secret-password"), "the password is never logged: {stderr}");
+    assert!(started.elapsed() < Duration::from_secs(20), "took {:?}", started.elapsed());
+}
+
+/// `deploy/compose.yaml` cannot be run here; this checks it describes what these tests run.
+#[test]
+fn the_lab_compose_file_runs_the_layout_these_tests_run() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/compose.yaml");
+    let mut compose: serde_norway::Value = serde_norway::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    compose.apply_merge().unwrap();
+    let compose: Value = serde_json::to_value(&compose).unwrap();
+    let services = compose["services"].as_object().unwrap();
+    let replicas: Vec<&Value> = services
+        .values()
+        .filter(|s| s["command"].as_array().is_some_and(|c| c.first().is_some_and(|c| c == "serve")))
+        .collect();
+    assert_eq!(replicas.len(), 2, "two replicas");
+    for replica in &replicas {
+        let env = &replica["environment"];
+        assert!(env["PDC_GAINS_DATABASE_URL"].as_str().unwrap().starts_with("postgres://"));
+        assert_eq!(env["PDC_GAINS_API_TOKEN_FILE"], replicas[0]["environment"]["PDC_GAINS_API_TOKEN_FILE"]);
+        let command: Vec<&str> = replica["command"].as_array().unwrap().iter().map(|c| c.as_str().unwrap()).collect();
+        let data_dir = command[command.iter().position(|c| *c == "--data-dir").unwrap() + 1];
+        let volumes = replica["volumes"].as_array().unwrap();
+        assert!(volumes.contains(&json!(format!("keys:{data_dir}/keys:ro"))), "the shared keys, read-only: {volumes:?}");
+        assert!(replica["healthcheck"]["test"].is_array());
+        assert_eq!(replica["depends_on"]["postgres"]["condition"], "service_healthy");
+        assert_eq!(replica["depends_on"]["keys-init"]["condition"], "service_completed_successfully");
+    }
+    assert!(services["postgres"]["healthcheck"]["test"].to_string().contains("pg_isready"));
+    let init = services["keys-init"]["command"].to_string();
+    assert!(init.contains("keys rotate"), "{init}");
+    assert!(services["keys-init"]["volumes"].as_array().unwrap().iter().any(|v| v.as_str().unwrap().starts_with("keys:") && !v.as_str().unwrap().ends_with(":ro")));
 }
