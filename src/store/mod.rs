@@ -29,8 +29,12 @@ pub trait Store: Send + Sync {
     /// itself checks again.
     fn check_writable(&self) -> Result<(), StoreError>;
     /// Inserts unless the id exists (the first writer wins; nothing is replaced).
-    fn insert_table(&self, t: &StoredTable, specification_hash: &str, report: Option<&Svg>)
-        -> Result<Written, StoreError>;
+    fn insert_table(
+        &self,
+        t: &StoredTable,
+        specification_hash: &str,
+        report: Option<&Svg>,
+    ) -> Result<Written, StoreError>;
     fn table(&self, id: &str) -> Result<Option<StoredTable>, StoreError>;
     /// The report of table `id`: `None` when there is no such table, `Some(None)` when it has
     /// no report.
@@ -48,7 +52,11 @@ pub trait Store: Send + Sync {
     fn key_ids(&self) -> Result<Vec<String>, StoreError>;
     /// The infeasibility answer (JSON) remembered for a specification hash by this service
     /// version (another version's solver may answer otherwise, so its answers are not used).
-    fn infeasible(&self, specification_hash: &str, service_version: &str) -> Result<Option<String>, StoreError>;
+    fn infeasible(
+        &self,
+        specification_hash: &str,
+        service_version: &str,
+    ) -> Result<Option<String>, StoreError>;
     /// Remembers an infeasibility answer; a second answer for the same key is ignored.
     fn remember_infeasible(
         &self,
@@ -168,4 +176,3 @@ pub enum Written {
     Created,
     Existed,
 }
-

@@ -132,11 +132,8 @@ impl PostgresStore {
             .enable_all()
             .build()
             .map_err(|e| StoreError::Postgres { target: target.clone(), detail: format!("runtime: {e}") })?;
-        let manager = Manager::from_config(
-            config,
-            NoTls,
-            ManagerConfig { recycling_method: RecyclingMethod::Fast },
-        );
+        let manager =
+            Manager::from_config(config, NoTls, ManagerConfig { recycling_method: RecyclingMethod::Fast });
         let pool = Pool::builder(manager)
             .max_size(POOL_SIZE)
             .runtime(Runtime::Tokio1)

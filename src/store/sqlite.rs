@@ -12,11 +12,11 @@
 //! file and it is writable. Corruption or a read-only file seen at run time is remembered, so
 //! `/readyz` reports it until the service is restarted on a sound database.
 
+use super::{rfc3339, Store, StoreError, StoredTable, Summary, Svg, Written, MIGRATION_ZSTD_LEVEL};
 use rusqlite::types::ValueRef;
 use rusqlite::{
     params, Connection, ErrorCode, OpenFlags, OptionalExtension, Transaction, TransactionBehavior,
 };
-use super::{rfc3339, Store, StoreError, StoredTable, Summary, Svg, Written, MIGRATION_ZSTD_LEVEL};
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -519,7 +519,11 @@ impl SqliteStore {
         Ok(kids)
     }
 
-    pub fn infeasible(&self, specification_hash: &str, service_version: &str) -> Result<Option<String>, StoreError> {
+    pub fn infeasible(
+        &self,
+        specification_hash: &str,
+        service_version: &str,
+    ) -> Result<Option<String>, StoreError> {
         let found = self.read(|c| {
             c.prepare_cached(
                 "SELECT answer_json FROM infeasible_answers WHERE specification_hash = ?1 AND service_version = ?2",

@@ -184,8 +184,11 @@ impl Postgres {
             self.dir.path().display()
         );
         let log = self.dir.path().join("server.log").display().to_string();
-        let (ok, out) =
-            self.tool("pg_ctl", &["start", "-w", "-t", "60", "-D", &self.data(), "-l", &log, "-o", &options], Duration::from_secs(90));
+        let (ok, out) = self.tool(
+            "pg_ctl",
+            &["start", "-w", "-t", "60", "-D", &self.data(), "-l", &log, "-o", &options],
+            Duration::from_secs(90),
+        );
         if ok {
             Ok(())
         } else {
@@ -195,7 +198,8 @@ impl Postgres {
 
     /// Stops the server (`pg_ctl stop -m fast`: open connections are cut).
     pub fn stop(&self) {
-        let (ok, out) = self.tool("pg_ctl", &["stop", "-w", "-m", "fast", "-D", &self.data()], Duration::from_secs(60));
+        let (ok, out) =
+            self.tool("pg_ctl", &["stop", "-w", "-m", "fast", "-D", &self.data()], Duration::from_secs(60));
         assert!(ok, "pg_ctl stop failed: {out}");
     }
 
@@ -214,7 +218,22 @@ impl Postgres {
         let port = self.port.to_string();
         let (ok, out) = self.tool(
             "psql",
-            &["-X", "-q", "-t", "-A", "-h", "127.0.0.1", "-p", &port, "-U", "postgres", "-d", database, "-c", sql],
+            &[
+                "-X",
+                "-q",
+                "-t",
+                "-A",
+                "-h",
+                "127.0.0.1",
+                "-p",
+                &port,
+                "-U",
+                "postgres",
+                "-d",
+                database,
+                "-c",
+                sql,
+            ],
             Duration::from_secs(30),
         );
         assert!(ok, "psql failed on {sql}: {out}");
@@ -229,13 +248,21 @@ impl Postgres {
 
     /// Stops the server and removes its directory (for a server kept in a static).
     pub fn stop_and_remove(&self) {
-        let _ = self.tool("pg_ctl", &["stop", "-w", "-m", "immediate", "-D", &self.data()], Duration::from_secs(60));
+        let _ = self.tool(
+            "pg_ctl",
+            &["stop", "-w", "-m", "immediate", "-D", &self.data()],
+            Duration::from_secs(60),
+        );
         let _ = std::fs::remove_dir_all(self.dir.path());
     }
 }
 
 impl Drop for Postgres {
     fn drop(&mut self) {
-        let _ = self.tool("pg_ctl", &["stop", "-w", "-m", "immediate", "-D", &self.data()], Duration::from_secs(60));
+        let _ = self.tool(
+            "pg_ctl",
+            &["stop", "-w", "-m", "immediate", "-D", &self.data()],
+            Duration::from_secs(60),
+        );
     }
 }

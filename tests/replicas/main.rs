@@ -11,8 +11,8 @@ mod common;
 #[allow(dead_code)]
 mod pg_server;
 
-use common::server::{problem, Server};
 use common::read_fixture;
+use common::server::{problem, Server};
 use pg_server::Postgres;
 use serde_json::{json, Value};
 use std::path::Path;
@@ -103,7 +103,10 @@ fn wait_for(server: &Server, path: &str, status: u16, within: Duration) -> reqwe
         match response {
             Ok(r) if r.status().as_u16() == status => return r,
             other => {
-                assert!(Instant::now() < deadline, "{path} did not answer {status} within {within:?}: {other:?}");
+                assert!(
+                    Instant::now() < deadline,
+                    "{path} did not answer {status} within {within:?}: {other:?}"
+                );
                 std::thread::sleep(Duration::from_millis(100));
             }
         }
@@ -137,7 +140,11 @@ fn a_table_and_a_profile_written_on_a_are_served_by_b() {
     let other = b.post("/v1/gain-tables", &spec(1));
     assert_eq!(other.status().as_u16(), 201);
     let other = other.text().unwrap();
-    let moved = b.send_json(reqwest::Method::PUT, "/v1/profiles/lab", &json!({"table_id": id_of(&other)}).to_string());
+    let moved = b.send_json(
+        reqwest::Method::PUT,
+        "/v1/profiles/lab",
+        &json!({"table_id": id_of(&other)}).to_string(),
+    );
     assert_eq!(moved.status().as_u16(), 200);
     same(&a.get("/v1/profiles/lab/gain-table").text().unwrap(), &other, "A follows B's profile");
     // Both sign with the shared key: one key in the JWKS of each.
@@ -269,7 +276,8 @@ fn with_postgresql_stopped_writes_are_503_cached_reads_are_served_and_both_recov
         let started = Instant::now();
         let body = problem(server.post("/v1/gain-tables", &spec(31)), 503);
         assert_eq!(body["type"], "urn:pdc-gains:problem:store-unavailable");
-        let moved = server.send_json(reqwest::Method::PUT, "/v1/profiles/lab", &json!({"table_id": id}).to_string());
+        let moved =
+            server.send_json(reqwest::Method::PUT, "/v1/profiles/lab", &json!({"table_id": id}).to_string());
         problem(moved, 503);
         assert!(started.elapsed() < Duration::from_secs(25), "writes took {:?}", started.elapsed());
         eprintln!("{}: two refused writes in {:?}", server.base, started.elapsed());
@@ -291,10 +299,18 @@ fn with_postgresql_stopped_writes_are_503_cached_reads_are_served_and_both_recov
     let made = b.post("/v1/gain-tables", &spec(31));
     assert_eq!(made.status().as_u16(), 201);
     let other = made.text().unwrap();
-    let moved = a.send_json(reqwest::Method::PUT, "/v1/profiles/lab", &json!({"table_id": id_of(&other)}).to_string());
+    let moved = a.send_json(
+        reqwest::Method::PUT,
+        "/v1/profiles/lab",
+        &json!({"table_id": id_of(&other)}).to_string(),
+    );
     assert_eq!(moved.status().as_u16(), 200);
     same(&b.get("/v1/profiles/lab/gain-table").text().unwrap(), &other, "B follows A's profile after");
-    same(&a.get(&format!("/v1/gain-tables/{}", id_of(&other))).text().unwrap(), &other, "A serves B's table after");
+    same(
+        &a.get(&format!("/v1/gain-tables/{}", id_of(&other))).text().unwrap(),
+        &other,
+        "A serves B's table after",
+    );
     assert_eq!(cluster.rows(), 2);
 }
 
@@ -346,7 +362,8 @@ fn a_replica_does_not_start_while_postgresql_is_unreachable() {
 #[test]
 fn the_lab_compose_file_runs_the_layout_these_tests_run() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/compose.yaml");
-    let mut compose: serde_norway::Value = serde_norway::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let mut compose: serde_norway::Value =
+        serde_norway::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     compose.apply_merge().unwrap();
     let compose: Value = serde_json::to_value(&compose).unwrap();
     let services = compose["services"].as_object().unwrap();
@@ -359,10 +376,14 @@ fn the_lab_compose_file_runs_the_layout_these_tests_run() {
         let env = &replica["environment"];
         assert!(env["PDC_GAINS_DATABASE_URL"].as_str().unwrap().starts_with("postgres://"));
         assert_eq!(env["PDC_GAINS_API_TOKEN_FILE"], replicas[0]["environment"]["PDC_GAINS_API_TOKEN_FILE"]);
-        let command: Vec<&str> = replica["command"].as_array().unwrap().iter().map(|c| c.as_str().unwrap()).collect();
+        let command: Vec<&str> =
+            replica["command"].as_array().unwrap().iter().map(|c| c.as_str().unwrap()).collect();
         let data_dir = command[command.iter().position(|c| *c == "--data-dir").unwrap() + 1];
         let volumes = replica["volumes"].as_array().unwrap();
-        assert!(volumes.contains(&json!(format!("keys:{data_dir}/keys:ro"))), "the shared keys, read-only: {volumes:?}");
+        assert!(
+            volumes.contains(&json!(format!("keys:{data_dir}/keys:ro"))),
+            "the shared keys, read-only: {volumes:?}"
+        );
         assert!(replica["healthcheck"]["test"].is_array());
         assert_eq!(replica["depends_on"]["postgres"]["condition"], "service_healthy");
         assert_eq!(replica["depends_on"]["keys-init"]["condition"], "service_completed_successfully");
@@ -370,5 +391,9 @@ fn the_lab_compose_file_runs_the_layout_these_tests_run() {
     assert!(services["postgres"]["healthcheck"]["test"].to_string().contains("pg_isready"));
     let init = services["keys-init"]["command"].to_string();
     assert!(init.contains("keys rotate"), "{init}");
-    assert!(services["keys-init"]["volumes"].as_array().unwrap().iter().any(|v| v.as_str().unwrap().starts_with("keys:") && !v.as_str().unwrap().ends_with(":ro")));
+    assert!(services["keys-init"]["volumes"].as_array().unwrap().iter().any(|v| v
+        .as_str()
+        .unwrap()
+        .starts_with("keys:")
+        && !v.as_str().unwrap().ends_with(":ro")));
 }

@@ -226,9 +226,21 @@ fn infeasible_answers_are_remembered_per_version(open: Open) {
     assert_eq!(store.infeasible("h", "1.0.0").unwrap(), None);
     store.remember_infeasible("h", "1.0.0", "{\"failed\":[]}").unwrap();
     store.remember_infeasible("h", "1.0.0", "{\"other\":true}").unwrap();
-    assert_eq!(store.infeasible("h", "1.0.0").unwrap().as_deref(), Some("{\"failed\":[]}"), "the first is kept");
-    assert_eq!(store.infeasible("h", "1.1.0").unwrap(), None, "another version's solver may answer otherwise");
-    assert_eq!(open().infeasible("h", "1.0.0").unwrap().as_deref(), Some("{\"failed\":[]}"), "another handle sees it");
+    assert_eq!(
+        store.infeasible("h", "1.0.0").unwrap().as_deref(),
+        Some("{\"failed\":[]}"),
+        "the first is kept"
+    );
+    assert_eq!(
+        store.infeasible("h", "1.1.0").unwrap(),
+        None,
+        "another version's solver may answer otherwise"
+    );
+    assert_eq!(
+        open().infeasible("h", "1.0.0").unwrap().as_deref(),
+        Some("{\"failed\":[]}"),
+        "another handle sees it"
+    );
 }
 
 fn a_sound_store_is_ready(open: Open) {
