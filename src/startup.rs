@@ -114,6 +114,14 @@ pub fn context(args: &ServeArgs) -> Result<ApiContext, StartupError> {
                      data dir; give every replica the same --api-token-file"
                 );
             }
+            let sqlite = args.data_dir.join("gain-tables.sqlite");
+            if sqlite.exists() {
+                tracing::warn!(
+                    path = %sqlite.display(),
+                    "--database-url is given: the SQLite database in the data dir is left as it is and \
+                     not served (its tables are not in PostgreSQL unless copied there)"
+                );
+            }
             Arc::new(PostgresStore::connect(&url.0)?)
         }
         None => Arc::new(SqliteStore::open(&args.data_dir.join("gain-tables.sqlite"))?),
