@@ -8,9 +8,9 @@
 //!
 //! Every wait is bounded, so that a stopped or unreachable PostgreSQL gives 503s within seconds,
 //! never a hang: connecting ([`CONNECT_TIMEOUT`]), waiting for a pooled connection
-//! ([`WAIT_TIMEOUT`]), and each whole operation ([`OPERATION_TIMEOUT`]). Connections that broke
-//! while PostgreSQL was away are dropped by the pool and replaced on the next call, so the
-//! service recovers by itself when PostgreSQL returns.
+//! ([`WAIT_TIMEOUT`]), each whole operation ([`OPERATION_TIMEOUT`]) and each readiness probe
+//! ([`PROBE_TIMEOUT`]). Connections that broke while PostgreSQL was away are dropped by the pool
+//! and replaced on the next call, so the service recovers by itself when PostgreSQL returns.
 //!
 //! Durability is PostgreSQL's: a write returns once its transaction committed (with the server's
 //! default `synchronous_commit = on`, flushed to its WAL). Tables are inserted with
@@ -33,7 +33,10 @@ pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(2);
 pub const WAIT_TIMEOUT: Duration = Duration::from_secs(3);
 /// Time for one whole store operation, connection included; past it the call fails (503) and
 /// the connection it held is dropped.
-pub const OPERATION_TIMEOUT: Duration = Duration::from_secs(10);
+pub const OPERATION_TIMEOUT: Duration = Duration::from_secs(5);
+/// Time for a readiness probe (`/readyz`, the check before a synthesis): shorter than a load
+/// balancer's probe timeout.
+pub const PROBE_TIMEOUT: Duration = Duration::from_secs(3);
 /// Connections per replica: the blocking pool runs store calls concurrently.
 const POOL_SIZE: usize = 8;
 
@@ -151,11 +154,19 @@ impl PostgresStore {
     /// Runs `op` on the store's runtime within [`OPERATION_TIMEOUT`], blocking this thread.
     /// Not to be called from an async task (the HTTP layer calls it on the blocking pool).
     fn run<'a, T>(&'a self, op: impl Future<Output = Result<T, StoreError>> + 'a) -> Result<T, StoreError> {
+        self.run_within(OPERATION_TIMEOUT, op)
+    }
+
+    fn run_within<'a, T>(
+        &'a self,
+        limit: Duration,
+        op: impl Future<Output = Result<T, StoreError>> + 'a,
+    ) -> Result<T, StoreError> {
         let runtime = self.runtime.as_ref().expect("present until drop");
         runtime.block_on(async {
-            match tokio::time::timeout(OPERATION_TIMEOUT, op).await {
+            match tokio::time::timeout(limit, op).await {
                 Ok(result) => result,
-                Err(_) => Err(self.unavailable(format!("no answer within {OPERATION_TIMEOUT:?}"))),
+                Err(_) => Err(self.unavailable(format!("no answer within {limit:?}"))),
             }
         })
     }
@@ -230,7 +241,7 @@ impl PostgresStore {
 
     /// The database answers, and takes writes (not a read-only standby).
     fn check_writes(&self) -> Result<(), StoreError> {
-        self.run(async {
+        self.run_within(PROBE_TIMEOUT, async {
             let client = self.client().await?;
             let row = client
                 .query_one("SELECT current_setting('transaction_read_only')", &[])

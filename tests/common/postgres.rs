@@ -208,6 +208,31 @@ impl Postgres {
         self.try_start().unwrap_or_else(|log| panic!("PostgreSQL did not start again:\n{log}"));
     }
 
+    /// The postmaster and its children (backends, background workers).
+    fn pids(&self) -> Vec<String> {
+        let pid_file = std::fs::read_to_string(self.dir.path().join("data/postmaster.pid")).unwrap();
+        let postmaster = pid_file.lines().next().unwrap().trim().to_string();
+        let children = Command::new("pgrep").args(["-P", &postmaster]).output().unwrap();
+        let mut pids = vec![postmaster];
+        pids.extend(String::from_utf8_lossy(&children.stdout).split_whitespace().map(str::to_string));
+        pids
+    }
+
+    fn signal(&self, signal: &str) {
+        let status = Command::new("kill").arg(signal).args(self.pids()).status().unwrap();
+        assert!(status.success(), "kill {signal} failed");
+    }
+
+    /// SIGSTOP to the whole server: connections stay open and nothing answers (a hung server).
+    pub fn freeze(&self) {
+        self.signal("-STOP");
+    }
+
+    /// SIGCONT after [`Self::freeze`].
+    pub fn thaw(&self) {
+        self.signal("-CONT");
+    }
+
     /// `postgres://postgres@127.0.0.1:PORT/DATABASE`.
     pub fn url(&self, database: &str) -> String {
         format!("postgres://postgres@127.0.0.1:{}/{database}", self.port)
@@ -259,6 +284,10 @@ impl Postgres {
 
 impl Drop for Postgres {
     fn drop(&mut self) {
+        // A frozen server (a test that failed between freeze and thaw) would not stop.
+        if self.dir.path().join("data/postmaster.pid").exists() {
+            let _ = Command::new("kill").arg("-CONT").args(self.pids()).status();
+        }
         let _ = self.tool(
             "pg_ctl",
             &["stop", "-w", "-m", "immediate", "-D", &self.data()],

@@ -314,6 +314,46 @@ fn with_postgresql_stopped_writes_are_503_cached_reads_are_served_and_both_recov
     assert_eq!(cluster.rows(), 2);
 }
 
+#[test]
+fn with_postgresql_hung_requests_get_503_within_the_timeouts_and_the_replica_recovers() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(mut cluster) = Cluster::new() else { return };
+    let a = cluster.replica();
+    let created = a.post("/v1/gain-tables", &spec(40));
+    assert_eq!(created.status().as_u16(), 201);
+    let document = created.text().unwrap();
+    let id = id_of(&document);
+
+    cluster.pg.freeze();
+    let timed = |what: &str, limit: Duration, f: &dyn Fn() -> reqwest::blocking::Response, status: u16| {
+        let started = Instant::now();
+        let response = f();
+        let took = started.elapsed();
+        assert!(took < limit, "{what} took {took:?} with PostgreSQL hung");
+        eprintln!("{what}: {status} in {took:?}");
+        if status == 200 {
+            assert_eq!(response.status().as_u16(), 200, "{what}");
+            response.text().unwrap()
+        } else {
+            problem(response, status).to_string()
+        }
+    };
+    // The probe's timeout is 3 s, an operation's 5 s (see src/store/postgres.rs); a POST reads
+    // the table first (one operation), then probes.
+    timed("/readyz", Duration::from_secs(8), &|| a.get("/readyz"), 503);
+    timed("POST", Duration::from_secs(12), &|| a.post("/v1/gain-tables", &spec(41)), 503);
+    let put = || a.send_json(reqwest::Method::PUT, "/v1/profiles/lab", &json!({"table_id": id}).to_string());
+    timed("PUT", Duration::from_secs(8), &put, 503);
+    let served =
+        timed("cached GET", Duration::from_secs(2), &|| a.get(&format!("/v1/gain-tables/{id}")), 200);
+    same(&served, &document, "a cached table while PostgreSQL hangs");
+
+    cluster.pg.thaw();
+    wait_for(&a, "/readyz", 200, Duration::from_secs(30));
+    assert_eq!(a.post("/v1/gain-tables", &spec(41)).status().as_u16(), 201);
+    assert_eq!(put().status().as_u16(), 201);
+}
+
 /// Waits (bounded) for a process to exit, returning whether it succeeded and its stderr.
 fn exits_within(mut child: std::process::Child, within: Duration) -> (bool, String) {
     let deadline = Instant::now() + within;
