@@ -207,7 +207,7 @@ impl PostgresStore {
         self.run(async {
             let mut client = self.client().await?;
             let tx = client.transaction().await.map_err(|e| self.classify(e))?;
-            let step = |e: tokio_postgres::Error| failed(e.to_string());
+            let step = |e: tokio_postgres::Error| failed(with_causes(&e));
             tx.execute("SELECT pg_advisory_xact_lock($1)", &[&MIGRATION_LOCK]).await.map_err(step)?;
             tx.batch_execute(
                 "CREATE TABLE IF NOT EXISTS schema_migrations (
@@ -229,7 +229,9 @@ impl PostgresStore {
                 )));
             }
             for (version, sql) in MIGRATIONS.iter().filter(|(v, _)| *v > current) {
-                tx.batch_execute(sql).await.map_err(|e| failed(format!("version {version}: {e}")))?;
+                tx.batch_execute(sql)
+                    .await
+                    .map_err(|e| failed(format!("version {version}: {}", with_causes(&e))))?;
                 tx.execute("INSERT INTO schema_migrations (version) VALUES ($1)", &[version])
                     .await
                     .map_err(step)?;

@@ -67,6 +67,7 @@ suite!(
     key_ids_are_the_distinct_signers,
     infeasible_answers_are_remembered_per_version,
     a_sound_store_is_ready,
+    stores_opened_at_once_on_a_new_database_all_work,
 );
 
 fn table(id: &str) -> StoredTable {
@@ -247,4 +248,26 @@ fn a_sound_store_is_ready(open: Open) {
     let store = open();
     store.readiness().unwrap();
     store.check_writable().unwrap();
+}
+
+/// Replicas starting together on an empty database: the schema is made once (PostgreSQL takes
+/// an advisory lock around the migration), and every one of them works.
+fn stores_opened_at_once_on_a_new_database_all_work(open: Open) {
+    let open = Arc::new(open);
+    let barrier = Arc::new(Barrier::new(4));
+    let threads: Vec<_> = (0..4)
+        .map(|i| {
+            let (open, barrier) = (Arc::clone(&open), Arc::clone(&barrier));
+            std::thread::spawn(move || {
+                barrier.wait();
+                let store = open();
+                store.insert_table(&table(&format!("t{i}")), "h", None).unwrap();
+                store
+            })
+        })
+        .collect();
+    let stores: Vec<_> = threads.into_iter().map(|t| t.join().unwrap()).collect();
+    for store in &stores {
+        assert_eq!(store.list(None, 10).unwrap().len(), 4);
+    }
 }
