@@ -1,5 +1,5 @@
-//! Links Debian's OpenBLAS for Clarabel's SDP support, and records the Clarabel version that is
-//! built in, for the provenance of every gain table.
+//! Links Debian's OpenBLAS for Clarabel's SDP support, records the Clarabel version that is
+//! built in, for the provenance of every gain table, and a digest of the core's sources.
 //!
 //! Clarabel's `sdp-openblas` feature downloads and builds OpenBLAS, which fails offline; instead we
 //! enable `blas-src`/`lapack-src` without a provider and link the system library
@@ -15,6 +15,36 @@ fn main() {
     let version = locked_version(&text, "clarabel")
         .unwrap_or_else(|| panic!("{}: no clarabel package", lock.display()));
     println!("cargo:rustc-env=PDC_CORE_CLARABEL_VERSION={version}");
+    println!("cargo:rerun-if-changed=src");
+    println!("cargo:rustc-env=PDC_CORE_SOURCE_ID={:016x}", source_id(&text));
+}
+
+/// A digest of the core's sources and the lock file: two builds with the same id compute the
+/// same answers, so what one remembers (an infeasible verdict) the other may reuse. SipHash
+/// with fixed keys (`DefaultHasher::new`) is deterministic within a toolchain, which is all a
+/// build id needs.
+fn source_id(lock: &str) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut files = Vec::new();
+    let mut dirs = vec![PathBuf::from("src")];
+    while let Some(dir) = dirs.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
+            let path = entry.expect("a directory entry").path();
+            if path.is_dir() {
+                dirs.push(path);
+            } else {
+                files.push(path);
+            }
+        }
+    }
+    files.sort();
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    lock.hash(&mut hasher);
+    for file in files {
+        file.hash(&mut hasher);
+        std::fs::read(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display())).hash(&mut hasher);
+    }
+    hasher.finish()
 }
 
 /// The workspace's `Cargo.lock`: the nearest one above this crate (it is the workspace root's).

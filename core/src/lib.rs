@@ -34,6 +34,10 @@ mod table_specification;
 mod trajectory;
 mod verification;
 
+/// A digest of this build's core sources and lock file (16 hex digits): builds with the same id
+/// give the same verdicts, so a remembered infeasible answer is reused only by such a build.
+pub const SOURCE_ID: &str = env!("PDC_CORE_SOURCE_ID");
+
 pub use gain_table::{is_table_id, table_id, GainTable, Provenance, SolverInfo};
 pub use given_gains::{certify_given_gains, CertificationRequest};
 pub use input::{deserialize, from_json, InputError};
