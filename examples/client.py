@@ -9,13 +9,20 @@ arithmetic (every LMI of Lemmas 1-3 with its margin), refuses an expired table, 
 evaluates the PDC law. Only PyPI packages: requests and cryptography.
 
 Usage:
-  client.py --base URL --profile NAME --jwks JWKS.json [--allow-expired] CASES
+  client.py --base URL --profile NAME --jwks JWKS.json [--cache FILE] [--allow-expired] CASES
   client.py --table TABLE.jws --jwks JWKS.json [--allow-expired] CASES
 CASES is either --v-r V --w-r W --e EX EY ETHETA, or --cases FILE (a JSON list of
 {"v_r": .., "w_r": .., "e": [ex, ey, etheta]}).
 
-Prints JSON {"table_id", "kid", "u": [v, w]} (a list of them for --cases) and exits 0; a rejected
-table prints {"accepted": false, "reason": ...} and exits 1; bad usage exits 2.
+With --cache FILE a robot starts without the service: a table fetched and verified replaces the
+cache (written atomically, and only after it verifies); when the service is unreachable or
+answers 5xx, the cached table is verified again (signature, certificate, expiry) and used. A table
+the service serves that does not verify is refused, cache or not: that is not an outage. A 4xx
+(an unknown profile) is the service's answer, not an outage: no fallback either.
+
+Prints JSON {"table_id", "kid", "source": "service" | "cache" | "file", "u": [v, w]} (a list of
+them for --cases) and exits 0; a rejected table prints {"accepted": false, "reason": ...} and
+exits 1; bad usage exits 2.
 
 The memberships and the law are exactly those of core/src/controller.rs:
   premises n = (w_r, v_r*sinc(e_theta), e_y, e_x), grades g_p = clamp((n_p - lo_p)/(hi_p - lo_p), 0, 1),
@@ -27,6 +34,7 @@ import base64
 import datetime
 import json
 import math
+import os
 import sys
 from fractions import Fraction
 
@@ -320,9 +328,64 @@ def command(table, v_r, w_r, e):
 
 # --- start-up --------------------------------------------------------------------------------
 
+def read_token(path):
+    with open(path) as fh:
+        token = fh.read().strip()
+    if token.startswith("{"):
+        token = json.loads(token)["jws"]
+    return token
+
+
+def write_cache(path, token):
+    """Atomically: a robot that loses power while writing keeps the previous cached table."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as fh:
+        fh.write(token + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def start_up(args, keys):
+    """The table to run, its kid and where it came from."""
+    if not args.base:
+        return verified_table(read_token(args.table), keys, args.allow_expired) + ("file",)
+    try:
+        token = fetch(args.base, args.profile)
+    except Unavailable as e:
+        if not args.cache:
+            raise Rejected(f"the service is {e}, and there is no --cache")
+        try:
+            token = read_token(args.cache)
+        except OSError as read_error:
+            raise Rejected(f"the service is {e}, and the cache cannot be read: {read_error}")
+        try:
+            kid, table = verified_table(token, keys, args.allow_expired)
+        except Rejected as bad:
+            raise Rejected(f"the service is {e}, and the cached table is refused: {bad}")
+        print(f"warning: the service is {e}: running the cached table {table.get('id')}", file=sys.stderr)
+        return kid, table, "cache"
+    kid, table = verified_table(token, keys, args.allow_expired)
+    if args.cache:
+        try:
+            write_cache(args.cache, token)
+        except OSError as e:  # the verified table still runs; the next start may lack a cache
+            print(f"warning: cannot write the cache {args.cache}: {e}", file=sys.stderr)
+    return kid, table, "service"
+
+
+class Unavailable(Exception):
+    """The service cannot be reached or fails (5xx): a cached table may stand in."""
+
+
 def fetch(base, profile):
-    r = requests.get(f"{base.rstrip('/')}/v1/profiles/{profile}/gain-table",
-                     headers={"Accept": "application/jose"}, timeout=30)
+    try:
+        r = requests.get(f"{base.rstrip('/')}/v1/profiles/{profile}/gain-table",
+                         headers={"Accept": "application/jose"}, timeout=30)
+    except requests.RequestException as e:
+        raise Unavailable(f"unreachable ({e.__class__.__name__}: {e})")
+    if r.status_code >= 500:
+        raise Unavailable(f"answered {r.status_code}")
     r.raise_for_status()
     if not r.headers.get("Content-Type", "").startswith("application/jose"):
         raise Rejected(f"format: expected application/jose, got {r.headers.get('Content-Type')}")
@@ -336,6 +399,8 @@ def main(argv):
     src.add_argument("--table", help="a file with the compact JWS (or the GET JSON document)")
     ap.add_argument("--profile")
     ap.add_argument("--jwks", required=True, help="the pinned JWKS file shipped with the robot")
+    ap.add_argument("--cache", help="the last verified table (with --base): written after each "
+                                    "verified fetch, run when the service is unreachable or fails")
     ap.add_argument("--allow-expired", action="store_true")
     ap.add_argument("--v-r", type=float)
     ap.add_argument("--w-r", type=float)
@@ -344,6 +409,8 @@ def main(argv):
     args = ap.parse_args(argv)
     if args.base and not args.profile:
         ap.error("--base needs --profile")
+    if args.cache and not args.base:
+        ap.error("--cache goes with --base")
     if args.cases is None and (args.v_r is None or args.w_r is None or args.e is None):
         ap.error("give --v-r, --w-r and --e, or --cases")
     try:
@@ -352,14 +419,7 @@ def main(argv):
         print(f"error: --jwks {args.jwks}: {e}", file=sys.stderr)
         return 2
     try:
-        if args.base:
-            token = fetch(args.base, args.profile)
-        else:
-            with open(args.table) as fh:
-                token = fh.read().strip()
-            if token.startswith("{"):
-                token = json.loads(token)["jws"]
-        kid, table = verified_table(token, keys, args.allow_expired)
+        kid, table, source = start_up(args, keys)
     except (requests.RequestException, OSError, ValueError, KeyError) as e:
         print(json.dumps({"accepted": False, "reason": f"input: cannot get or read the table: {e}"}))
         print(f"rejected: cannot get or read the table: {e}", file=sys.stderr)
@@ -368,7 +428,7 @@ def main(argv):
         print(json.dumps({"accepted": False, "reason": str(e)}))
         print(f"rejected: {e}", file=sys.stderr)
         return 1
-    out = {"accepted": True, "table_id": table["id"], "kid": kid}
+    out = {"accepted": True, "table_id": table["id"], "kid": kid, "source": source}
     if args.cases:
         with open(args.cases) as fh:
             cases = json.load(fh)

@@ -446,3 +446,116 @@ int main(void) {
     let (code, _, stderr) = run_cli(&["export", jws_file.to_str().unwrap(), "--format", "xml"]);
     assert_eq!(code, 2, "{stderr}");
 }
+
+/// A stand-in service on 127.0.0.1 that answers every request with `status`, `content_type`
+/// and `body`, until the test ends (its thread is detached; each answer closes the connection).
+fn stub_service(status: &str, content_type: &str, body: &str) -> String {
+    use std::io::{Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let base = format!("http://{}", listener.local_addr().unwrap());
+    let answer = format!(
+        "HTTP/1.1 {status}\r\nContent-Type: {content_type}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    std::thread::spawn(move || {
+        for stream in listener.incoming().take(20) {
+            let Ok(mut stream) = stream else { continue };
+            stream.set_read_timeout(Some(std::time::Duration::from_secs(5))).unwrap();
+            let (mut head, mut buf) = (Vec::new(), [0u8; 1024]);
+            while !head.windows(4).any(|w| w == b"\r\n\r\n") {
+                match stream.read(&mut buf) {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => head.extend_from_slice(&buf[..n]),
+                }
+            }
+            let _ = stream.write_all(answer.as_bytes());
+        }
+    });
+    base
+}
+
+/// The robot's start-up with `examples/client.py --cache`: the last verified table on disk, used
+/// (verified again) when the service is stopped or answers 5xx; a served table that does not
+/// verify never replaces it; a tampered or expired cache is refused (expired: unless
+/// `--allow-expired`).
+#[test]
+fn a_robot_starts_from_its_verified_cache_when_the_service_is_down() {
+    if !python() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let work = tempfile::tempdir().unwrap();
+    let w = work.path();
+    let server = Server::start(dir.path(), &[]);
+    let fresh = create(&server, &request(FUTURE));
+    let expired = create(&server, &request(PAST));
+    let id = fresh["id"].as_str().unwrap();
+    let put =
+        server.send_json(reqwest::Method::PUT, "/v1/profiles/robot-1", &json!({"table_id": id}).to_string());
+    assert_eq!(put.status().as_u16(), 201);
+    let jwks = write(w, "jwks.json", &server.get("/.well-known/jwks.json").text().unwrap());
+    let jwks = jwks.to_str().unwrap().to_string();
+    let cache = w.join("cache.jws");
+    let cache_arg = cache.to_str().unwrap().to_string();
+    let start = |base: &str, extra: &[&str]| {
+        let mut args = vec!["--base", base, "--profile", "robot-1", "--jwks", &jwks, "--cache", &cache_arg];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--v-r", "0.3", "--w-r", "0.1", "--e", "0.01", "-0.02", "0.3"]);
+        client(&args)
+    };
+
+    // Service up: the table is fetched, verified, run, and only then cached.
+    let (code, out, stderr) = start(&server.base, &[]);
+    assert_eq!(code, 0, "{out} {stderr}");
+    assert_eq!((out["table_id"].as_str(), out["source"].as_str()), (Some(id), Some("service")));
+    let cached = std::fs::read_to_string(&cache).unwrap();
+    assert_eq!(cached.trim(), fresh["jws"].as_str().unwrap());
+    let u_service = out["u"].clone();
+
+    // A service that serves a table which does not verify: refused, and the cache is kept.
+    let tampered = alter(fresh["jws"].as_str().unwrap(), 1);
+    let bad = stub_service("200 OK", "application/jose", &tampered);
+    let (code, out, stderr) = start(&bad, &[]);
+    assert_eq!(code, 1, "{out} {stderr}");
+    assert!(out["reason"].as_str().unwrap().contains("signature"), "{out}");
+    assert_eq!(std::fs::read_to_string(&cache).unwrap(), cached, "a table that fails replaced the cache");
+
+    // A 5xx: the cached table, verified again, with the same command.
+    let failing = stub_service("503 Service Unavailable", "application/problem+json", "{}");
+    let (code, out, stderr) = start(&failing, &[]);
+    assert_eq!(code, 0, "{out} {stderr}");
+    assert_eq!((out["table_id"].as_str(), out["source"].as_str()), (Some(id), Some("cache")));
+    assert!(stderr.contains("answered 503") && stderr.contains("running the cached table"), "{stderr}");
+    assert_eq!(out["u"], u_service);
+    // A 4xx is the service's answer, not an outage: no fallback.
+    let missing = stub_service("404 Not Found", "application/problem+json", "{}");
+    assert_eq!(start(&missing, &[]).0, 1);
+
+    // The service stopped: the robot still starts, from its cache.
+    let base = server.base.clone();
+    server.stop();
+    let (code, out, stderr) = start(&base, &[]);
+    assert_eq!(code, 0, "{out} {stderr}");
+    assert_eq!((out["table_id"].as_str(), out["source"].as_str()), (Some(id), Some("cache")));
+    assert!(stderr.contains("unreachable"), "{stderr}");
+    assert_eq!(out["u"], u_service);
+
+    // A tampered cache is refused, and so is an expired one unless --allow-expired.
+    std::fs::write(&cache, &tampered).unwrap();
+    let (code, out, _) = start(&base, &[]);
+    assert_eq!(code, 1);
+    let reason = out["reason"].as_str().unwrap();
+    assert!(reason.contains("cached table is refused") && reason.contains("signature"), "{reason}");
+    std::fs::write(&cache, expired["jws"].as_str().unwrap()).unwrap();
+    let (code, out, _) = start(&base, &[]);
+    assert_eq!(code, 1);
+    assert!(out["reason"].as_str().unwrap().contains("expired"), "{out}");
+    let (code, out, stderr) = start(&base, &["--allow-expired"]);
+    assert_eq!(code, 0, "{out} {stderr}");
+    assert_eq!((&out["table_id"], out["source"].as_str()), (&expired["id"], Some("cache")));
+    // No cache at all: refused, saying why.
+    std::fs::remove_file(&cache).unwrap();
+    let (code, out, _) = start(&base, &[]);
+    assert_eq!(code, 1);
+    assert!(out["reason"].as_str().unwrap().contains("the cache cannot be read"), "{out}");
+}
