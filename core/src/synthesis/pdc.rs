@@ -148,8 +148,10 @@ mod tests {
 
     /// The symmetric encoding is a restriction, but on the paper's case it loses (almost) nothing:
     /// the smallest sigma^2 of both encodings agree (NOTES.md found 1e-5 with two other stacks).
-    /// Tolerance 1e-4 relative: both are solved to Clarabel's default 1e-8 gap on a problem whose
-    /// optimum is about 11.5.
+    /// Tolerance 1e-3 relative: the two are different SDPs that Clarabel solves to its own
+    /// tolerances, and where they stop depends on the BLAS kernels: with single-threaded
+    /// OpenBLAS on one machine the gap was 1.8e-4 (11.5531 against 11.5511), with two threads
+    /// under 1e-4; both agree to 3 significant digits everywhere, and the restriction never does better.
     #[test]
     fn symmetric_and_full_encodings_agree_on_the_smallest_sigma_squared() {
         let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
@@ -167,7 +169,7 @@ mod tests {
         assert_eq!((full.verdict, sym.verdict), (Verdict::Candidate, Verdict::Candidate));
         assert!(sym.sigma_squared >= full.sigma_squared * (1.0 - 1e-6), "a restriction cannot do better");
         let rel = (sym.sigma_squared - full.sigma_squared) / full.sigma_squared;
-        assert!(rel < 1e-4, "{} vs {}", sym.sigma_squared, full.sigma_squared);
+        assert!(rel < 1e-3, "{} vs {}", sym.sigma_squared, full.sigma_squared);
         // The symmetric solution really is symmetric: X = T X T, M_s(i) = S M_i T.
         let t = symmetry_t();
         assert!((t * sym.x * t - sym.x).norm() < 1e-12);
