@@ -23,9 +23,23 @@ pub struct ServeArgs {
     /// (shared read-only by every replica; see README): none is generated.
     #[arg(long, env = "PDC_GAINS_DATABASE_URL", value_parser = parse_database_url, hide_env_values = true)]
     pub database_url: Option<DatabaseUrl>,
-    /// File holding the bearer token for writes; generated into the data dir when absent.
+    /// File of named bearer tokens for writes, one `name token` per line (`#` comments; a bare
+    /// token is named `default`); kept 0600, re-read on SIGHUP. The audit trail records the
+    /// name. Default: `DATA_DIR/api-token`, generated (one token, `default`) when absent.
     #[arg(long, env = "PDC_GAINS_API_TOKEN_FILE")]
     pub api_token_file: Option<PathBuf>,
+    /// PEM certificate chain (leaf first) to serve HTTPS with; needs --tls-key. Re-read with the
+    /// key on SIGHUP: new handshakes get the new pair, open connections keep theirs.
+    #[arg(long, env = "PDC_GAINS_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// PEM private key of --tls-cert (PKCS#8, PKCS#1 or SEC1), kept 0600 like the signing keys.
+    #[arg(long, env = "PDC_GAINS_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Serve plain HTTP on an address other than loopback (e.g. behind a proxy that terminates
+    /// TLS). Without it such an address needs --tls-cert and --tls-key: the write tokens would
+    /// cross the network in clear.
+    #[arg(long, env = "PDC_GAINS_ALLOW_PLAIN_HTTP")]
+    pub allow_plain_http: bool,
     /// Accept key files and the token readable by group or others, and a keys directory others
     /// may write (each logged as a warning). By default the start refuses them, as ssh does.
     #[arg(long, env = "PDC_GAINS_ALLOW_INSECURE_PERMISSIONS")]

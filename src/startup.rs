@@ -5,6 +5,8 @@ use crate::http::{app, connections, ApiContext};
 use crate::signing::{Insecure, KeyError, Keyring, Permissions};
 use crate::store::{PostgresStore, SqliteStore, Store, StoreError};
 use crate::telemetry::Metrics;
+use crate::tls::{Certificate, TlsError, TlsFiles};
+use crate::tokens::{TokenError, TokenFile};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, RwLock};
 use thiserror::Error;
@@ -14,8 +16,16 @@ use tokio::sync::Semaphore;
 pub enum StartupError {
     #[error("data directory {path}: {source}")]
     DataDir { path: PathBuf, source: std::io::Error },
-    #[error("API token file {path}: {reason}")]
-    Token { path: PathBuf, reason: String },
+    #[error(transparent)]
+    Token(#[from] TokenError),
+    #[error(transparent)]
+    Tls(#[from] TlsError),
+    /// The write tokens would cross the network in clear.
+    #[error(
+        "{addr} is not a loopback address: serve it with --tls-cert and --tls-key, or pass \
+         --allow-plain-http when a proxy in front terminates TLS"
+    )]
+    PlainHttp { addr: std::net::SocketAddr },
     #[error(transparent)]
     Insecure(#[from] Insecure),
     #[error(transparent)]
@@ -38,19 +48,20 @@ pub enum StartupError {
     Serve(std::io::Error),
 }
 
-/// The token from `--api-token-file`, or the one generated into the data dir at first start.
+/// The token file from `--api-token-file`, or the one generated into the data dir at first
+/// start (one bare token, named `default`).
 ///
 /// A generated token found missing while the store holds tables is generated again, loudly: the
 /// token is no trust anchor (robots verify tables against the JWKS, not the token), so refusing
 /// to start would only stop robots from fetching their tables, while writers merely need the
-/// new token. A token that group or others may read is refused like a key file.
-fn api_token(args: &ServeArgs, holds_tables: bool, policy: Permissions) -> Result<String, StartupError> {
+/// new token. A token file that group or others may read is refused like a key file.
+fn token_file(args: &ServeArgs, holds_tables: bool, policy: Permissions) -> Result<TokenFile, StartupError> {
     let (path, generated) = match &args.api_token_file {
         Some(p) => (p.clone(), false),
         None => (args.data_dir.join("api-token"), true),
     };
-    let token_err = |reason: String| StartupError::Token { path: path.clone(), reason };
     if generated && !path.exists() {
+        let token_err = |reason: String| TokenError::Read { path: path.clone(), reason };
         let mut raw = [0u8; 32];
         getrandom::fill(&mut raw).map_err(|e| token_err(e.to_string()))?;
         crate::signing::write_private(&path, hex::encode(raw).as_bytes())
@@ -65,17 +76,10 @@ fn api_token(args: &ServeArgs, holds_tables: bool, policy: Permissions) -> Resul
             tracing::info!(path = %path.display(), "generated an API token for writes");
         }
     }
-    let token = match crate::signing::read_secret(&path, policy) {
-        Ok(t) => t.trim().to_string(),
-        Err(KeyError::Insecure(e)) => return Err(e.into()),
-        Err(KeyError::Io { source, .. }) => return Err(token_err(source.to_string())),
-        Err(e) => return Err(token_err(e.to_string())),
-    };
-    if token.len() < 16 {
-        return Err(token_err("the token must be at least 16 characters".into()));
-    }
-    tracing::info!(path = %path.display(), "API token loaded");
-    Ok(token)
+    let file = TokenFile::open(&path, policy)?;
+    let tokens = file.tokens();
+    tracing::info!(path = %path.display(), names = ?tokens.names().collect::<Vec<_>>(), "API tokens loaded");
+    Ok(file)
 }
 
 /// Whether `dir` holds a `key-NNNN.pem` file (what [`Keyring`] loads).
@@ -128,13 +132,13 @@ pub fn context(args: &ServeArgs) -> Result<ApiContext, StartupError> {
     };
     let table_kids = store.key_ids()?;
     let keys = Keyring::open_for_tables(&args.data_dir, &table_kids, policy)?;
-    let token = api_token(args, !table_kids.is_empty(), policy)?;
+    let tokens = token_file(args, !table_kids.is_empty(), policy)?;
     let workers = args.workers();
     Ok(ApiContext {
         store,
         keys: Arc::new(keys),
         metrics: Arc::new(Metrics::default()),
-        token: Arc::new(token),
+        tokens: Arc::new(tokens),
         require_token_for_reads: args.require_token_for_reads,
         admission: Arc::new(Semaphore::new(workers + args.synthesis_queue)),
         workers: Arc::new(Semaphore::new(workers)),
@@ -167,6 +171,7 @@ async fn shutdown_signal() {
 pub async fn serve(args: ServeArgs) -> Result<(), StartupError> {
     // Before anything opens a file: the limit decides the connection cap.
     let fd_limit = connections::raise_fd_limit();
+    let certificate = certificate(&args)?;
     // On the blocking pool: the stores block (the PostgreSQL one on a runtime of its own).
     let ctx = {
         let args = args.clone();
@@ -176,16 +181,75 @@ pub async fn serve(args: ServeArgs) -> Result<(), StartupError> {
     };
     tracing::info!(kid = %ctx.keys.signing_key().kid, "signing key loaded");
     let metrics = std::sync::Arc::clone(&ctx.metrics);
+    tokio::spawn(reload_on_hangup(Arc::clone(&ctx.tokens), certificate.clone()));
     let app = app(ctx);
+    let tls = match &certificate {
+        Some(c) => Some(tokio_rustls::TlsAcceptor::from(c.server_config()?)),
+        None => None,
+    };
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .map_err(|source| StartupError::Bind { addr: args.listen, source })?;
     let addr = listener.local_addr().map_err(StartupError::Serve)?;
     let limits = connection_limits(&args, fd_limit);
-    tracing::info!("listening on {addr}");
-    connections::serve(listener, app, limits, metrics, shutdown_signal()).await;
+    tracing::info!("listening on {addr} ({})", if tls.is_some() { "https" } else { "http" });
+    connections::serve(listener, tls, app, limits, metrics, shutdown_signal()).await;
     tracing::info!("stopped");
     Ok(())
+}
+
+/// The TLS pair of `--tls-cert`/`--tls-key`; without it, plain HTTP, on loopback only unless
+/// `--allow-plain-http` says a proxy in front terminates TLS.
+fn certificate(args: &ServeArgs) -> Result<Option<Arc<Certificate>>, StartupError> {
+    let policy = Permissions::allowing_insecure(args.allow_insecure_permissions);
+    match (&args.tls_cert, &args.tls_key) {
+        (Some(cert), Some(key)) => {
+            let files = TlsFiles { cert: cert.clone(), key: key.clone(), policy };
+            let certificate = Certificate::load(files)?;
+            tracing::info!(cert = %cert.display(), key = %key.display(), "TLS certificate loaded");
+            Ok(Some(certificate))
+        }
+        _ if args.listen.ip().is_loopback() => Ok(None),
+        _ if args.allow_plain_http => {
+            tracing::warn!(addr = %args.listen, "plain HTTP on a non-loopback address (--allow-plain-http)");
+            Ok(None)
+        }
+        _ => Err(StartupError::PlainHttp { addr: args.listen }),
+    }
+}
+
+/// On SIGHUP, reads the token file and the TLS pair again. What fails to load is logged and
+/// the one in use stays: a typo in a renewed file must not lock out every writer or robot.
+async fn reload_on_hangup(tokens: Arc<TokenFile>, certificate: Option<Arc<Certificate>>) {
+    use tokio::signal::unix::{signal, SignalKind};
+    let Ok(mut hangups) = signal(SignalKind::hangup()) else {
+        tracing::warn!("cannot listen for SIGHUP: reloading needs a restart");
+        return;
+    };
+    while hangups.recv().await.is_some() {
+        let (tokens, certificate) = (Arc::clone(&tokens), certificate.clone());
+        // File reads: on the blocking pool.
+        let _ = tokio::task::spawn_blocking(move || reload(&tokens, certificate.as_deref())).await;
+    }
+}
+
+fn reload(tokens: &TokenFile, certificate: Option<&Certificate>) {
+    match tokens.reload() {
+        Ok(t) => tracing::info!(
+            path = %tokens.path().display(),
+            names = ?t.names().collect::<Vec<_>>(),
+            "SIGHUP: API tokens reloaded"
+        ),
+        Err(e) => tracing::error!("SIGHUP: API tokens not reloaded, the previous ones stay: {e}"),
+    }
+    if let Some(certificate) = certificate {
+        match certificate.reload() {
+            Ok(()) => {
+                tracing::info!(cert = %certificate.files().cert.display(), "SIGHUP: TLS certificate reloaded")
+            }
+            Err(e) => tracing::error!("SIGHUP: TLS certificate not reloaded, the previous one stays: {e}"),
+        }
+    }
 }
 
 /// The connection bounds from the flags, the cap kept under the file descriptor limit.

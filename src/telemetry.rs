@@ -48,6 +48,7 @@ struct Connections {
     evicted: AtomicU64,
     refused: AtomicU64,
     accept_errors: AtomicU64,
+    tls_handshakes_failed: AtomicU64,
 }
 
 impl Metrics {
@@ -86,6 +87,12 @@ impl Metrics {
     /// An idle connection closed to make room for a new one.
     pub fn connection_evicted(&self) {
         self.connections.evicted.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// A TLS handshake that failed or did not finish within the header read timeout (a client
+    /// that does not trust the certificate, or speaks plain HTTP to the TLS port).
+    pub fn tls_handshake_failed(&self) {
+        self.connections.tls_handshakes_failed.fetch_add(1, Ordering::Relaxed);
     }
 
     /// A new connection refused with 503: every open one had a request in flight.
@@ -143,7 +150,7 @@ impl Metrics {
 
     fn render_connections(&self, out: &mut String) {
         let c = &self.connections;
-        let series: [(&str, &str, &str, String); 5] = [
+        let series: [(&str, &str, &str, String); 6] = [
             (
                 "pdc_http_connections_open",
                 "gauge",
@@ -160,8 +167,14 @@ impl Metrics {
             (
                 "pdc_http_connections_refused_total",
                 "counter",
-                "Connections refused with 503 at the cap.",
+                "Connections refused at the cap (with a 503 when not TLS).",
                 load(&c.refused),
+            ),
+            (
+                "pdc_tls_handshakes_failed_total",
+                "counter",
+                "TLS handshakes that failed or did not finish within the header read timeout.",
+                load(&c.tls_handshakes_failed),
             ),
             (
                 "pdc_http_accept_errors_total",

@@ -33,6 +33,7 @@ use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, ReadBuf};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{watch, Notify, Semaphore};
 use tokio::time::Sleep;
+use tokio_rustls::TlsAcceptor;
 use tower::ServiceExt;
 
 /// Largest request head (request line and headers): 431 past it. Requests here carry a few
@@ -119,6 +120,7 @@ pub fn connection_cap(requested: usize, fd_limit: u64) -> usize {
 /// Serves `router` on `listener` until `shutdown` completes, then drains (see the module doc).
 pub async fn serve(
     listener: TcpListener,
+    tls: Option<TlsAcceptor>,
     router: Router,
     limits: Limits,
     metrics: Arc<Metrics>,
@@ -146,8 +148,9 @@ pub async fn serve(
                 Some(conn) => {
                     let task =
                         Connection { conn, registry: Arc::clone(&registry), limits: Arc::clone(&limits) };
-                    tokio::spawn(task.run(stream, router.clone(), draining.clone()));
+                    tokio::spawn(task.run(stream, tls.clone(), router.clone(), draining.clone()));
                 }
+                None if tls.is_some() => drop(stream),
                 None => refusal.refuse(stream),
             },
             Err(e) if is_per_connection(&e) => {}
@@ -403,8 +406,56 @@ impl Drop for Connection {
 }
 
 impl Connection {
-    async fn run(self, stream: TcpStream, router: Router, mut draining: watch::Receiver<bool>) {
-        let io = TokioIo::new(Watched { stream, conn: Arc::clone(&self.conn) });
+    async fn run(
+        self,
+        stream: TcpStream,
+        tls: Option<TlsAcceptor>,
+        router: Router,
+        mut draining: watch::Receiver<bool>,
+    ) {
+        let watched = Watched { stream, conn: Arc::clone(&self.conn) };
+        match tls {
+            None => self.serve(watched, router, draining).await,
+            Some(acceptor) => {
+                if let Some(secured) = self.handshake(acceptor, watched, &mut draining).await {
+                    self.serve(secured, router, draining).await;
+                }
+            }
+        }
+    }
+
+    /// The TLS handshake, within the header read timeout; None when it fails or times out, or
+    /// when the connection is evicted or the server drains meanwhile.
+    async fn handshake(
+        &self,
+        acceptor: TlsAcceptor,
+        watched: Watched<TcpStream>,
+        draining: &mut watch::Receiver<bool>,
+    ) -> Option<tokio_rustls::server::TlsStream<Watched<TcpStream>>> {
+        let handshake = tokio::time::timeout(self.limits.header_read_timeout, acceptor.accept(watched));
+        tokio::select! {
+            done = handshake => match done {
+                Ok(Ok(secured)) => Some(secured),
+                Ok(Err(e)) => {
+                    tracing::debug!("TLS handshake failed: {e}");
+                    self.registry.metrics.tls_handshake_failed();
+                    None
+                }
+                Err(_) => {
+                    self.registry.metrics.tls_handshake_failed();
+                    None
+                }
+            },
+            () = self.conn.evicted.notified() => None,
+            _ = draining.wait_for(|d| *d) => None,
+        }
+    }
+
+    async fn serve<S>(&self, io: S, router: Router, mut draining: watch::Receiver<bool>)
+    where
+        S: AsyncRead + AsyncWrite + Unpin + Send + 'static,
+    {
+        let io = TokioIo::new(io);
         let service = RequestService {
             router,
             conn: Arc::clone(&self.conn),
@@ -551,12 +602,12 @@ impl Body for Tracked {
 
 /// The socket, noting when bytes last moved (for the idle timeout) and whether a response is
 /// still being written (a connection is not closed as idle under it).
-struct Watched {
-    stream: TcpStream,
+struct Watched<S> {
+    stream: S,
     conn: Arc<Conn>,
 }
 
-impl Watched {
+impl<S> Watched<S> {
     fn wrote(&self, polled: &Poll<io::Result<usize>>) {
         if matches!(polled, Poll::Ready(Ok(n)) if *n > 0) {
             self.conn.unflushed.store(true, Ordering::Release);
@@ -565,7 +616,7 @@ impl Watched {
     }
 }
 
-impl AsyncRead for Watched {
+impl<S: AsyncRead + Unpin> AsyncRead for Watched<S> {
     fn poll_read(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
         let this = self.get_mut();
         let before = buf.filled().len();
@@ -577,7 +628,7 @@ impl AsyncRead for Watched {
     }
 }
 
-impl AsyncWrite for Watched {
+impl<S: AsyncWrite + Unpin> AsyncWrite for Watched<S> {
     fn poll_write(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
         let this = self.get_mut();
         let polled = Pin::new(&mut this.stream).poll_write(cx, buf);

@@ -1,6 +1,7 @@
 //! The HTTP shell around the numerical core: one [`ApiContext`], one router per resource, merged
 //! here. Adding a resource is one `.merge(...)` line in [`api_router`].
 
+pub mod auth;
 pub mod certifications;
 pub mod connections;
 pub mod error;
@@ -18,10 +19,11 @@ use crate::configuration::{SolverPriority, BODY_LIMIT_BYTES};
 use crate::signing::Keyring;
 use crate::store::Store;
 use crate::telemetry::Metrics;
+use crate::tokens::TokenFile;
 use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
-use axum::http::{header, Method};
+use axum::http::Method;
 use axum::middleware::Next;
-use axum::response::{IntoResponse, Response};
+use axum::response::Response;
 use axum::Router;
 use bytes::Bytes;
 use error::ApiError;
@@ -30,7 +32,6 @@ use single_flight::SingleFlight;
 use std::collections::HashMap;
 use std::sync::{Arc, RwLock};
 use std::time::Instant;
-use subtle::ConstantTimeEq;
 use tokio::sync::Semaphore;
 use tower_http::catch_panic::CatchPanicLayer;
 use utoipa::OpenApi;
@@ -63,7 +64,8 @@ pub struct ApiContext {
     pub store: Arc<dyn Store>,
     pub keys: Arc<Keyring>,
     pub metrics: Arc<Metrics>,
-    pub token: Arc<String>,
+    /// The named write tokens (re-read on SIGHUP).
+    pub tokens: Arc<TokenFile>,
     pub require_token_for_reads: bool,
     /// Admission: workers + queue permits; none left means 503.
     pub admission: Arc<Semaphore>,
@@ -116,18 +118,6 @@ impl ApiContext {
         let store = Arc::clone(&self.store);
         Ok(tokio::task::spawn_blocking(move || f(&*store)).await??)
     }
-
-    fn token_matches(&self, request: &Request) -> bool {
-        let presented = request
-            .headers()
-            .get(header::AUTHORIZATION)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.split_once(' '))
-            // The auth scheme is case-insensitive (RFC 9110, section 11.1).
-            .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
-            .map_or("", |(_, token)| token.trim());
-        bool::from(presented.as_bytes().ct_eq(self.token.as_bytes()))
-    }
 }
 
 #[derive(OpenApi)]
@@ -163,16 +153,6 @@ fn api_router() -> OpenApiRouter<ApiContext> {
 /// The OpenAPI document, as served at `/openapi.json` and committed in `openapi/openapi.json`.
 pub fn openapi() -> utoipa::openapi::OpenApi {
     api_router().split_for_parts().1
-}
-
-/// Writes need the token; reads too when so configured. Checked before the body is read.
-async fn authorize(State(ctx): State<ApiContext>, request: Request, next: Next) -> Response {
-    let write = !matches!(*request.method(), Method::GET | Method::HEAD | Method::OPTIONS);
-    let public = matches!(request.uri().path(), "/healthz" | "/readyz");
-    if (write || (ctx.require_token_for_reads && !public)) && !ctx.token_matches(&request) {
-        return ApiError::Unauthorized.into_response();
-    }
-    next.run(request).await
 }
 
 /// Counts requests by method and route template (never by raw path or an invented method, which
@@ -226,7 +206,7 @@ pub fn app(ctx: ApiContext) -> Router {
     router
         .merge(docs)
         // A route layer: unknown paths and methods get their 404/405 without a token check.
-        .route_layer(axum::middleware::from_fn_with_state(ctx.clone(), authorize))
+        .route_layer(axum::middleware::from_fn_with_state(ctx.clone(), auth::authorize))
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(axum::middleware::from_fn_with_state(ctx.clone(), observe))

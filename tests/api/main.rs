@@ -8,4 +8,6 @@ mod openapi;
 mod pipeline;
 mod robot;
 mod service;
+mod transport;
 mod verification;
+mod writers;

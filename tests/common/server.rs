@@ -38,13 +38,14 @@ impl Server {
         std::thread::spawn(move || {
             for line in BufReader::new(stderr).lines().map_while(Result::ok) {
                 if let Some(addr) = listening_address(&line) {
-                    let _ = tx.send(addr);
+                    let scheme = if line.contains("(https)") { "https" } else { "http" };
+                    let _ = tx.send(format!("{scheme}://{addr}"));
                 }
             }
         });
-        let addr = rx.recv_timeout(Duration::from_secs(30)).expect("the server logs its address");
+        let base = rx.recv_timeout(Duration::from_secs(30)).expect("the server logs its address");
         let client = Client::builder().timeout(Duration::from_secs(120)).build().unwrap();
-        Server { child, base: format!("http://{addr}"), data_dir: data_dir.to_path_buf(), client }
+        Server { child, base, data_dir: data_dir.to_path_buf(), client }
     }
 
     pub fn token(&self) -> String {
@@ -85,6 +86,11 @@ impl Server {
     pub fn kill9(mut self) {
         self.child.kill().unwrap();
         self.child.wait().unwrap();
+    }
+
+    /// SIGHUP: the service reads its token file and TLS pair again.
+    pub fn hangup(&self) {
+        Command::new("kill").arg("-HUP").arg(self.child.id().to_string()).status().unwrap();
     }
 
     /// SIGTERM and wait for the graceful exit.
