@@ -17,11 +17,15 @@ ENV OPENBLAS_NUM_THREADS=1
 # `docker stop` sends SIGKILL 10 s after SIGTERM: in-flight requests get 8 s to finish, so the
 # service always ends by itself (raise both together, e.g. compose's stop_grace_period).
 ENV PDC_GAINS_SHUTDOWN_TIMEOUT=8s
+# HTTPS: mount a certificate and its key (the key owned by uid 10001, 0600) and set
+# PDC_GAINS_TLS_CERT and PDC_GAINS_TLS_KEY; the HEALTHCHECK follows PDC_GAINS_TLS_CERT. Behind a
+# proxy that terminates TLS, set PDC_GAINS_ALLOW_PLAIN_HTTP=true instead. With neither the
+# service refuses to start: it would take write tokens in clear on 0.0.0.0.
 USER pdc
 WORKDIR /data
 VOLUME ["/data"]
 EXPOSE 8080
-# The slim image has no curl: the binary checks its own /healthz.
+# The slim image has no curl: the binary checks its own /healthz (over TLS when configured).
 HEALTHCHECK --interval=30s --timeout=5s --start-period=10s --retries=3 \
   CMD ["pdc-gains", "healthcheck", "--addr", "127.0.0.1:8080"]
 ENTRYPOINT ["pdc-gains"]

@@ -1,13 +1,17 @@
 # Lab deployment: two replicas of pdc-gains sharing one PostgreSQL and one signing key.
 #
 #   export PDC_GAINS_DB_PASSWORD=$(openssl rand -hex 16)
-#   install -m 600 -o 10001 /dev/null deploy/api-token && openssl rand -hex 32 > deploy/api-token
+#   install -m 600 -o 10001 /dev/null deploy/api-token
+#   echo "alice $(openssl rand -hex 32)" >> deploy/api-token     # one `name token` line per writer
+#   cp lab.crt deploy/tls.crt                                    # the lab's certificate chain
+#   install -m 600 -o 10001 lab.key deploy/tls.key               # and its key
 #   docker compose -f deploy/compose.yaml up -d --build
 #
 # The same layout as tests/replicas (which run it with real processes and a real PostgreSQL):
 # each replica has a data dir of its own (/data, an anonymous volume of the image), the key
 # directory is one volume mounted read-only at /data/keys in every replica and written only by
-# `keys-init` (once) and by an operator's `keys rotate`, and every replica gets the same token.
+# `keys-init` (once) and by an operator's `keys rotate`, and every replica gets the same token
+# file and the same TLS pair (`docker compose kill -s HUP replica-a replica-b` reloads both).
 # It has not been pulled and run where it was written (no container runtime there).
 name: pdc-gains-lab
 
@@ -23,11 +27,15 @@ x-replica: &replica
   environment:
     PDC_GAINS_DATABASE_URL: postgres://pdc:${PDC_GAINS_DB_PASSWORD:?set PDC_GAINS_DB_PASSWORD}@postgres:5432/pdc_gains
     PDC_GAINS_API_TOKEN_FILE: /run/secrets/api-token
+    PDC_GAINS_TLS_CERT: /run/secrets/tls.crt
+    PDC_GAINS_TLS_KEY: /run/secrets/tls.key
   command: ["serve", "--listen", "0.0.0.0:8080", "--data-dir", "/data"]
   volumes:
     - keys:/data/keys:ro
   secrets:
     - api-token
+    - tls.crt
+    - tls.key
   # Liveness (the image's own check is the same): the process answers. Put a load balancer in
   # front that routes on GET /readyz (503 while PostgreSQL is unreachable).
   healthcheck:
@@ -85,3 +93,7 @@ volumes:
 secrets:
   api-token:
     file: ./api-token
+  tls.crt:
+    file: ./tls.crt
+  tls.key:
+    file: ./tls.key

@@ -351,7 +351,7 @@ def start_up(args, keys):
     if not args.base:
         return verified_table(read_token(args.table), keys, args.allow_expired) + ("file",)
     try:
-        token = fetch(args.base, args.profile)
+        token = fetch(args.base, args.profile, args.ca_file)
     except Unavailable as e:
         if not args.cache:
             raise Rejected(f"the service is {e}, and there is no --cache")
@@ -378,10 +378,12 @@ class Unavailable(Exception):
     """The service cannot be reached or fails (5xx): a cached table may stand in."""
 
 
-def fetch(base, profile):
+def fetch(base, profile, ca_file=None):
+    # An https:// service is checked against the system's CAs, or against the lab's CA file.
     try:
         r = requests.get(f"{base.rstrip('/')}/v1/profiles/{profile}/gain-table",
-                         headers={"Accept": "application/jose"}, timeout=30)
+                         headers={"Accept": "application/jose"}, timeout=30,
+                         verify=ca_file if ca_file else True)
     except requests.RequestException as e:
         raise Unavailable(f"unreachable ({e.__class__.__name__}: {e})")
     if r.status_code >= 500:
@@ -398,6 +400,8 @@ def main(argv):
     src.add_argument("--base", help="service URL (with --profile)")
     src.add_argument("--table", help="a file with the compact JWS (or the GET JSON document)")
     ap.add_argument("--profile")
+    ap.add_argument("--ca-file", help="PEM CA certificates that sign an https:// service's certificate "
+                                      "(default: the system's)")
     ap.add_argument("--jwks", required=True, help="the pinned JWKS file shipped with the robot")
     ap.add_argument("--cache", help="the last verified table (with --base): written after each "
                                     "verified fetch, run when the service is unreachable or fails")

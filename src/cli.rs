@@ -79,6 +79,10 @@ pub enum Command {
     Healthcheck {
         #[arg(long, env = "PDC_GAINS_LISTEN", default_value = "127.0.0.1:8080")]
         addr: std::net::SocketAddr,
+        /// The service's TLS certificate: speak TLS, and accept only this certificate (the same
+        /// variable as `serve --tls-cert`, so the image's check follows the service).
+        #[arg(long, env = "PDC_GAINS_TLS_CERT")]
+        tls_cert: Option<PathBuf>,
     },
 }
 
@@ -150,7 +154,7 @@ pub fn run(cli: Cli) -> ExitCode {
             println!("{}", openapi_json());
             ExitCode::SUCCESS
         }
-        Command::Healthcheck { addr } => healthcheck(addr),
+        Command::Healthcheck { addr, tls_cert } => healthcheck(addr, tls_cert.as_deref()),
         Command::Verify { table, jwks, key, allow_expired } => {
             verify_table(&table, jwks.as_deref(), key.as_deref(), allow_expired)
         }
@@ -355,24 +359,48 @@ fn serve(args: crate::configuration::ServeArgs) -> ExitCode {
 }
 
 /// A plain HTTP/1.0 GET over TCP: the runtime image has no curl.
-fn healthcheck(addr: std::net::SocketAddr) -> ExitCode {
-    use std::io::{Read, Write};
+/// `GET /healthz` within 3 s, over TLS when a certificate is given; 0 when it answers 200.
+fn healthcheck(addr: std::net::SocketAddr, tls_cert: Option<&Path>) -> ExitCode {
     let timeout = std::time::Duration::from_secs(3);
-    let check = || -> std::io::Result<bool> {
-        let mut stream = std::net::TcpStream::connect_timeout(&addr, timeout)?;
+    let check = || -> Result<bool, Box<dyn std::error::Error>> {
+        let stream = std::net::TcpStream::connect_timeout(&addr, timeout)?;
         stream.set_read_timeout(Some(timeout))?;
-        stream.write_all(b"GET /healthz HTTP/1.0\r\nHost: localhost\r\n\r\n")?;
-        let mut response = String::new();
-        stream.read_to_string(&mut response)?;
+        stream.set_write_timeout(Some(timeout))?;
+        let response = match tls_cert {
+            None => health_exchange(stream)?,
+            Some(cert) => {
+                let config = crate::tls::pinned_client_config(cert)?;
+                let name = rustls::pki_types::ServerName::IpAddress(addr.ip().into());
+                let session = rustls::ClientConnection::new(config, name)?;
+                health_exchange(rustls::StreamOwned::new(session, stream))?
+            }
+        };
         Ok(response.starts_with("HTTP/1.0 200") || response.starts_with("HTTP/1.1 200"))
     };
     match check() {
         Ok(true) => ExitCode::SUCCESS,
-        Ok(false) | Err(_) => {
+        Ok(false) => {
             eprintln!("unhealthy: {addr}");
             ExitCode::FAILURE
         }
+        Err(e) => {
+            eprintln!("unhealthy: {addr}: {e}");
+            ExitCode::FAILURE
+        }
     }
+}
+
+fn health_exchange(mut stream: impl std::io::Read + std::io::Write) -> std::io::Result<String> {
+    stream.write_all(b"GET /healthz HTTP/1.0\r\nHost: localhost\r\n\r\n")?;
+    stream.flush()?;
+    let mut response = Vec::new();
+    // The server closes after an HTTP/1.0 response; a TLS peer may skip close_notify.
+    match stream.read_to_end(&mut response) {
+        Ok(_) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof && !response.is_empty() => {}
+        Err(e) => return Err(e),
+    }
+    Ok(String::from_utf8_lossy(&response).into_owned())
 }
 
 fn simulate(request: &Path, plots: Option<&Path>) -> ExitCode {

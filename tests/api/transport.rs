@@ -126,6 +126,20 @@ fn a_client_that_trusts_another_certificate_is_refused() {
         .and_then(|v| v.trim().parse::<u64>().ok())
         .expect("the handshake failure counter");
     assert!(failed >= 2, "both refused handshakes are counted: {failed}");
+
+    // The image's health check speaks TLS with the service's certificate, and only with it.
+    let addr = server.base.trim_start_matches("https://");
+    let healthcheck = |extra: &[&str]| {
+        let (code, _, stderr) = crate::common::run_cli(&[&["healthcheck", "--addr", addr], extra].concat());
+        (code, stderr)
+    };
+    assert_eq!(healthcheck(&["--tls-cert", &flags[1]]), (0, String::new()));
+    let other = dir.path().join("other.crt");
+    write_file(&other, &Authority::new("other").server_pair().0, 0o644);
+    let (code, stderr) = healthcheck(&["--tls-cert", other.to_str().unwrap()]);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("certificate") || stderr.contains("UnknownIssuer"), "{stderr}");
+    assert_eq!(healthcheck(&[]).0, 1, "plain HTTP to the TLS port is not healthy");
 }
 
 #[test]
@@ -191,4 +205,65 @@ fn a_start_without_a_usable_tls_pair_fails_and_says_why() {
     let (code, stderr) = serve(&["--listen", "0.0.0.0:0"]);
     assert_ne!(code, Some(0));
     assert!(stderr.contains("--allow-plain-http") && stderr.contains("--tls-cert"), "{stderr}");
+}
+
+/// `examples/client.py` at start-up over HTTPS: with the lab's CA file it fetches and runs the
+/// table; trusting another CA it refuses the service (and has no cache to fall back on).
+#[test]
+fn the_reference_client_fetches_over_tls_only_from_a_service_it_trusts() {
+    let python_ok =
+        std::process::Command::new("python3").args(["-c", "import requests, cryptography"]).output();
+    if !python_ok.is_ok_and(|o| o.status.success()) {
+        eprintln!("SKIPPED: python3 with requests and cryptography is not installed");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let ca = Authority::new("lab CA");
+    let flags = install(dir.path(), &ca.server_pair());
+    let server = start_tls(&dir.path().join("data"), &flags);
+    let client = ca.client();
+    let spec = std::fs::read_to_string(crate::common::fixture("paper-feasible/request.json")).unwrap();
+    let send = |request: reqwest::blocking::RequestBuilder, body: String| {
+        let response =
+            server.authorized(request).header("content-type", "application/json").body(body).send();
+        response.unwrap().json::<serde_json::Value>().unwrap()
+    };
+    let table = send(client.post(server.url("/v1/gain-tables")), spec);
+    let put = serde_json::json!({ "table_id": table["id"] }).to_string();
+    send(client.put(server.url("/v1/profiles/robot-1")), put);
+    let jwks = client.get(server.url("/.well-known/jwks.json")).send().unwrap().text().unwrap();
+    let (jwks_file, ca_file, other_file) =
+        (dir.path().join("jwks.json"), dir.path().join("ca.pem"), dir.path().join("other.pem"));
+    std::fs::write(&jwks_file, jwks).unwrap();
+    std::fs::write(&ca_file, &ca.pem).unwrap();
+    std::fs::write(&other_file, &Authority::new("other CA").pem).unwrap();
+    let run = |ca: &Path| {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/client.py");
+        let out = std::process::Command::new("python3")
+            .arg(script)
+            .args(["--base", &server.base, "--profile", "robot-1", "--jwks", jwks_file.to_str().unwrap()])
+            .args([
+                "--ca-file",
+                ca.to_str().unwrap(),
+                "--v-r",
+                "0.3",
+                "--w-r",
+                "0.1",
+                "--e",
+                "0.01",
+                "0",
+                "0.2",
+            ])
+            .output()
+            .unwrap();
+        let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
+        (out.status.code(), json, String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let (code, out, stderr) = run(&ca_file);
+    assert_eq!(code, Some(0), "{out} {stderr}");
+    assert_eq!((&out["table_id"], out["source"].as_str()), (&table["id"], Some("service")));
+    let (code, out, stderr) = run(&other_file);
+    assert_eq!(code, Some(1), "{out} {stderr}");
+    let reason = out["reason"].as_str().unwrap_or_default();
+    assert!(reason.contains("SSL") || reason.contains("certificate"), "{out}");
 }
