@@ -111,7 +111,7 @@ async fn store_table(
     let (written, stored) = ctx
         .with_store(move |s| {
             let report = report_svg.as_deref().map(Svg::compress);
-            let written = s.insert_table(&stored, &hash, report.as_ref())?;
+            let written = s.insert_table(&stored, &hash, report.as_ref(), "service")?;
             match written {
                 Written::Created => Ok((written, Some(stored))),
                 Written::Existed => Ok((written, s.table(&stored.id)?)),

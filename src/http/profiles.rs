@@ -81,7 +81,8 @@ pub async fn put_profile(
     // The time is taken inside the write transaction: `updated_at` is the commit's time, so of
     // two concurrent PUTs the one kept is the one with the later `updated_at`.
     let (n, t) = (name.clone(), table_id.clone());
-    let (written, updated_at) = ctx.with_store(move |s| s.put_profile(&n, &t)).await?.ok_or_else(unknown)?;
+    let (written, updated_at) =
+        ctx.with_store(move |s| s.put_profile(&n, &t, "service")).await?.ok_or_else(unknown)?;
     let status = if written == Written::Created { StatusCode::CREATED } else { StatusCode::OK };
     Ok((status, Json(Profile { name, table_id, updated_at })).into_response())
 }

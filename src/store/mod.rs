@@ -10,6 +10,16 @@
 //! content-addressed, so a write of an id that exists changes nothing and reports `Existed`
 //! (two replicas creating one specification at once store one row); a write returns only once
 //! it is durable; a profile update is last-commit-wins and stamped with the time of its commit.
+//!
+//! The audit trail (`audit_events`): every table created and every profile set appends one
+//! [`AuditEvent`] naming the write token that made it, in the SAME transaction as the change, so
+//! a change is never stored without its event nor an event without its change (an `Existed`
+//! insert appends nothing). The trail is append-only, enforced by the database itself (triggers
+//! abort any UPDATE or DELETE, and in PostgreSQL a TRUNCATE): not even a bug in this code can
+//! rewrite who did what. `seq` follows commit order, also across replicas (PostgreSQL takes a
+//! transaction-level advisory lock before the insert, held to the commit; SQLite has one
+//! writer), so a reader paging with `after` = the last `seq` it saw never misses an event that
+//! commits later with a smaller `seq`.
 
 mod postgres;
 mod sqlite;
@@ -28,12 +38,14 @@ pub trait Store: Send + Sync {
     /// A cheap check that a write could be acknowledged now (before a synthesis); the write
     /// itself checks again.
     fn check_writable(&self) -> Result<(), StoreError>;
-    /// Inserts unless the id exists (the first writer wins; nothing is replaced).
+    /// Inserts unless the id exists (the first writer wins; nothing is replaced). `Created`
+    /// appends a [`AuditAction::TableCreated`] event by `actor` in the same transaction.
     fn insert_table(
         &self,
         t: &StoredTable,
         specification_hash: &str,
         report: Option<&Svg>,
+        actor: &str,
     ) -> Result<Written, StoreError>;
     fn table(&self, id: &str) -> Result<Option<StoredTable>, StoreError>;
     /// The report of table `id`: `None` when there is no such table, `Some(None)` when it has
@@ -44,9 +56,25 @@ pub trait Store: Send + Sync {
     /// Points profile `name` at `table_id`, stamped with the store's clock taken under the
     /// profile's write lock: of two concurrent PUTs, the one committed last has the later
     /// `updated_at` and is the one kept. `None` when the table does not exist; else whether the
-    /// profile is new, and the time (RFC 3339, UTC).
-    fn put_profile(&self, name: &str, table_id: &str) -> Result<Option<(Written, String)>, StoreError>;
+    /// profile is new, and the time (RFC 3339, UTC). Appends a [`AuditAction::ProfileSet`] event
+    /// by `actor` at that time in the same transaction, also when the profile already pointed at
+    /// `table_id` (someone set it); nothing for an unknown table.
+    fn put_profile(
+        &self,
+        name: &str,
+        table_id: &str,
+        actor: &str,
+    ) -> Result<Option<(Written, String)>, StoreError>;
     fn profile(&self, name: &str) -> Result<Option<String>, StoreError>;
+    /// Up to `limit` audit events with `seq` after `after`, in `seq` (commit) order.
+    fn audit(&self, after: Option<i64>, limit: u32) -> Result<Vec<AuditEvent>, StoreError>;
+    /// The [`AuditAction::ProfileSet`] events of profile `name`, paged like [`Store::audit`].
+    fn profile_history(
+        &self,
+        name: &str,
+        after: Option<i64>,
+        limit: u32,
+    ) -> Result<Vec<AuditEvent>, StoreError>;
     /// The distinct key ids that signed the stored tables (a start refuses when one of them has
     /// no key file, instead of generating a key the stored tables do not verify against).
     fn key_ids(&self) -> Result<Vec<String>, StoreError>;
@@ -168,6 +196,55 @@ pub struct Summary {
     pub specification_hash: String,
     pub key_id: String,
     pub created_at: String,
+}
+
+/// What an audit event records.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AuditAction {
+    TableCreated,
+    ProfileSet,
+}
+
+impl AuditAction {
+    /// The stored name (the schema's CHECK allows exactly these).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::TableCreated => "table.created",
+            Self::ProfileSet => "profile.set",
+        }
+    }
+
+    /// The action of a stored name; `None` for a name this version does not know.
+    pub(crate) fn parse(name: &str) -> Option<Self> {
+        [Self::TableCreated, Self::ProfileSet].into_iter().find(|a| a.as_str() == name)
+    }
+}
+
+/// One row of the append-only audit trail.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct AuditEvent {
+    /// Position in the trail: increasing in commit order.
+    pub seq: i64,
+    /// The store's clock at the write (RFC 3339 UTC); for a ProfileSet it equals the profile's
+    /// returned `updated_at`.
+    pub at: String,
+    /// The token name that made the change, or [`UNRECORDED`] for rows backfilled by the
+    /// migration.
+    pub actor: String,
+    pub action: AuditAction,
+    pub table_id: String,
+    /// ProfileSet only.
+    pub profile: Option<String>,
+    /// ProfileSet only: the table the profile pointed at before (None when the profile is new).
+    pub previous_table_id: Option<String>,
+}
+
+/// The actor of the events the migration backfilled for changes made before the trail existed.
+pub const UNRECORDED: &str = "(unrecorded)";
+
+/// The lowest `after` cursor: every `seq` is greater.
+pub(crate) fn cursor(after: Option<i64>) -> i64 {
+    after.unwrap_or(i64::MIN)
 }
 
 /// Whether a write made something new.

@@ -19,8 +19,15 @@
 //!
 //! The schema is migrated at start, under an advisory lock so that replicas starting together
 //! do not race; a database whose schema is newer than this binary knows is refused.
+//!
+//! Audit events are inserted in the transaction of their change, right after taking
+//! [`AUDIT_LOCK`] (transaction-level, so held to the commit): the identity `seq` is drawn only
+//! by the one writer that will commit next, so `seq` order is commit order across every
+//! replica, and a reader following the trail by `seq` never skips a late commit.
 
-use super::{Store, StoreError, StoredTable, Summary, Svg, Written};
+use super::{
+    cursor, AuditAction, AuditEvent, Store, StoreError, StoredTable, Summary, Svg, Written, UNRECORDED,
+};
 use deadpool_postgres::{Manager, ManagerConfig, Pool, PoolError, RecyclingMethod, Runtime};
 use std::future::Future;
 use std::str::FromStr;
@@ -43,11 +50,21 @@ const POOL_SIZE: usize = 8;
 /// Lock key of the schema migration (`pg_advisory_xact_lock`): "pdcgains" in ASCII.
 const MIGRATION_LOCK: i64 = 0x7064_6367_6169_6e73;
 
+/// Lock key that orders audit inserts by commit (`pg_advisory_xact_lock`): "pdcaudit" in ASCII.
+const AUDIT_LOCK: i64 = 0x7064_6361_7564_6974;
+
+/// The database's clock now, as the service writes timestamps (RFC 3339, UTC, microseconds).
+const NOW: &str = r#"to_char(clock_timestamp() AT TIME ZONE 'UTC', 'YYYY-MM-DD"T"HH24:MI:SS.US"Z"')"#;
+
+/// The columns of an [`AuditEvent`], in the order [`PostgresStore::audit_event`] reads them.
+const AUDIT_COLUMNS: &str = "seq, at, actor, action, table_id, profile, previous_table_id";
+
 /// The embedded migrations, in order; `schema_migrations` records those applied. Never edit one
 /// that has shipped: add the next.
-const MIGRATIONS: &[(i32, &str)] = &[(
-    1,
-    r#"
+const MIGRATIONS: &[(i32, &str)] = &[
+    (
+        1,
+        r#"
 CREATE TABLE gain_tables (
     id TEXT COLLATE "C" PRIMARY KEY,
     specification_hash TEXT NOT NULL,
@@ -71,7 +88,39 @@ CREATE TABLE infeasible_answers (
     PRIMARY KEY (specification_hash, service_version)
 );
 "#,
-)];
+    ),
+    (
+        2,
+        // The audit trail, append-only by triggers (row-level for UPDATE and DELETE, statement-
+        // level for TRUNCATE), backfilled with what existed before by "(unrecorded)" ($UNRECORDED
+        // is replaced with the quoted constant before running).
+        r#"
+CREATE TABLE audit_events (
+    seq BIGINT GENERATED ALWAYS AS IDENTITY PRIMARY KEY,
+    at TEXT NOT NULL,
+    actor TEXT NOT NULL,
+    action TEXT NOT NULL CHECK (action IN ('table.created', 'profile.set')),
+    table_id TEXT COLLATE "C" NOT NULL,
+    profile TEXT,
+    previous_table_id TEXT COLLATE "C"
+);
+CREATE INDEX audit_events_profile ON audit_events (profile, seq);
+CREATE FUNCTION audit_events_append_only() RETURNS trigger LANGUAGE plpgsql AS $$
+BEGIN
+    RAISE EXCEPTION 'the audit trail is append-only: % refused', TG_OP;
+END
+$$;
+CREATE TRIGGER audit_events_no_change BEFORE UPDATE OR DELETE ON audit_events
+    FOR EACH ROW EXECUTE FUNCTION audit_events_append_only();
+CREATE TRIGGER audit_events_no_truncate BEFORE TRUNCATE ON audit_events
+    FOR EACH STATEMENT EXECUTE FUNCTION audit_events_append_only();
+INSERT INTO audit_events (at, actor, action, table_id)
+    SELECT created_at, $UNRECORDED, 'table.created', id FROM gain_tables ORDER BY created_at, id;
+INSERT INTO audit_events (at, actor, action, table_id, profile)
+    SELECT updated_at, $UNRECORDED, 'profile.set', table_id, name FROM profiles ORDER BY updated_at, name;
+"#,
+    ),
+];
 
 pub struct PostgresStore {
     pool: Pool,
@@ -229,7 +278,7 @@ impl PostgresStore {
                 )));
             }
             for (version, sql) in MIGRATIONS.iter().filter(|(v, _)| *v > current) {
-                tx.batch_execute(sql)
+                tx.batch_execute(&sql.replace("$UNRECORDED", &format!("'{UNRECORDED}'")))
                     .await
                     .map_err(|e| failed(format!("version {version}: {}", with_causes(&e))))?;
                 tx.execute("INSERT INTO schema_migrations (version) VALUES ($1)", &[version])
@@ -238,6 +287,59 @@ impl PostgresStore {
                 tracing::info!(database = %self.target, version, "PostgreSQL schema migrated");
             }
             tx.commit().await.map_err(|e| self.classify(e))
+        })
+    }
+
+    /// Appends one audit event in `tx`, under [`AUDIT_LOCK`] (held to the commit, so `seq` is
+    /// drawn in commit order). `at` `None` is the database's clock now.
+    async fn append(
+        &self,
+        tx: &deadpool_postgres::Transaction<'_>,
+        at: Option<&str>,
+        actor: &str,
+        event: (AuditAction, &str, Option<&str>, Option<&str>),
+    ) -> Result<(), StoreError> {
+        let (action, table_id, profile, previous) = event;
+        let classify = |e: tokio_postgres::Error| self.classify(e);
+        tx.execute("SELECT pg_advisory_xact_lock($1)", &[&AUDIT_LOCK]).await.map_err(classify)?;
+        let sql = format!(
+            "INSERT INTO audit_events (at, actor, action, table_id, profile, previous_table_id)
+             VALUES (coalesce($1::text, {NOW}), $2, $3, $4, $5, $6)"
+        );
+        tx.execute(&sql, &[&at, &actor, &action.as_str(), &table_id, &profile, &previous])
+            .await
+            .map_err(classify)?;
+        Ok(())
+    }
+
+    /// Audit events by `sql` (selecting [`AUDIT_COLUMNS`]) with `args`.
+    fn audit_query(
+        &self,
+        sql: &str,
+        args: &[&(dyn tokio_postgres::types::ToSql + Sync)],
+    ) -> Result<Vec<AuditEvent>, StoreError> {
+        self.run(async {
+            let client = self.client().await?;
+            let rows = client.query(sql, args).await.map_err(|e| self.classify(e))?;
+            rows.iter().map(|r| self.audit_event(r)).collect()
+        })
+    }
+
+    /// An [`AuditEvent`] from a row of [`AUDIT_COLUMNS`].
+    fn audit_event(&self, r: &tokio_postgres::Row) -> Result<AuditEvent, StoreError> {
+        let name: String = r.get(3);
+        let action = AuditAction::parse(&name).ok_or_else(|| StoreError::Postgres {
+            target: self.target.clone(),
+            detail: format!("unknown audit action {name:?}"),
+        })?;
+        Ok(AuditEvent {
+            seq: r.get(0),
+            at: r.get(1),
+            actor: r.get(2),
+            action,
+            table_id: r.get(4),
+            profile: r.get(5),
+            previous_table_id: r.get(6),
         })
     }
 
@@ -266,7 +368,14 @@ impl Store for PostgresStore {
         self.check_writes()
     }
 
-    fn insert_table(&self, t: &StoredTable, hash: &str, report: Option<&Svg>) -> Result<Written, StoreError> {
+    /// The row and its TableCreated event commit together; an existing id appends nothing.
+    fn insert_table(
+        &self,
+        t: &StoredTable,
+        hash: &str,
+        report: Option<&Svg>,
+        actor: &str,
+    ) -> Result<Written, StoreError> {
         // Only zstd is written (a plain report, as an old SQLite file may hold, is compressed).
         let report: Option<Vec<u8>> = report.map(|svg| match svg {
             Svg::Zstd(bytes) => bytes.clone(),
@@ -276,16 +385,23 @@ impl Store for PostgresStore {
             },
         });
         self.run(async {
-            let client = self.client().await?;
-            let n = client
+            let mut client = self.client().await?;
+            let classify = |e: tokio_postgres::Error| self.classify(e);
+            let tx = client.transaction().await.map_err(classify)?;
+            let n = tx
                 .execute(
                     "INSERT INTO gain_tables (id, specification_hash, table_json, jws, key_id, created_at, report_svg)
                      VALUES ($1, $2, $3, $4, $5, $6, $7) ON CONFLICT (id) DO NOTHING",
                     &[&t.id, &hash, &t.table_json, &t.jws, &t.key_id, &t.created_at, &report],
                 )
                 .await
-                .map_err(|e| self.classify(e))?;
-            Ok(if n == 1 { Written::Created } else { Written::Existed })
+                .map_err(classify)?;
+            if n == 0 {
+                return Ok(Written::Existed);
+            }
+            self.append(&tx, None, actor, (AuditAction::TableCreated, &t.id, None, None)).await?;
+            tx.commit().await.map_err(classify)?;
+            Ok(Written::Created)
         })
     }
 
@@ -349,8 +465,13 @@ impl Store for PostgresStore {
 
     /// Writers of one profile name are serialized by an advisory lock held to the commit, and
     /// the time is the database's clock read under it: one clock for every replica, and the
-    /// update committed last carries the latest `updated_at`.
-    fn put_profile(&self, name: &str, table_id: &str) -> Result<Option<(Written, String)>, StoreError> {
+    /// update committed last carries the latest `updated_at`. The ProfileSet event commits with it.
+    fn put_profile(
+        &self,
+        name: &str,
+        table_id: &str,
+        actor: &str,
+    ) -> Result<Option<(Written, String)>, StoreError> {
         self.run(async {
             let mut client = self.client().await?;
             let classify = |e: tokio_postgres::Error| self.classify(e);
@@ -362,16 +483,13 @@ impl Store for PostgresStore {
             {
                 return Ok(None);
             }
-            let existed =
-                tx.query_opt("SELECT 1 FROM profiles WHERE name = $1", &[&name]).await.map_err(classify)?.is_some();
-            let updated_at: String = tx
-                .query_one(
-                    r#"SELECT to_char(clock_timestamp() AT TIME ZONE 'UTC', 'YYYY-MM-DD"T"HH24:MI:SS.US"Z"')"#,
-                    &[],
-                )
+            let previous: Option<String> = tx
+                .query_opt("SELECT table_id FROM profiles WHERE name = $1", &[&name])
                 .await
                 .map_err(classify)?
-                .get(0);
+                .map(|r| r.get(0));
+            let updated_at: String =
+                tx.query_one(&format!("SELECT {NOW}"), &[]).await.map_err(classify)?.get(0);
             tx.execute(
                 "INSERT INTO profiles (name, table_id, updated_at) VALUES ($1, $2, $3)
                  ON CONFLICT (name) DO UPDATE SET table_id = excluded.table_id, updated_at = excluded.updated_at",
@@ -379,8 +497,10 @@ impl Store for PostgresStore {
             )
             .await
             .map_err(classify)?;
+            let event = (AuditAction::ProfileSet, table_id, Some(name), previous.as_deref());
+            self.append(&tx, Some(&updated_at), actor, event).await?;
             tx.commit().await.map_err(classify)?;
-            Ok(Some((if existed { Written::Existed } else { Written::Created }, updated_at)))
+            Ok(Some((if previous.is_some() { Written::Existed } else { Written::Created }, updated_at)))
         })
     }
 
@@ -393,6 +513,24 @@ impl Store for PostgresStore {
                 .map_err(|e| self.classify(e))?;
             Ok(row.map(|r| r.get(0)))
         })
+    }
+
+    fn audit(&self, after: Option<i64>, limit: u32) -> Result<Vec<AuditEvent>, StoreError> {
+        let sql = format!("SELECT {AUDIT_COLUMNS} FROM audit_events WHERE seq > $1 ORDER BY seq LIMIT $2");
+        self.audit_query(&sql, &[&cursor(after), &i64::from(limit)])
+    }
+
+    fn profile_history(
+        &self,
+        name: &str,
+        after: Option<i64>,
+        limit: u32,
+    ) -> Result<Vec<AuditEvent>, StoreError> {
+        let sql = format!(
+            "SELECT {AUDIT_COLUMNS} FROM audit_events
+             WHERE profile = $1 AND action = 'profile.set' AND seq > $2 ORDER BY seq LIMIT $3"
+        );
+        self.audit_query(&sql, &[&name, &cursor(after), &i64::from(limit)])
     }
 
     fn key_ids(&self) -> Result<Vec<String>, StoreError> {

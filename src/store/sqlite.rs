@@ -12,7 +12,10 @@
 //! file and it is writable. Corruption or a read-only file seen at run time is remembered, so
 //! `/readyz` reports it until the service is restarted on a sound database.
 
-use super::{rfc3339, Store, StoreError, StoredTable, Summary, Svg, Written, MIGRATION_ZSTD_LEVEL};
+use super::{
+    cursor, rfc3339, AuditAction, AuditEvent, Store, StoreError, StoredTable, Summary, Svg, Written,
+    MIGRATION_ZSTD_LEVEL, UNRECORDED,
+};
 use rusqlite::types::ValueRef;
 use rusqlite::{
     params, Connection, ErrorCode, OpenFlags, OptionalExtension, Transaction, TransactionBehavior,
@@ -127,8 +130,33 @@ CREATE TABLE IF NOT EXISTS infeasible_answers (
 );
 ";
 
-/// `PRAGMA user_version` of the current schema (1: reports stored zstd-compressed).
-const SCHEMA_VERSION: i64 = 1;
+/// `PRAGMA user_version` of the current schema (1: reports stored zstd-compressed; 2: the audit
+/// trail).
+const SCHEMA_VERSION: i64 = 2;
+
+/// Schema 2: the append-only audit trail. Made by the migration (not [`SCHEMA`]) so that the
+/// backfill of what existed before runs exactly once, in the transaction that creates it.
+const AUDIT_SCHEMA: &str = "
+CREATE TABLE audit_events (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    at TEXT NOT NULL,
+    actor TEXT NOT NULL,
+    action TEXT NOT NULL CHECK (action IN ('table.created', 'profile.set')),
+    table_id TEXT NOT NULL,
+    profile TEXT,
+    previous_table_id TEXT
+);
+-- A profile's history is read by (profile, seq).
+CREATE INDEX audit_events_profile ON audit_events(profile, seq);
+-- Append-only: who did what is never rewritten, whatever the caller.
+CREATE TRIGGER audit_events_no_update BEFORE UPDATE ON audit_events
+BEGIN SELECT RAISE(ABORT, 'the audit trail is append-only: UPDATE refused'); END;
+CREATE TRIGGER audit_events_no_delete BEFORE DELETE ON audit_events
+BEGIN SELECT RAISE(ABORT, 'the audit trail is append-only: DELETE refused'); END;
+";
+
+/// The columns of an [`AuditEvent`], in the order [`audit_event`] reads them.
+const AUDIT_COLUMNS: &str = "seq, at, actor, action, table_id, profile, previous_table_id";
 
 /// Rows compressed per transaction by the migration to schema 1, so that a big database is
 /// migrated in steps that each commit (an interrupted start resumes where it stopped).
@@ -332,16 +360,22 @@ impl SqliteStore {
         t: &StoredTable,
         specification_hash: &str,
         report: Option<&Svg>,
+        actor: &str,
     ) -> Result<Written, StoreError> {
         let report = report.map(svg_value);
-        let n = self.write(|tx| {
-            tx.execute(
+        self.write(|tx| {
+            let n = tx.execute(
                 "INSERT OR IGNORE INTO gain_tables (id, specification_hash, table_json, jws, key_id, created_at, report_svg)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
                 params![t.id, specification_hash, t.table_json, t.jws, t.key_id, t.created_at, report],
-            )
-        })?;
-        Ok(if n == 1 { Written::Created } else { Written::Existed })
+            )?;
+            if n == 0 {
+                return Ok(Written::Existed);
+            }
+            let at = rfc3339(time::OffsetDateTime::now_utc());
+            append(tx, &at, actor, AuditAction::TableCreated, &t.id, None, None)?;
+            Ok(Written::Created)
+        })
     }
 
     pub fn table(&self, id: &str) -> Result<Option<StoredTable>, StoreError> {
@@ -398,22 +432,61 @@ impl SqliteStore {
     /// Points profile `name` at `table_id`, stamped with the time taken under the write lock: of
     /// two concurrent PUTs, the one committed last has the later `updated_at` and is the one
     /// kept. `None` when the table does not exist; else whether the profile is new, and the time.
-    pub fn put_profile(&self, name: &str, table_id: &str) -> Result<Option<(Written, String)>, StoreError> {
+    /// The ProfileSet event (by `actor`, at that time) is appended in the same transaction.
+    pub fn put_profile(
+        &self,
+        name: &str,
+        table_id: &str,
+        actor: &str,
+    ) -> Result<Option<(Written, String)>, StoreError> {
         let now = || rfc3339(time::OffsetDateTime::now_utc());
         self.write(|tx| {
-            let exists = |sql: &str, key: &str| tx.query_row(sql, [key], |_| Ok(())).optional().map(|r| r.is_some());
-            if !exists("SELECT 1 FROM gain_tables WHERE id = ?1", table_id)? {
+            let found = tx.query_row("SELECT 1 FROM gain_tables WHERE id = ?1", [table_id], |_| Ok(())).optional()?;
+            if found.is_none() {
                 return Ok(None);
             }
-            let existed = exists("SELECT 1 FROM profiles WHERE name = ?1", name)?;
+            let previous: Option<String> =
+                tx.query_row("SELECT table_id FROM profiles WHERE name = ?1", [name], |r| r.get(0)).optional()?;
             let updated_at = now();
             tx.execute(
                 "INSERT INTO profiles (name, table_id, updated_at) VALUES (?1, ?2, ?3)
                  ON CONFLICT(name) DO UPDATE SET table_id = excluded.table_id, updated_at = excluded.updated_at",
                 params![name, table_id, updated_at],
             )?;
-            Ok(Some((if existed { Written::Existed } else { Written::Created }, updated_at)))
+            let action = AuditAction::ProfileSet;
+            append(tx, &updated_at, actor, action, table_id, Some(name), previous.as_deref())?;
+            Ok(Some((if previous.is_some() { Written::Existed } else { Written::Created }, updated_at)))
         })
+    }
+
+    /// Up to `limit` audit events after `after`, in `seq` order (the single writer commits them
+    /// in that order).
+    pub fn audit(&self, after: Option<i64>, limit: u32) -> Result<Vec<AuditEvent>, StoreError> {
+        let sql = format!("SELECT {AUDIT_COLUMNS} FROM audit_events WHERE seq > ?1 ORDER BY seq LIMIT ?2");
+        self.audit_query(&sql, params![cursor(after), limit])
+    }
+
+    /// The ProfileSet events of profile `name`, paged like [`Self::audit`].
+    pub fn profile_history(
+        &self,
+        name: &str,
+        after: Option<i64>,
+        limit: u32,
+    ) -> Result<Vec<AuditEvent>, StoreError> {
+        let sql = format!(
+            "SELECT {AUDIT_COLUMNS} FROM audit_events
+             WHERE profile = ?1 AND action = 'profile.set' AND seq > ?2 ORDER BY seq LIMIT ?3"
+        );
+        self.audit_query(&sql, params![name, cursor(after), limit])
+    }
+
+    fn audit_query(&self, sql: &str, args: impl rusqlite::Params) -> Result<Vec<AuditEvent>, StoreError> {
+        let found = self.read(|c| c.prepare_cached(sql)?.query_map(args, audit_event)?.collect());
+        match found {
+            // A database opened read-only that an older version wrote has no trail yet.
+            Err(StoreError::Sqlite(e)) if e.to_string().contains("no such table") => Ok(Vec::new()),
+            other => other,
+        }
     }
 
     pub fn profile(&self, name: &str) -> Result<Option<String>, StoreError> {
@@ -449,12 +522,86 @@ fn quick_check(conn: &Connection, path: &Path) -> Result<(), StoreError> {
     Err(StoreError::Corrupt { path: path.to_path_buf(), detail: format!("quick_check: {detail}") })
 }
 
-/// Schema 0 -> 1: reports stored as TEXT are compressed, a batch per transaction.
+/// Brings the schema to [`SCHEMA_VERSION`], one step per version.
 fn migrate(conn: &Connection) -> rusqlite::Result<()> {
     let version: i64 = conn.query_row("PRAGMA user_version", [], |r| r.get(0))?;
     if version >= SCHEMA_VERSION {
         return Ok(());
     }
+    if version < 1 {
+        compress_reports(conn)?;
+    }
+    if version < 2 {
+        add_audit_trail(conn)?;
+    }
+    Ok(())
+}
+
+/// Schema 1 -> 2, in one transaction: the audit trail, backfilled with one TableCreated per
+/// existing table (by `created_at`, then id) and then one ProfileSet per existing profile, all by
+/// [`UNRECORDED`] (who made them was not recorded). The write lock is taken first and the
+/// version read again under it: another process opening the same file at once may have just
+/// migrated it.
+fn add_audit_trail(conn: &Connection) -> rusqlite::Result<()> {
+    let tx = Transaction::new_unchecked(conn, TransactionBehavior::Immediate)?;
+    if tx.query_row("PRAGMA user_version", [], |r| r.get::<_, i64>(0))? >= 2 {
+        return Ok(());
+    }
+    tx.execute_batch(AUDIT_SCHEMA)?;
+    let tables = tx.execute(
+        "INSERT INTO audit_events (at, actor, action, table_id)
+         SELECT created_at, ?1, 'table.created', id FROM gain_tables ORDER BY created_at, id",
+        [UNRECORDED],
+    )?;
+    let profiles = tx.execute(
+        "INSERT INTO audit_events (at, actor, action, table_id, profile)
+         SELECT updated_at, ?1, 'profile.set', table_id, name FROM profiles ORDER BY updated_at, name",
+        [UNRECORDED],
+    )?;
+    tx.pragma_update(None, "user_version", 2)?;
+    tx.commit()?;
+    tracing::info!(tables, profiles, "database schema at version 2 (audit trail)");
+    Ok(())
+}
+
+/// Appends one audit event (inside the caller's write transaction).
+fn append(
+    tx: &Transaction,
+    at: &str,
+    actor: &str,
+    action: AuditAction,
+    table_id: &str,
+    profile: Option<&str>,
+    previous_table_id: Option<&str>,
+) -> rusqlite::Result<()> {
+    tx.prepare_cached(
+        "INSERT INTO audit_events (at, actor, action, table_id, profile, previous_table_id)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+    )?
+    .execute(params![at, actor, action.as_str(), table_id, profile, previous_table_id])?;
+    Ok(())
+}
+
+/// An [`AuditEvent`] from a row of [`AUDIT_COLUMNS`].
+fn audit_event(r: &rusqlite::Row) -> rusqlite::Result<AuditEvent> {
+    let name: String = r.get(3)?;
+    let action = AuditAction::parse(&name).ok_or_else(|| {
+        let unknown = format!("unknown audit action {name:?}");
+        rusqlite::Error::FromSqlConversionFailure(3, rusqlite::types::Type::Text, unknown.into())
+    })?;
+    Ok(AuditEvent {
+        seq: r.get(0)?,
+        at: r.get(1)?,
+        actor: r.get(2)?,
+        action,
+        table_id: r.get(4)?,
+        profile: r.get(5)?,
+        previous_table_id: r.get(6)?,
+    })
+}
+
+/// Schema 0 -> 1: reports stored as TEXT are compressed, a batch per transaction.
+fn compress_reports(conn: &Connection) -> rusqlite::Result<()> {
     let started = std::time::Instant::now();
     let mut migrated = 0usize;
     loop {
@@ -476,7 +623,7 @@ fn migrate(conn: &Connection) -> rusqlite::Result<()> {
         migrated += batch.len();
         tracing::info!(migrated, "compressing stored reports");
     }
-    conn.pragma_update(None, "user_version", SCHEMA_VERSION)?;
+    conn.pragma_update(None, "user_version", 1)?;
     tracing::info!(migrated, ms = started.elapsed().as_millis() as u64, "database schema at version 1");
     Ok(())
 }
@@ -563,8 +710,14 @@ impl Store for SqliteStore {
     fn check_writable(&self) -> Result<(), StoreError> {
         SqliteStore::check_writable(self)
     }
-    fn insert_table(&self, t: &StoredTable, hash: &str, report: Option<&Svg>) -> Result<Written, StoreError> {
-        SqliteStore::insert_table(self, t, hash, report)
+    fn insert_table(
+        &self,
+        t: &StoredTable,
+        hash: &str,
+        report: Option<&Svg>,
+        actor: &str,
+    ) -> Result<Written, StoreError> {
+        SqliteStore::insert_table(self, t, hash, report, actor)
     }
     fn table(&self, id: &str) -> Result<Option<StoredTable>, StoreError> {
         SqliteStore::table(self, id)
@@ -575,11 +728,27 @@ impl Store for SqliteStore {
     fn list(&self, after: Option<&str>, limit: u32) -> Result<Vec<Summary>, StoreError> {
         SqliteStore::list(self, after, limit)
     }
-    fn put_profile(&self, name: &str, table_id: &str) -> Result<Option<(Written, String)>, StoreError> {
-        SqliteStore::put_profile(self, name, table_id)
+    fn put_profile(
+        &self,
+        name: &str,
+        table_id: &str,
+        actor: &str,
+    ) -> Result<Option<(Written, String)>, StoreError> {
+        SqliteStore::put_profile(self, name, table_id, actor)
     }
     fn profile(&self, name: &str) -> Result<Option<String>, StoreError> {
         SqliteStore::profile(self, name)
+    }
+    fn audit(&self, after: Option<i64>, limit: u32) -> Result<Vec<AuditEvent>, StoreError> {
+        SqliteStore::audit(self, after, limit)
+    }
+    fn profile_history(
+        &self,
+        name: &str,
+        after: Option<i64>,
+        limit: u32,
+    ) -> Result<Vec<AuditEvent>, StoreError> {
+        SqliteStore::profile_history(self, name, after, limit)
     }
     fn key_ids(&self) -> Result<Vec<String>, StoreError> {
         SqliteStore::key_ids(self)
@@ -610,13 +779,13 @@ mod tests {
     fn tables_are_immutable_and_paged() {
         let dir = tempfile::tempdir().unwrap();
         let store = SqliteStore::open(&dir.path().join("db.sqlite")).unwrap();
-        assert_eq!(store.insert_table(&table("b"), "h", None).unwrap(), Written::Created);
+        assert_eq!(store.insert_table(&table("b"), "h", None, "test").unwrap(), Written::Created);
         let mut other = table("b");
         other.table_json = "{\"x\":1}".into();
-        assert_eq!(store.insert_table(&other, "h", None).unwrap(), Written::Existed);
+        assert_eq!(store.insert_table(&other, "h", None, "test").unwrap(), Written::Existed);
         assert_eq!(store.table("b").unwrap().unwrap().table_json, "{}");
-        store.insert_table(&table("a"), "h", None).unwrap();
-        store.insert_table(&table("c"), "h", None).unwrap();
+        store.insert_table(&table("a"), "h", None, "test").unwrap();
+        store.insert_table(&table("c"), "h", None, "test").unwrap();
         let ids = |v: Vec<Summary>| v.into_iter().map(|s| s.id).collect::<Vec<_>>();
         assert_eq!(ids(store.list(None, 2).unwrap()), ["a", "b"]);
         assert_eq!(ids(store.list(Some("b"), 2).unwrap()), ["c"]);
@@ -637,8 +806,8 @@ mod tests {
         )
         .unwrap();
         assert_eq!(gunzipped, svg.as_bytes());
-        store.insert_table(&table("a"), "h", Some(&compressed)).unwrap();
-        store.insert_table(&table("b"), "h", None).unwrap();
+        store.insert_table(&table("a"), "h", Some(&compressed), "test").unwrap();
+        store.insert_table(&table("b"), "h", None, "test").unwrap();
         let back = store.report("a").unwrap().unwrap().unwrap();
         assert_eq!(back, compressed);
         assert_eq!(back.plain().unwrap(), svg.as_bytes());
@@ -666,15 +835,69 @@ mod tests {
     }
 
     #[test]
+    fn a_schema_1_database_gets_its_tables_and_profiles_backfilled_unrecorded() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("db.sqlite");
+        {
+            let old = Connection::open(&path).unwrap();
+            old.execute_batch(SCHEMA).unwrap();
+            for (id, at) in
+                [("b", "2026-01-02T00:00:00Z"), ("c", "2026-01-01T00:00:00Z"), ("a", "2026-01-02T00:00:00Z")]
+            {
+                old.execute(
+                    "INSERT INTO gain_tables VALUES (?1, 'h', '{}', 'a.b.c', 'k', ?2, NULL)",
+                    [id, at],
+                )
+                .unwrap();
+            }
+            old.execute("INSERT INTO profiles VALUES ('fleet', 'b', '2026-01-03T00:00:00Z')", []).unwrap();
+            old.pragma_update(None, "user_version", 1).unwrap();
+        }
+        let store = SqliteStore::open(&path).unwrap();
+        let event = |seq, at: &str, action, table: &str, profile: Option<&str>| AuditEvent {
+            seq,
+            at: at.into(),
+            actor: UNRECORDED.into(),
+            action,
+            table_id: table.into(),
+            profile: profile.map(Into::into),
+            previous_table_id: None,
+        };
+        let created = AuditAction::TableCreated;
+        assert_eq!(
+            store.audit(None, 10).unwrap(),
+            [
+                event(1, "2026-01-01T00:00:00Z", created, "c", None),
+                event(2, "2026-01-02T00:00:00Z", created, "a", None),
+                event(3, "2026-01-02T00:00:00Z", created, "b", None),
+                event(4, "2026-01-03T00:00:00Z", AuditAction::ProfileSet, "b", Some("fleet")),
+            ],
+            "by created_at, then id; then the profiles"
+        );
+        drop(store);
+        let again = SqliteStore::open(&path).unwrap();
+        assert_eq!(again.audit(None, 10).unwrap().len(), 4, "backfilled once");
+        store_version_is_current(&again);
+    }
+
+    fn store_version_is_current(store: &SqliteStore) {
+        let version: i64 = store.writer().query_row("PRAGMA user_version", [], |r| r.get(0)).unwrap();
+        assert_eq!(version, SCHEMA_VERSION);
+    }
+
+    #[test]
     fn no_write_is_committed_once_the_file_is_gone_or_replaced() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("db.sqlite");
         let store = SqliteStore::open(&path).unwrap();
-        store.insert_table(&table("a"), "h", None).unwrap();
+        store.insert_table(&table("a"), "h", None, "test").unwrap();
         store.readiness().unwrap();
         std::fs::rename(&path, dir.path().join("moved.sqlite")).unwrap();
         assert!(matches!(store.readiness(), Err(StoreError::Replaced { .. })));
-        assert!(matches!(store.insert_table(&table("b"), "h", None), Err(StoreError::Replaced { .. })));
+        assert!(matches!(
+            store.insert_table(&table("b"), "h", None, "test"),
+            Err(StoreError::Replaced { .. })
+        ));
         std::fs::write(&path, b"").unwrap();
         assert!(matches!(store.readiness(), Err(StoreError::Replaced { .. })), "another file at the path");
         assert!(store.table("a").unwrap().is_some(), "reads of the open file still answer");
@@ -690,7 +913,12 @@ mod tests {
             let svg: String = (0..20_000).map(|i| format!("{i:08x}")).collect();
             for i in 0..20 {
                 store
-                    .insert_table(&table(&format!("t{i}")), "h", Some(&Svg::Plain(svg.clone().into_bytes())))
+                    .insert_table(
+                        &table(&format!("t{i}")),
+                        "h",
+                        Some(&Svg::Plain(svg.clone().into_bytes())),
+                        "test",
+                    )
                     .unwrap();
             }
         }

@@ -6,7 +6,9 @@
 #[allow(dead_code)]
 mod pg_server;
 
-use pdc_gains::store::{PostgresStore, SqliteStore, Store, StoredTable, Summary, Svg, Written};
+use pdc_gains::store::{
+    AuditAction, AuditEvent, PostgresStore, SqliteStore, Store, StoredTable, Summary, Svg, Written,
+};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Barrier, OnceLock};
 
@@ -32,27 +34,64 @@ fn server() -> Option<&'static pg_server::Postgres> {
         .as_ref()
 }
 
+/// Runs SQL on the test's database over a connection of its own, past the store (what a
+/// careless operator or a bug elsewhere could do); the database's error text when it fails.
+type Raw = Box<dyn Fn(&str) -> Result<(), String> + Send + Sync>;
+
 fn sqlite() -> (Open, tempfile::TempDir) {
+    let (open, _, dir) = sqlite_raw();
+    (open, dir)
+}
+
+fn sqlite_raw() -> (Open, Raw, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("db.sqlite");
-    (Box::new(move || Box::new(SqliteStore::open(&path).unwrap()) as Box<dyn Store>), dir)
+    let raw_path = path.clone();
+    let raw: Raw = Box::new(move |sql| {
+        let conn = rusqlite::Connection::open(&raw_path).map_err(|e| e.to_string())?;
+        conn.execute_batch(sql).map_err(|e| e.to_string())
+    });
+    (Box::new(move || Box::new(SqliteStore::open(&path).unwrap()) as Box<dyn Store>), raw, dir)
 }
 
 fn postgres() -> Option<Open> {
+    postgres_raw().map(|(open, _)| open)
+}
+
+fn postgres_raw() -> Option<(Open, Raw)> {
     static NEXT: AtomicUsize = AtomicUsize::new(0);
     let pg = server()?;
     let url = pg.create_database(&format!("suite_{}", NEXT.fetch_add(1, Ordering::SeqCst)));
-    Some(Box::new(move || Box::new(PostgresStore::connect(&url).unwrap()) as Box<dyn Store>))
+    let raw_url = url.clone();
+    let raw: Raw = Box::new(move |sql| postgres_execute(&raw_url, sql));
+    Some((Box::new(move || Box::new(PostgresStore::connect(&url).unwrap()) as Box<dyn Store>), raw))
+}
+
+/// One statement batch over a fresh tokio-postgres connection.
+fn postgres_execute(url: &str, sql: &str) -> Result<(), String> {
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    runtime.block_on(async {
+        let (client, connection) = tokio_postgres::connect(url, tokio_postgres::NoTls).await.unwrap();
+        tokio::spawn(connection);
+        client.batch_execute(sql).await.map_err(|e| match e.as_db_error() {
+            Some(db) => db.message().to_string(),
+            None => e.to_string(),
+        })
+    })
 }
 
 /// `#[test]`s for each backend from functions taking an [`Open`].
+/// `#[test]`s for each backend from functions taking an [`Open`] and, after `raw:`, those taking
+/// an [`Open`] and a [`Raw`].
 macro_rules! suite {
-    ($($name:ident),* $(,)?) => {
+    ($($name:ident),* $(,)?; raw: $($raw:ident),* $(,)?) => {
         mod sqlite {
             $(#[test] fn $name() { let (open, _dir) = super::sqlite(); super::$name(open) })*
+            $(#[test] fn $raw() { let (open, raw, _dir) = super::sqlite_raw(); super::$raw(open, raw) })*
         }
         mod postgres {
             $(#[test] fn $name() { if let Some(open) = super::postgres() { super::$name(open) } })*
+            $(#[test] fn $raw() { if let Some((open, raw)) = super::postgres_raw() { super::$raw(open, raw) } })*
         }
     };
 }
@@ -68,6 +107,11 @@ suite!(
     infeasible_answers_are_remembered_per_version,
     a_sound_store_is_ready,
     stores_opened_at_once_on_a_new_database_all_work,
+    the_trail_names_who_created_each_table_and_set_each_profile,
+    a_profile_history_pages_in_order_with_its_previous_tables,
+    concurrent_moves_of_one_profile_keep_an_unbroken_history,
+    a_reader_following_the_trail_misses_no_concurrent_commit;
+    raw: the_audit_trail_is_append_only,
 );
 
 fn table(id: &str) -> StoredTable {
@@ -86,14 +130,14 @@ fn ids(v: Vec<Summary>) -> Vec<String> {
 
 fn tables_are_immutable_and_paged(open: Open) {
     let store = open();
-    assert_eq!(store.insert_table(&table("b"), "hb", None).unwrap(), Written::Created);
+    assert_eq!(store.insert_table(&table("b"), "hb", None, "test").unwrap(), Written::Created);
     let mut other = table("b");
     other.table_json = "{\"x\":1}".into();
     other.jws = "d.e.f".into();
-    assert_eq!(store.insert_table(&other, "hb", None).unwrap(), Written::Existed);
+    assert_eq!(store.insert_table(&other, "hb", None, "test").unwrap(), Written::Existed);
     assert_eq!(store.table("b").unwrap().unwrap(), table("b"), "the first write is kept whole");
-    store.insert_table(&table("a"), "ha", None).unwrap();
-    store.insert_table(&table("c"), "hc", None).unwrap();
+    store.insert_table(&table("a"), "ha", None, "test").unwrap();
+    store.insert_table(&table("c"), "hc", None, "test").unwrap();
     assert_eq!(ids(store.list(None, 2).unwrap()), ["a", "b"]);
     assert_eq!(ids(store.list(Some("b"), 2).unwrap()), ["c"]);
     assert_eq!(ids(store.list(Some("c"), 2).unwrap()), Vec::<String>::new());
@@ -110,8 +154,8 @@ fn reports_come_back_whole(open: Open) {
     let store = open();
     let svg: String = (0..2000).map(|i| format!("<line x1=\"{i}\" y1=\"{}\"/>", i % 37)).collect();
     let compressed = Svg::compress(&svg);
-    store.insert_table(&table("a"), "h", Some(&compressed)).unwrap();
-    store.insert_table(&table("b"), "h", None).unwrap();
+    store.insert_table(&table("a"), "h", Some(&compressed), "test").unwrap();
+    store.insert_table(&table("b"), "h", None, "test").unwrap();
     let back = store.report("a").unwrap().unwrap().unwrap();
     assert_eq!(back, compressed);
     assert_eq!(back.plain().unwrap(), svg.as_bytes());
@@ -121,8 +165,8 @@ fn reports_come_back_whole(open: Open) {
 
 fn a_write_outlives_the_store_that_made_it(open: Open) {
     let store = open();
-    store.insert_table(&table("a"), "h", None).unwrap();
-    store.put_profile("p", "a").unwrap().unwrap();
+    store.insert_table(&table("a"), "h", None, "test").unwrap();
+    store.put_profile("p", "a", "test").unwrap().unwrap();
     drop(store);
     let again = open();
     assert_eq!(again.table("a").unwrap(), Some(table("a")));
@@ -136,18 +180,18 @@ fn time_of(stamp: &str) -> time::OffsetDateTime {
 
 fn profiles_follow_and_need_a_table(open: Open) {
     let store = open();
-    store.insert_table(&table("a"), "h", None).unwrap();
-    store.insert_table(&table("b"), "h", None).unwrap();
-    let (written, first) = store.put_profile("p", "a").unwrap().unwrap();
+    store.insert_table(&table("a"), "h", None, "test").unwrap();
+    store.insert_table(&table("b"), "h", None, "test").unwrap();
+    let (written, first) = store.put_profile("p", "a", "test").unwrap().unwrap();
     assert_eq!(written, Written::Created);
-    let (written, second) = store.put_profile("p", "b").unwrap().unwrap();
+    let (written, second) = store.put_profile("p", "b", "test").unwrap().unwrap();
     assert_eq!(written, Written::Existed);
     assert!(time_of(&second) >= time_of(&first), "{second} before {first}");
     assert_eq!(time_of(&first).offset(), time::UtcOffset::UTC);
     assert_eq!(store.profile("p").unwrap().as_deref(), Some("b"));
-    assert_eq!(store.put_profile("q", "missing").unwrap(), None);
+    assert_eq!(store.put_profile("q", "missing", "test").unwrap(), None);
     assert_eq!(store.profile("q").unwrap(), None);
-    assert_eq!(store.put_profile("p", "missing").unwrap(), None);
+    assert_eq!(store.put_profile("p", "missing", "test").unwrap(), None);
     assert_eq!(store.profile("p").unwrap().as_deref(), Some("b"), "a refused update changes nothing");
 }
 
@@ -165,7 +209,7 @@ fn concurrent_creates_of_one_id_store_one_row_and_all_read_it(open: Open) {
                     let mut mine = table(&id);
                     mine.created_at = format!("2026-01-01T00:00:0{i}Z");
                     barrier.wait();
-                    let written = store.insert_table(&mine, "h", None).unwrap();
+                    let written = store.insert_table(&mine, "h", None, "test").unwrap();
                     (written, mine, store.table(&id).unwrap().unwrap())
                 })
             })
@@ -185,7 +229,7 @@ fn concurrent_creates_of_one_id_store_one_row_and_all_read_it(open: Open) {
 fn concurrent_profile_updates_keep_the_last_commit(open: Open) {
     let stores: Vec<Arc<dyn Store>> = vec![Arc::from(open()), Arc::from(open())];
     for id in ["a", "b", "c", "d"] {
-        stores[0].insert_table(&table(id), "h", None).unwrap();
+        stores[0].insert_table(&table(id), "h", None, "test").unwrap();
     }
     for round in 0..5 {
         let name = format!("p{round}");
@@ -196,7 +240,7 @@ fn concurrent_profile_updates_keep_the_last_commit(open: Open) {
                 std::thread::spawn(move || {
                     let target = ["a", "b", "c", "d"][i % 4];
                     barrier.wait();
-                    let (_, at) = store.put_profile(&name, target).unwrap().unwrap();
+                    let (_, at) = store.put_profile(&name, target, "test").unwrap().unwrap();
                     (time_of(&at), target)
                 })
             })
@@ -217,7 +261,7 @@ fn key_ids_are_the_distinct_signers(open: Open) {
     for (id, kid) in [("a", "k2"), ("b", "k1"), ("c", "k2")] {
         let mut t = table(id);
         t.key_id = kid.into();
-        store.insert_table(&t, "h", None).unwrap();
+        store.insert_table(&t, "h", None, "test").unwrap();
     }
     assert_eq!(store.key_ids().unwrap(), ["k1", "k2"]);
 }
@@ -261,7 +305,7 @@ fn stores_opened_at_once_on_a_new_database_all_work(open: Open) {
             std::thread::spawn(move || {
                 barrier.wait();
                 let store = open();
-                store.insert_table(&table(&format!("t{i}")), "h", None).unwrap();
+                store.insert_table(&table(&format!("t{i}")), "h", None, "test").unwrap();
                 store
             })
         })
@@ -270,4 +314,184 @@ fn stores_opened_at_once_on_a_new_database_all_work(open: Open) {
     for store in &stores {
         assert_eq!(store.list(None, 10).unwrap().len(), 4);
     }
+}
+
+/// `(actor, action, table, profile, previous)` of each event: what the trail says happened.
+fn story(events: &[AuditEvent]) -> Vec<(&str, AuditAction, &str, Option<&str>, Option<&str>)> {
+    events
+        .iter()
+        .map(|e| {
+            let (profile, previous) = (e.profile.as_deref(), e.previous_table_id.as_deref());
+            (e.actor.as_str(), e.action, e.table_id.as_str(), profile, previous)
+        })
+        .collect()
+}
+
+fn the_trail_names_who_created_each_table_and_set_each_profile(open: Open) {
+    let store = open();
+    assert_eq!(store.audit(None, 100).unwrap(), [], "a new store has an empty trail");
+    store.insert_table(&table("a"), "h", None, "alice").unwrap();
+    store.insert_table(&table("b"), "h", None, "ci-bot").unwrap();
+    assert_eq!(store.insert_table(&table("a"), "h", None, "mallory").unwrap(), Written::Existed);
+    let (_, first) = store.put_profile("fleet", "a", "alice").unwrap().unwrap();
+    let (_, second) = store.put_profile("fleet", "b", "ci-bot").unwrap().unwrap();
+    let (_, third) = store.put_profile("fleet", "b", "alice").unwrap().unwrap();
+    assert_eq!(store.put_profile("fleet", "missing", "mallory").unwrap(), None);
+    let events = store.audit(None, 100).unwrap();
+    use AuditAction::{ProfileSet as Set, TableCreated as Created};
+    assert_eq!(
+        story(&events),
+        [
+            ("alice", Created, "a", None, None),
+            ("ci-bot", Created, "b", None, None),
+            ("alice", Set, "a", Some("fleet"), None),
+            ("ci-bot", Set, "b", Some("fleet"), Some("a")),
+            ("alice", Set, "b", Some("fleet"), Some("b")),
+        ],
+        "an existing id and an unknown table append nothing; setting the same table is recorded"
+    );
+    let sets: Vec<&str> = events[2..].iter().map(|e| e.at.as_str()).collect();
+    assert_eq!(sets, [first.as_str(), second.as_str(), third.as_str()], "at is the returned updated_at");
+    assert_eq!(time_of(&events[0].at).offset(), time::UtcOffset::UTC);
+    assert!(events.windows(2).all(|w| w[0].seq < w[1].seq), "{events:?}");
+    assert_eq!(open().audit(None, 100).unwrap(), events, "durable, and another handle reads it");
+}
+
+fn a_profile_history_pages_in_order_with_its_previous_tables(open: Open) {
+    let store = open();
+    for id in ["a", "b", "c"] {
+        store.insert_table(&table(id), "h", None, "alice").unwrap();
+    }
+    let moves = ["a", "b", "c", "a", "c"];
+    for (i, id) in moves.iter().enumerate() {
+        store.put_profile("fleet", id, &format!("actor{i}")).unwrap().unwrap();
+        store.put_profile("other", id, "ci-bot").unwrap().unwrap();
+    }
+    let history = store.profile_history("fleet", None, 100).unwrap();
+    let tables: Vec<&str> = history.iter().map(|e| e.table_id.as_str()).collect();
+    assert_eq!(tables, moves);
+    let previous: Vec<Option<&str>> = history.iter().map(|e| e.previous_table_id.as_deref()).collect();
+    assert_eq!(previous, [None, Some("a"), Some("b"), Some("c"), Some("a")]);
+    assert!(history
+        .iter()
+        .all(|e| e.profile.as_deref() == Some("fleet") && e.action == AuditAction::ProfileSet));
+    let actors: Vec<&str> = history.iter().map(|e| e.actor.as_str()).collect();
+    assert_eq!(actors, ["actor0", "actor1", "actor2", "actor3", "actor4"], "not the other profile's ci-bot");
+    let mut paged = Vec::new();
+    let mut after = None;
+    loop {
+        let page = store.profile_history("fleet", after, 2).unwrap();
+        assert!(page.len() <= 2);
+        let Some(last) = page.last() else { break };
+        after = Some(last.seq);
+        paged.extend(page);
+    }
+    assert_eq!(paged, history, "pages of two give the same sequence");
+    assert_eq!(store.profile_history("nobody", None, 100).unwrap(), []);
+    let all = store.audit(None, 100).unwrap();
+    assert_eq!(store.audit(Some(all[4].seq), 3).unwrap(), all[5..8], "the whole trail pages too");
+}
+
+/// Six threads on two handles move one profile between tables: the history is one unbroken
+/// chain (each event's previous table is the one the event before it set), in `seq` order. It
+/// breaks if `seq` and commit order disagree.
+fn concurrent_moves_of_one_profile_keep_an_unbroken_history(open: Open) {
+    let stores: Vec<Arc<dyn Store>> = vec![Arc::from(open()), Arc::from(open())];
+    for id in ["a", "b", "c", "d"] {
+        stores[0].insert_table(&table(id), "h", None, "alice").unwrap();
+    }
+    let barrier = Arc::new(Barrier::new(6));
+    let threads: Vec<_> = (0..6)
+        .map(|i| {
+            let (store, barrier) = (Arc::clone(&stores[i % 2]), Arc::clone(&barrier));
+            std::thread::spawn(move || {
+                barrier.wait();
+                for round in 0..10 {
+                    let target = ["a", "b", "c", "d"][(i + round) % 4];
+                    store.put_profile("fleet", target, &format!("writer{i}")).unwrap().unwrap();
+                }
+            })
+        })
+        .collect();
+    threads.into_iter().for_each(|t| t.join().unwrap());
+    let history = stores[1].profile_history("fleet", None, 1000).unwrap();
+    assert_eq!(history.len(), 60);
+    assert_eq!(history[0].previous_table_id, None, "the first set made the profile");
+    for pair in history.windows(2) {
+        assert!(pair[0].seq < pair[1].seq, "{pair:?}");
+        assert_eq!(pair[1].previous_table_id.as_deref(), Some(pair[0].table_id.as_str()), "{pair:?}");
+        assert!(time_of(&pair[0].at) <= time_of(&pair[1].at), "{pair:?}");
+    }
+    for i in 0..6 {
+        let by = history.iter().filter(|e| e.actor == format!("writer{i}")).count();
+        assert_eq!(by, 10, "writer{i}");
+    }
+    let kept = stores[0].profile("fleet").unwrap().unwrap();
+    assert_eq!(history.last().unwrap().table_id, kept, "the last event is what the profile holds");
+}
+
+/// Writers on several profiles and tables commit while a reader follows the trail with `after`
+/// = the last `seq` it saw: it must see every event. If a `seq` could commit after a larger one
+/// (seq drawn out of commit order), the reader would skip it.
+fn a_reader_following_the_trail_misses_no_concurrent_commit(open: Open) {
+    let stores: Vec<Arc<dyn Store>> = vec![Arc::from(open()), Arc::from(open()), Arc::from(open())];
+    stores[0].insert_table(&table("a"), "h", None, "alice").unwrap();
+    let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let reader = {
+        let (store, done) = (Arc::clone(&stores[2]), Arc::clone(&done));
+        std::thread::spawn(move || {
+            let (mut seen, mut after) = (Vec::new(), None);
+            loop {
+                let finished = done.load(Ordering::SeqCst);
+                let page = store.audit(after, 1000).unwrap();
+                after = page.last().map(|e| e.seq).or(after);
+                seen.extend(page.into_iter().map(|e| e.seq));
+                if finished {
+                    return seen;
+                }
+            }
+        })
+    };
+    let writers: Vec<_> = (0..4)
+        .map(|i| {
+            let store = Arc::clone(&stores[i % 2]);
+            std::thread::spawn(move || {
+                for round in 0..15 {
+                    if round % 3 == 0 {
+                        store.insert_table(&table(&format!("t{i}-{round}")), "h", None, "ci-bot").unwrap();
+                    } else {
+                        store.put_profile(&format!("p{i}"), "a", &format!("writer{i}")).unwrap().unwrap();
+                    }
+                }
+            })
+        })
+        .collect();
+    writers.into_iter().for_each(|t| t.join().unwrap());
+    done.store(true, Ordering::SeqCst);
+    let seen = reader.join().unwrap();
+    let all: Vec<i64> = stores[0].audit(None, 1000).unwrap().iter().map(|e| e.seq).collect();
+    assert_eq!(all.len(), 61);
+    assert_eq!(seen, all, "the follower saw every event, once, in order");
+}
+
+/// UPDATE, DELETE (and TRUNCATE where there is one) past the store are refused by the database,
+/// and the trail is unchanged.
+fn the_audit_trail_is_append_only(open: Open, raw: Raw) {
+    let store = open();
+    store.insert_table(&table("a"), "h", None, "alice").unwrap();
+    store.put_profile("fleet", "a", "alice").unwrap().unwrap();
+    let before = store.audit(None, 100).unwrap();
+    for sql in [
+        "UPDATE audit_events SET actor = 'mallory'",
+        "DELETE FROM audit_events",
+        "DELETE FROM audit_events WHERE action = 'profile.set'",
+    ] {
+        let refused = raw(sql).expect_err(sql);
+        assert!(refused.contains("append-only"), "{sql}: {refused}");
+    }
+    // SQLite has no TRUNCATE; PostgreSQL's is refused by a statement-level trigger.
+    if let Err(refused) = raw("TRUNCATE audit_events") {
+        assert!(refused.contains("append-only") || refused.contains("syntax error"), "{refused}");
+    }
+    assert_eq!(store.audit(None, 100).unwrap(), before, "nothing changed");
 }
