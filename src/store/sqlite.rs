@@ -524,7 +524,7 @@ fn quick_check(conn: &Connection, path: &Path) -> Result<(), StoreError> {
 
 /// Brings the schema to [`SCHEMA_VERSION`], one step per version.
 fn migrate(conn: &Connection) -> rusqlite::Result<()> {
-    let version: i64 = conn.query_row("PRAGMA user_version", [], |r| r.get(0))?;
+    let version = user_version(conn)?;
     if version >= SCHEMA_VERSION {
         return Ok(());
     }
@@ -544,7 +544,7 @@ fn migrate(conn: &Connection) -> rusqlite::Result<()> {
 /// migrated it.
 fn add_audit_trail(conn: &Connection) -> rusqlite::Result<()> {
     let tx = Transaction::new_unchecked(conn, TransactionBehavior::Immediate)?;
-    if tx.query_row("PRAGMA user_version", [], |r| r.get::<_, i64>(0))? >= 2 {
+    if user_version(&tx)? >= 2 {
         return Ok(());
     }
     tx.execute_batch(AUDIT_SCHEMA)?;
@@ -623,9 +623,23 @@ fn compress_reports(conn: &Connection) -> rusqlite::Result<()> {
         migrated += batch.len();
         tracing::info!(migrated, "compressing stored reports");
     }
-    conn.pragma_update(None, "user_version", 1)?;
+    raise_version(conn, 1)?;
     tracing::info!(migrated, ms = started.elapsed().as_millis() as u64, "database schema at version 1");
     Ok(())
+}
+
+fn user_version(conn: &Connection) -> rusqlite::Result<i64> {
+    conn.query_row("PRAGMA user_version", [], |r| r.get(0))
+}
+
+/// Sets the schema version to `version` unless it is already past it: another process opening
+/// the file at once may have migrated further meanwhile (read again under the write lock).
+fn raise_version(conn: &Connection, version: i64) -> rusqlite::Result<()> {
+    let tx = Transaction::new_unchecked(conn, TransactionBehavior::Immediate)?;
+    if user_version(&tx)? < version {
+        tx.pragma_update(None, "user_version", version)?;
+    }
+    tx.commit()
 }
 
 /// How an [`Svg`] is stored: zstd as a BLOB, plain as TEXT.

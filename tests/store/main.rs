@@ -316,8 +316,11 @@ fn stores_opened_at_once_on_a_new_database_all_work(open: Open) {
     }
 }
 
-/// `(actor, action, table, profile, previous)` of each event: what the trail says happened.
-fn story(events: &[AuditEvent]) -> Vec<(&str, AuditAction, &str, Option<&str>, Option<&str>)> {
+/// `(actor, action, table, profile, previous)`: what one event says happened.
+type Line<'a> = (&'a str, AuditAction, &'a str, Option<&'a str>, Option<&'a str>);
+
+/// The [`Line`] of each event.
+fn story(events: &[AuditEvent]) -> Vec<Line<'_>> {
     events
         .iter()
         .map(|e| {
