@@ -397,7 +397,8 @@ fn a_profile_history_pages_in_order_with_its_previous_tables(open: Open) {
 
 /// Six threads on two handles move one profile between tables: the history is one unbroken
 /// chain (each event's previous table is the one the event before it set), in `seq` order. It
-/// breaks if `seq` and commit order disagree.
+/// breaks if `seq` and commit order disagree for one profile (the profile's own write lock
+/// already orders these; across profiles only the audit lock does, which the next test checks).
 fn concurrent_moves_of_one_profile_keep_an_unbroken_history(open: Open) {
     let stores: Vec<Arc<dyn Store>> = vec![Arc::from(open()), Arc::from(open())];
     for id in ["a", "b", "c", "d"] {
@@ -435,7 +436,8 @@ fn concurrent_moves_of_one_profile_keep_an_unbroken_history(open: Open) {
 
 /// Writers on several profiles and tables commit while a reader follows the trail with `after`
 /// = the last `seq` it saw: it must see every event. If a `seq` could commit after a larger one
-/// (seq drawn out of commit order), the reader would skip it.
+/// (seq drawn out of commit order), the reader would skip it: without PostgreSQL's audit lock
+/// this failed 3 runs out of 3 on a 2-core machine.
 fn a_reader_following_the_trail_misses_no_concurrent_commit(open: Open) {
     let stores: Vec<Arc<dyn Store>> = vec![Arc::from(open()), Arc::from(open()), Arc::from(open())];
     stores[0].insert_table(&table("a"), "h", None, "alice").unwrap();
