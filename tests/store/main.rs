@@ -500,3 +500,40 @@ fn the_audit_trail_is_append_only(open: Open, raw: Raw) {
     }
     assert_eq!(store.audit(None, 100).unwrap(), before, "nothing changed");
 }
+
+/// PostgreSQL at schema version 1 (made by rolling a new database back: the audit step undone)
+/// holding tables and a profile: migration 2 backfills them by `(unrecorded)`, tables by
+/// `created_at` then id, then the profiles.
+#[test]
+fn postgres_migration_backfills_what_existed_unrecorded() {
+    let Some((open, raw)) = postgres_raw() else { return };
+    drop(open());
+    raw("DROP TABLE audit_events; DROP FUNCTION audit_events_append_only();
+         DELETE FROM schema_migrations WHERE version = 2;
+         INSERT INTO gain_tables (id, specification_hash, table_json, jws, key_id, created_at) VALUES
+             ('b', 'h', '{}', 'a.b.c', 'k', '2026-01-02T00:00:00Z'),
+             ('c', 'h', '{}', 'a.b.c', 'k', '2026-01-01T00:00:00Z'),
+             ('a', 'h', '{}', 'a.b.c', 'k', '2026-01-02T00:00:00Z');
+         INSERT INTO profiles VALUES ('fleet', 'b', '2026-01-03T00:00:00Z');")
+    .unwrap();
+    let store = open();
+    let events = store.audit(None, 10).unwrap();
+    use AuditAction::{ProfileSet as Set, TableCreated as Created};
+    let unrecorded = "(unrecorded)";
+    assert_eq!(
+        story(&events),
+        [
+            (unrecorded, Created, "c", None, None),
+            (unrecorded, Created, "a", None, None),
+            (unrecorded, Created, "b", None, None),
+            (unrecorded, Set, "b", Some("fleet"), None),
+        ]
+    );
+    let at: Vec<&str> = events.iter().map(|e| e.at.as_str()).collect();
+    assert_eq!(
+        at,
+        ["2026-01-01T00:00:00Z", "2026-01-02T00:00:00Z", "2026-01-02T00:00:00Z", "2026-01-03T00:00:00Z"]
+    );
+    drop(store);
+    assert_eq!(open().audit(None, 10).unwrap(), events, "backfilled once");
+}
