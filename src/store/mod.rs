@@ -15,11 +15,14 @@
 //! [`AuditEvent`] naming the write token that made it, in the SAME transaction as the change, so
 //! a change is never stored without its event nor an event without its change (an `Existed`
 //! insert appends nothing). The trail is append-only, enforced by the database itself (triggers
-//! abort any UPDATE or DELETE, and in PostgreSQL a TRUNCATE): not even a bug in this code can
-//! rewrite who did what. `seq` follows commit order, also across replicas (PostgreSQL takes a
-//! transaction-level advisory lock before the insert, held to the commit; SQLite has one
-//! writer), so a reader paging with `after` = the last `seq` it saw never misses an event that
-//! commits later with a smaller `seq`.
+//! abort any UPDATE or DELETE, and in PostgreSQL a TRUNCATE), so a bug or a stray statement
+//! cannot rewrite who did what (dropping the table or its triggers still can: that takes the
+//! schema's owner, not a row write). `seq` follows commit order, also across replicas
+//! (PostgreSQL takes a transaction-level advisory lock before the insert, held to the commit;
+//! SQLite has one writer), so a reader paging with `after` = the last `seq` it saw never misses
+//! an event that commits later with a smaller `seq`. Order the trail by `seq`, not `at`: `at` is
+//! the change's own stamp (a profile's `updated_at`), ordered within one profile but, across
+//! profiles on PostgreSQL, possibly a few microseconds out of `seq` order.
 
 mod postgres;
 mod sqlite;
