@@ -37,7 +37,10 @@ impl AuditParams {
     fn checked(&self) -> Result<(Option<i64>, u32), ApiError> {
         let limit = self.limit.unwrap_or(100);
         if !(1..=MAX_PAGE).contains(&limit) {
-            return Err(ApiError::InvalidParameter(InputError::new("limit", format!("must be 1 to {MAX_PAGE}"))));
+            return Err(ApiError::InvalidParameter(InputError::new(
+                "limit",
+                format!("must be 1 to {MAX_PAGE}"),
+            )));
         }
         if self.after.is_some_and(|a| a < 0) {
             return Err(ApiError::InvalidParameter(InputError::new("after", "must be 0 or more")));

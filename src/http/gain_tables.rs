@@ -1,5 +1,6 @@
 //! `/v1/gain-tables`: synthesize, certify, sign and store; fetch; list; report.
 
+use super::auth::Writer;
 use super::error::{ApiError, Problem};
 use super::extract::{wants_jose, Body, ParseBody, Path, Query};
 use super::single_flight::{Lead, Role};
@@ -96,6 +97,7 @@ pub fn now_rfc3339() -> String {
 /// The report is compressed here, on the blocking pool, before the write lock is taken.
 async fn store_table(
     ctx: &ApiContext,
+    writer: &Writer,
     table: GainTable,
     hash: String,
     report_svg: Option<String>,
@@ -108,10 +110,11 @@ async fn store_table(
         key_id: table.provenance.key_id.clone(),
         created_at: table.provenance.created_at.clone(),
     };
+    let writer = writer.clone();
     let (written, stored) = ctx
         .with_store(move |s| {
             let report = report_svg.as_deref().map(Svg::compress);
-            let written = s.insert_table(&stored, &hash, report.as_ref(), "service")?;
+            let written = s.insert_table(&stored, &hash, report.as_ref(), writer.name())?;
             match written {
                 Written::Created => Ok((written, Some(stored))),
                 Written::Existed => Ok((written, s.table(&stored.id)?)),
@@ -159,6 +162,7 @@ fn created(made: &MadeTable, headers: &HeaderMap, leader: bool) -> Response {
 )]
 pub async fn create_table(
     State(ctx): State<ApiContext>,
+    writer: Writer,
     headers: HeaderMap,
     Body(request): Body<UnplannedSpecification>,
 ) -> Result<Response, ApiError> {
@@ -187,7 +191,7 @@ pub async fn create_table(
                     let outcome = lead.outcome();
                     // Detached: a client that disconnects does not cancel its synthesis; the
                     // table is stored (or the refusal remembered) for the next identical request.
-                    tokio::spawn(lead_table(ctx.clone(), request, key, admission, lead));
+                    tokio::spawn(lead_table(ctx.clone(), writer, request, key, admission, lead));
                     (outcome, true)
                 }
             }
@@ -253,12 +257,13 @@ async fn remember_infeasible(ctx: &ApiContext, hash: &str, answer: &Infeasibilit
 /// Leads one table's job to its end and publishes the outcome to every request waiting for it.
 async fn lead_table(
     ctx: ApiContext,
+    writer: Writer,
     request: UnplannedSpecification,
     key: String,
     admission: Admission,
     lead: Lead<Result<MadeTable, ApiError>>,
 ) {
-    let outcome = plan_synthesize_and_store(&ctx, request, &key, &admission).await;
+    let outcome = plan_synthesize_and_store(&ctx, &writer, request, &key, &admission).await;
     drop(admission);
     lead.finish(outcome);
 }
@@ -267,6 +272,7 @@ async fn lead_table(
 /// velocity bounds), synthesis and verification on solver threads, then signing and storing.
 async fn plan_synthesize_and_store(
     ctx: &ApiContext,
+    writer: &Writer,
     request: UnplannedSpecification,
     key: &str,
     admission: &Admission,
@@ -319,10 +325,10 @@ async fn plan_synthesize_and_store(
     };
     let table = verified.into_table(provenance);
     let id = table.id.clone();
-    let (written, stored) = store_table(ctx, table, hash, report_svg).await?;
+    let (written, stored) = store_table(ctx, writer, table, hash, report_svg).await?;
     let cached = Arc::new(CachedTable::from_stored(&stored)?);
     ctx.remember(&id, Arc::clone(&cached));
-    tracing::info!(%id, created = written == Written::Created, "gain table stored");
+    tracing::info!(%id, created = written == Written::Created, by = writer.name(), "gain table stored");
     Ok(MadeTable { id, table: cached, written })
 }
 

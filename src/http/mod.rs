@@ -1,6 +1,7 @@
 //! The HTTP shell around the numerical core: one [`ApiContext`], one router per resource, merged
 //! here. Adding a resource is one `.merge(...)` line in [`api_router`].
 
+pub mod audit;
 pub mod auth;
 pub mod certifications;
 pub mod connections;
@@ -144,6 +145,7 @@ fn api_router() -> OpenApiRouter<ApiContext> {
         .merge(gain_tables::router())
         .merge(certifications::router())
         .merge(profiles::router())
+        .merge(audit::router())
         .merge(trajectories::router())
         .merge(simulations::router())
         .merge(keys::router())

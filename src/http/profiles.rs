@@ -1,5 +1,6 @@
 //! `/v1/profiles/{name}`: a named pointer to a table, so robots can follow a profile.
 
+use super::auth::Writer;
 use super::error::{ApiError, Problem};
 use super::extract::Query;
 use super::extract::{Body, ParseBody, Path};
@@ -41,7 +42,7 @@ pub struct Profile {
 }
 
 /// Profile names: `[a-z0-9-]{1,64}`.
-fn valid_name(name: &str) -> Result<(), ApiError> {
+pub fn valid_name(name: &str) -> Result<(), ApiError> {
     let ok =
         (1..=64).contains(&name.len()) && name.bytes().all(|b| matches!(b, b'a'..=b'z' | b'0'..=b'9' | b'-'));
     ok.then_some(())
@@ -69,6 +70,7 @@ fn valid_name(name: &str) -> Result<(), ApiError> {
 )]
 pub async fn put_profile(
     State(ctx): State<ApiContext>,
+    writer: Writer,
     Path(name): Path<String>,
     Body(request): Body<ProfileRequest>,
 ) -> Result<Response, ApiError> {
@@ -80,9 +82,10 @@ pub async fn put_profile(
     }
     // The time is taken inside the write transaction: `updated_at` is the commit's time, so of
     // two concurrent PUTs the one kept is the one with the later `updated_at`.
-    let (n, t) = (name.clone(), table_id.clone());
+    let (n, t, w) = (name.clone(), table_id.clone(), writer.clone());
     let (written, updated_at) =
-        ctx.with_store(move |s| s.put_profile(&n, &t, "service")).await?.ok_or_else(unknown)?;
+        ctx.with_store(move |s| s.put_profile(&n, &t, w.name())).await?.ok_or_else(unknown)?;
+    tracing::info!(profile = %name, %table_id, by = writer.name(), "profile set");
     let status = if written == Written::Created { StatusCode::CREATED } else { StatusCode::OK };
     Ok((status, Json(Profile { name, table_id, updated_at })).into_response())
 }
