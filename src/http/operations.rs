@@ -24,7 +24,7 @@ pub async fn healthz() -> &'static str {
 #[utoipa::path(get, path = "/readyz", tag = "operations",
     responses(
         (status = 200, description = "Ready", body = String, content_type = "text/plain"),
-        (status = 503, description = "The database file is gone, replaced, read-only or corrupt, or does not answer", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The database cannot acknowledge writes: the SQLite file is gone, replaced, read-only or corrupt, or PostgreSQL does not answer in time or is a read-only standby", body = Problem, content_type = "application/problem+json"),
         (status = 500, description = "The database failed otherwise", body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn readyz(State(ctx): State<ApiContext>) -> Result<&'static str, ApiError> {
