@@ -267,3 +267,29 @@ fn the_reference_client_fetches_over_tls_only_from_a_service_it_trusts() {
     let reason = out["reason"].as_str().unwrap_or_default();
     assert!(reason.contains("SSL") || reason.contains("certificate"), "{out}");
 }
+
+/// A client that connects to the TLS port and never finishes a handshake is closed within the
+/// header read timeout, as a plain-HTTP client that sends no head is.
+#[test]
+fn a_silent_tls_client_is_closed_within_the_header_read_timeout() {
+    use std::io::Read;
+    let dir = tempfile::tempdir().unwrap();
+    let ca = Authority::new("CA");
+    let mut flags = install(dir.path(), &ca.server_pair());
+    flags.extend(["--header-read-timeout".into(), "1s".into(), "--idle-timeout".into(), "30s".into()]);
+    let server = start_tls(&dir.path().join("data"), &flags);
+    let addr = server.base.trim_start_matches("https://").to_string();
+    let mut silent = std::net::TcpStream::connect(&addr).unwrap();
+    // A partial ClientHello record header, then nothing.
+    std::io::Write::write_all(&mut silent, &[0x16, 0x03, 0x01]).unwrap();
+    silent.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let started = Instant::now();
+    let mut buf = [0u8; 64];
+    let read = silent.read(&mut buf);
+    let waited = started.elapsed();
+    // EOF or a reset: either way closed, and well before the 10 s read timeout would end it.
+    assert!(waited < Duration::from_secs(5), "still open after {waited:?} ({read:?})");
+    assert!(!matches!(read, Ok(n) if n > 0), "no answer to a handshake never finished: {read:?}");
+    assert!(waited >= Duration::from_millis(900), "not before the timeout: {waited:?}");
+    assert_eq!(healthz(&ca.client(), &server).unwrap().status(), 200);
+}

@@ -416,6 +416,14 @@ fn the_lab_compose_file_runs_the_layout_these_tests_run() {
         let env = &replica["environment"];
         assert!(env["PDC_GAINS_DATABASE_URL"].as_str().unwrap().starts_with("postgres://"));
         assert_eq!(env["PDC_GAINS_API_TOKEN_FILE"], replicas[0]["environment"]["PDC_GAINS_API_TOKEN_FILE"]);
+        // They listen on 0.0.0.0: over TLS, with a pair from the compose file's secrets.
+        assert_eq!(env["PDC_GAINS_ALLOW_PLAIN_HTTP"], Value::Null, "no plain HTTP on the lab network");
+        for var in ["PDC_GAINS_API_TOKEN_FILE", "PDC_GAINS_TLS_CERT", "PDC_GAINS_TLS_KEY"] {
+            let file = env[var].as_str().unwrap_or_else(|| panic!("{var} is set"));
+            let secret = file.strip_prefix("/run/secrets/").unwrap_or_else(|| panic!("{var}: {file}"));
+            assert!(replica["secrets"].as_array().unwrap().contains(&json!(secret)), "{var}: {secret}");
+            assert!(compose["secrets"][secret]["file"].is_string(), "secret {secret} is defined");
+        }
         let command: Vec<&str> =
             replica["command"].as_array().unwrap().iter().map(|c| c.as_str().unwrap()).collect();
         let data_dir = command[command.iter().position(|c| *c == "--data-dir").unwrap() + 1];
