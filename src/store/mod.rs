@@ -69,6 +69,9 @@ pub trait Store: Send + Sync {
         actor: &str,
     ) -> Result<Option<(Written, String)>, StoreError>;
     fn profile(&self, name: &str) -> Result<Option<String>, StoreError>;
+    /// Up to `limit` profiles with names after `after`, in name order (bytewise, as SQLite
+    /// compares text; keyset paging).
+    fn profiles(&self, after: Option<&str>, limit: u32) -> Result<Vec<ProfileEntry>, StoreError>;
     /// Up to `limit` audit events with `seq` after `after`, in `seq` (commit) order.
     fn audit(&self, after: Option<i64>, limit: u32) -> Result<Vec<AuditEvent>, StoreError>;
     /// The [`AuditAction::ProfileSet`] events of profile `name`, paged like [`Store::audit`].
@@ -199,6 +202,14 @@ pub struct Summary {
     pub specification_hash: String,
     pub key_id: String,
     pub created_at: String,
+}
+
+/// A profile: its name, the table it points at, and when it was last set (RFC 3339, UTC).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ProfileEntry {
+    pub name: String,
+    pub table_id: String,
+    pub updated_at: String,
 }
 
 /// What an audit event records.

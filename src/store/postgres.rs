@@ -26,7 +26,8 @@
 //! replica, and a reader following the trail by `seq` never skips a late commit.
 
 use super::{
-    cursor, AuditAction, AuditEvent, Store, StoreError, StoredTable, Summary, Svg, Written, UNRECORDED,
+    cursor, AuditAction, AuditEvent, ProfileEntry, Store, StoreError, StoredTable, Summary, Svg, Written,
+    UNRECORDED,
 };
 use deadpool_postgres::{Manager, ManagerConfig, Pool, PoolError, RecyclingMethod, Runtime};
 use std::future::Future;
@@ -512,6 +513,29 @@ impl Store for PostgresStore {
                 .await
                 .map_err(|e| self.classify(e))?;
             Ok(row.map(|r| r.get(0)))
+        })
+    }
+
+    /// Ordered bytewise (`COLLATE \"C\"`), as SQLite orders them, whatever the database's locale.
+    fn profiles(&self, after: Option<&str>, limit: u32) -> Result<Vec<ProfileEntry>, StoreError> {
+        // PostgreSQL text cannot hold NUL, and names never do: the names after `a\0...` are
+        // exactly the names after `a`.
+        let after = after.unwrap_or("");
+        let after = after.split('\0').next().unwrap_or("");
+        self.run(async {
+            let client = self.client().await?;
+            let rows = client
+                .query(
+                    "SELECT name, table_id, updated_at FROM profiles
+                     WHERE name COLLATE \"C\" > $1 ORDER BY name COLLATE \"C\" LIMIT $2",
+                    &[&after, &i64::from(limit)],
+                )
+                .await
+                .map_err(|e| self.classify(e))?;
+            Ok(rows
+                .into_iter()
+                .map(|r| ProfileEntry { name: r.get(0), table_id: r.get(1), updated_at: r.get(2) })
+                .collect())
         })
     }
 

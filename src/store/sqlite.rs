@@ -13,8 +13,8 @@
 //! `/readyz` reports it until the service is restarted on a sound database.
 
 use super::{
-    cursor, rfc3339, AuditAction, AuditEvent, Store, StoreError, StoredTable, Summary, Svg, Written,
-    MIGRATION_ZSTD_LEVEL, UNRECORDED,
+    cursor, rfc3339, AuditAction, AuditEvent, ProfileEntry, Store, StoreError, StoredTable, Summary, Svg,
+    Written, MIGRATION_ZSTD_LEVEL, UNRECORDED,
 };
 use rusqlite::types::ValueRef;
 use rusqlite::{
@@ -496,6 +496,19 @@ impl SqliteStore {
                 .optional()
         })
     }
+
+    /// Up to `limit` profiles with names after `after`, in name order (keyset paging).
+    pub fn profiles(&self, after: Option<&str>, limit: u32) -> Result<Vec<ProfileEntry>, StoreError> {
+        self.read(|c| {
+            let mut stmt = c.prepare_cached(
+                "SELECT name, table_id, updated_at FROM profiles WHERE name > ?1 ORDER BY name LIMIT ?2",
+            )?;
+            let rows = stmt.query_map(params![after.unwrap_or(""), limit], |r| {
+                Ok(ProfileEntry { name: r.get(0)?, table_id: r.get(1)?, updated_at: r.get(2)? })
+            })?;
+            rows.collect()
+        })
+    }
 }
 
 fn configure(conn: &Connection) -> rusqlite::Result<()> {
@@ -752,6 +765,9 @@ impl Store for SqliteStore {
     }
     fn profile(&self, name: &str) -> Result<Option<String>, StoreError> {
         SqliteStore::profile(self, name)
+    }
+    fn profiles(&self, after: Option<&str>, limit: u32) -> Result<Vec<ProfileEntry>, StoreError> {
+        SqliteStore::profiles(self, after, limit)
     }
     fn audit(&self, after: Option<i64>, limit: u32) -> Result<Vec<AuditEvent>, StoreError> {
         SqliteStore::audit(self, after, limit)

@@ -7,7 +7,8 @@
 mod pg_server;
 
 use pdc_gains::store::{
-    AuditAction, AuditEvent, PostgresStore, SqliteStore, Store, StoredTable, Summary, Svg, Written,
+    AuditAction, AuditEvent, PostgresStore, ProfileEntry, SqliteStore, Store, StoredTable, Summary, Svg,
+    Written,
 };
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Barrier, OnceLock};
@@ -101,6 +102,7 @@ suite!(
     reports_come_back_whole,
     a_write_outlives_the_store_that_made_it,
     profiles_follow_and_need_a_table,
+    profiles_are_listed_in_name_order_and_paged,
     concurrent_creates_of_one_id_store_one_row_and_all_read_it,
     concurrent_profile_updates_keep_the_last_commit,
     key_ids_are_the_distinct_signers,
@@ -193,6 +195,36 @@ fn profiles_follow_and_need_a_table(open: Open) {
     assert_eq!(store.profile("q").unwrap(), None);
     assert_eq!(store.put_profile("p", "missing", "test").unwrap(), None);
     assert_eq!(store.profile("p").unwrap().as_deref(), Some("b"), "a refused update changes nothing");
+}
+
+/// Names are ordered bytewise on both backends (PostgreSQL's locale would put `a-c` after `ab`
+/// under en_US), so a page's last name is a cursor that skips nothing and repeats nothing.
+fn profiles_are_listed_in_name_order_and_paged(open: Open) {
+    let store = open();
+    assert_eq!(store.profiles(None, 10).unwrap(), Vec::new(), "no profiles yet");
+    store.insert_table(&table("a"), "h", None, "test").unwrap();
+    store.insert_table(&table("b"), "h", None, "test").unwrap();
+    for (name, id) in [("ab", "a"), ("a-c", "b"), ("z9", "a"), ("a", "b"), ("0", "a")] {
+        store.put_profile(name, id, "test").unwrap().unwrap();
+    }
+    let (_, moved_at) = store.put_profile("ab", "b", "test").unwrap().unwrap();
+    let names = |v: Vec<ProfileEntry>| v.into_iter().map(|p| p.name).collect::<Vec<_>>();
+    assert_eq!(names(store.profiles(None, 10).unwrap()), ["0", "a", "a-c", "ab", "z9"]);
+    assert_eq!(names(store.profiles(None, 2).unwrap()), ["0", "a"]);
+    assert_eq!(names(store.profiles(Some("a"), 2).unwrap()), ["a-c", "ab"]);
+    assert_eq!(names(store.profiles(Some("ab"), 2).unwrap()), ["z9"]);
+    assert_eq!(names(store.profiles(Some("z9"), 2).unwrap()), Vec::<String>::new());
+    assert_eq!(
+        names(store.profiles(Some("a\0z"), 2).unwrap()),
+        ["a-c", "ab"],
+        "a NUL in the cursor is no error"
+    );
+    let ab = store.profiles(Some("a-c"), 1).unwrap().remove(0);
+    assert_eq!(
+        ab,
+        ProfileEntry { name: "ab".into(), table_id: "b".into(), updated_at: moved_at },
+        "the current pointer"
+    );
 }
 
 /// Two "replicas" (handles) and eight threads create one id with different bytes at once: one
