@@ -14,12 +14,15 @@ use axum::Json;
 use pdc_core::is_table_id;
 use pdc_core::InputError;
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
+use utoipa::{IntoParams, ToSchema};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 pub fn router() -> OpenApiRouter<ApiContext> {
-    OpenApiRouter::new().routes(routes!(put_profile)).routes(routes!(get_profile_table))
+    OpenApiRouter::new()
+        .routes(routes!(list_profiles))
+        .routes(routes!(put_profile))
+        .routes(routes!(get_profile_table))
 }
 
 #[derive(Deserialize, ToSchema)]
@@ -39,6 +42,60 @@ pub struct Profile {
     pub name: String,
     pub table_id: String,
     pub updated_at: String,
+}
+
+#[derive(Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ProfileListParams {
+    /// Page size, 1 to 100 (default 20).
+    #[param(minimum = 1, maximum = 100)]
+    pub limit: Option<u32>,
+    /// Return profiles whose names sort after this one (the previous page's `next`).
+    pub after: Option<String>,
+}
+
+#[derive(Serialize, ToSchema)]
+pub struct ProfilePage {
+    /// In name order (bytewise).
+    pub items: Vec<Profile>,
+    /// Pass as `after` for the next page; `null` on the last page.
+    pub next: Option<String>,
+}
+
+const MAX_PAGE: u32 = 100;
+
+/// A page of profiles, `next` the cursor of the next one (`None` on the last page).
+pub async fn profile_page(ctx: &ApiContext, params: ProfileListParams) -> Result<ProfilePage, ApiError> {
+    let limit = params.limit.unwrap_or(20);
+    if !(1..=MAX_PAGE).contains(&limit) {
+        return Err(ApiError::InvalidParameter(InputError::new("limit", format!("must be 1 to {MAX_PAGE}"))));
+    }
+    let after = params.after;
+    let rows = ctx.with_store(move |s| s.profiles(after.as_deref(), limit)).await?;
+    let next = (rows.len() == limit as usize).then(|| rows.last().map(|r| r.name.clone())).flatten();
+    let items = rows
+        .into_iter()
+        .map(|p| Profile { name: p.name, table_id: p.table_id, updated_at: p.updated_at })
+        .collect();
+    Ok(ProfilePage { items, next })
+}
+
+/// The profiles in name order, keyset-paged: each one's table and when it was last set.
+#[utoipa::path(
+    get, path = "/v1/profiles", tag = "profiles",
+    params(ProfileListParams),
+    responses(
+        (status = 200, description = "A page of profiles", body = ProfilePage),
+        (status = 400, description = "Bad paging parameters", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Token required for reads", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The database is unavailable", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn list_profiles(
+    State(ctx): State<ApiContext>,
+    Query(params): Query<ProfileListParams>,
+) -> Result<Json<ProfilePage>, ApiError> {
+    Ok(Json(profile_page(&ctx, params).await?))
 }
 
 /// Profile names: `[a-z0-9-]{1,64}`.
