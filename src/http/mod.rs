@@ -15,6 +15,7 @@ pub mod simulations;
 pub mod single_flight;
 pub mod solver_threads;
 pub mod trajectories;
+pub mod ui;
 
 use crate::configuration::{SolverPriority, BODY_LIMIT_BYTES};
 use crate::signing::Keyring;
@@ -207,6 +208,8 @@ pub fn app(ctx: ApiContext) -> Router {
     let docs = utoipa_swagger_ui::SwaggerUi::new("/docs").url("/openapi.json", doc);
     router
         .merge(docs)
+        // The engineers' pages: not in the OpenAPI document, reads like the JSON GETs.
+        .merge(ui::router())
         // A route layer: unknown paths and methods get their 404/405 without a token check.
         .route_layer(axum::middleware::from_fn_with_state(ctx.clone(), auth::authorize))
         .fallback(not_found)

@@ -5,6 +5,7 @@
 mod common;
 
 mod openapi;
+mod pages;
 mod pipeline;
 mod robot;
 mod service;
