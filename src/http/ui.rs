@@ -513,10 +513,12 @@ async fn design_page() -> Response {
         // Data blocks, not scripts: the CSP lets them be read, never run.
         script type="application/json" id="example-feasible" { (PreEscaped(json_block(FEASIBLE_EXAMPLE))) }
         script type="application/json" id="example-paper" { (PreEscaped(json_block(PAPER_EXAMPLE))) }
-        form id="design-form" novalidate {
+        // Without JavaScript nothing submits (the buttons start disabled; app.js enables them),
+        // and the token input has no name, so it can never end up in a URL or a form body.
+        form id="design-form" method="post" action="/design" novalidate {
             p {
                 label for="token" { "Write token" }
-                input id="token" name="token" type="password" autocomplete="off" spellcheck="false"
+                input id="token" type="password" autocomplete="off" spellcheck="false"
                     aria-describedby="token-help";
                 span.help id="token-help" { "Kept in this tab's sessionStorage only; sent as "
                     code { "Authorization: Bearer" } " to this service." }
@@ -528,12 +530,12 @@ async fn design_page() -> Response {
                 }
             }
             p.buttons {
-                button type="button" id="load-feasible" { "Load the paper's case with σ² = 12" }
-                button type="button" id="load-paper" { "Load the paper's case (σ² = 5)" }
+                button type="button" id="load-feasible" disabled { "Load the paper's case with σ² = 12" }
+                button type="button" id="load-paper" disabled { "Load the paper's case (σ² = 5)" }
             }
             p.buttons {
-                button type="submit" id="submit" { "Design, certify and sign" }
-                button type="button" id="frontier" { "Plot the feasibility frontier" }
+                button type="submit" id="submit" disabled { "Design, certify and sign" }
+                button type="button" id="frontier" disabled { "Plot the feasibility frontier" }
             }
         }
         section aria-labelledby="result-heading" {

@@ -15,6 +15,7 @@ Exit status 0 when every check passes, 1 otherwise. Every wait is bounded.
 
 import json
 import os
+import signal
 import sys
 import time
 import traceback
@@ -253,6 +254,7 @@ def without_javascript(c, table_id):
         open_page(d, "/design")
         c.check(d.find_element(By.CSS_SELECTOR, "noscript p, main p.problem").is_displayed(),
                 "JavaScript is off (the form's noscript note shows)")
+        c.check(not d.find_element(By.ID, "submit").is_enabled(), "no JS: the form cannot submit (no token in a URL)")
         open_page(d, "/")
         c.check(len(d.find_elements(By.CSS_SELECTOR, "table.list tbody tr")) >= 2, "no JS: the tables list renders")
         open_page(d, "/tables/" + table_id)
@@ -276,6 +278,9 @@ def without_javascript(c, table_id):
 
 
 def main():
+    # scripts/test-browser's timeout sends SIGTERM: unwind, so that the drivers quit (and
+    # take their Chromium with them) in the `finally` blocks.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(124))
     started = time.monotonic()
     c = Checks()
     try:

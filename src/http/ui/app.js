@@ -240,6 +240,7 @@
     $("load-paper").addEventListener("click", load("example-paper"));
     form.addEventListener("submit", design);
     $("frontier").addEventListener("click", frontier);
+    for (const id of ["load-feasible", "load-paper", "submit", "frontier"]) $(id).disabled = false;
   }
 
   if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", init);
