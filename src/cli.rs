@@ -75,6 +75,18 @@ pub enum Command {
         #[arg(long, default_value = pdc_core::export::DEFAULT_NODE)]
         node: String,
     },
+    /// The design frontier of a specification: the largest decay rate Lemma 1 allows, the
+    /// smallest certified sigma^2 (Lemma 1 + 2) at a grid of decay rates up to it, and the
+    /// observer's largest decay rate (Lemma 3); prints JSON. Nothing is stored or simulated.
+    Frontier {
+        request: PathBuf,
+        /// Decay rates on the grid, 2 to 32.
+        #[arg(long, default_value_t = pdc_core::FRONTIER_DEFAULT_POINTS)]
+        points: usize,
+        /// Also write the plot (decay rate against sigma^2, the feasible region shaded) here.
+        #[arg(long)]
+        svg: Option<PathBuf>,
+    },
     /// Exit 0 when the service at ADDR answers /healthz (for container health checks).
     Healthcheck {
         #[arg(long, env = "PDC_GAINS_LISTEN", default_value = "127.0.0.1:8080")]
@@ -159,6 +171,7 @@ pub fn run(cli: Cli) -> ExitCode {
             verify_table(&table, jwks.as_deref(), key.as_deref(), allow_expired)
         }
         Command::Export { table, format, node } => export_table(&table, &format, &node),
+        Command::Frontier { request, points, svg } => frontier(&request, points, svg.as_deref()),
     }
 }
 
@@ -167,6 +180,31 @@ pub fn run(cli: Cli) -> ExitCode {
 fn effort() -> Effort {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     Effort { verification_threads: cores.min(4) }
+}
+
+/// `frontier`: every point certified; exit 0, or 2 for bad input.
+fn frontier(path: &Path, points: usize, svg: Option<&Path>) -> ExitCode {
+    let checked = pdc_core::Grid::new(points).and_then(|grid| {
+        let request = read_text(path).and_then(|t| TableSpecification::from_json(&t))?;
+        Ok((grid, request.check_fields()?))
+    });
+    let (grid, spec) = match checked {
+        Ok(c) => c,
+        Err(e) => return bad_input(e),
+    };
+    let frontier = pdc_core::frontier(&spec, grid);
+    if let Some(file) = svg {
+        let Some(figure) = pdc_core::plot::frontier_figure(&frontier) else {
+            eprintln!("error: no frontier to draw: Lemma 1 fails even at decay rate 0");
+            return ExitCode::from(1);
+        };
+        if let Err(e) = std::fs::write(file, figure) {
+            eprintln!("error: {}: {e}", file.display());
+            return ExitCode::from(2);
+        }
+    }
+    print_json(&frontier);
+    ExitCode::SUCCESS
 }
 
 /// `synth`: the pipeline the service runs, printed instead of signed and stored.

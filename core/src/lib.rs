@@ -47,6 +47,10 @@ pub use simulation::{Simulation, SimulationError, SimulationReport, SimulationRe
 pub use specification::{
     DelaySpec, ErrorBox, InputLimit, ObserverSpec, Specification, ValidSpec, VelocityBounds,
 };
+pub use synthesis::frontier::{frontier, Frontier, FrontierPoint, FrontierRequest, Grid, RequestedPoint};
+pub use synthesis::frontier::{
+    DECAY_RATE_CAP, DEFAULT_POINTS as FRONTIER_DEFAULT_POINTS, MAX_POINTS as FRONTIER_MAX_POINTS,
+};
 pub use synthesis::{synthesize, FailedCondition, Infeasibility, NearestFeasible, Outcome, Synthesis};
 #[cfg(feature = "openapi")]
 pub use table_specification::TableSpecificationDoc;

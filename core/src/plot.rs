@@ -1,5 +1,6 @@
-//! SVG figures of a simulation, like the paper's Figs. 8-13: the path against the reference,
-//! the velocities against the reference's, and the posture errors over time, one row per case.
+//! SVG figures of a simulation, like the paper's Figs. 8-13 (the path against the reference,
+//! the velocities against the reference's, and the posture errors over time, one row per case),
+//! and of a specification's design frontier (decay rate against input limit).
 //! Pure: the figures are returned as text; the CLI writes them and the service serves them.
 
 use crate::simulation::cases::{Case, TracePoint};
@@ -230,6 +231,76 @@ fn envelope(area: &Area, case: Case, runs: &[&[TracePoint]]) -> Result<()> {
             series.label(label).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], style));
         }
     }
+    c.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    Ok(())
+}
+
+/// The design frontier (`POST /v1/frontiers`): decay rate against the smallest certified
+/// sigma^2, the certified-feasible region (on or above the curve, up to the largest decay rate)
+/// shaded, the request marked, the observer's largest decay rate in the caption. `None` when
+/// there is nothing to draw (Lemma 1 fails even at decay rate 0).
+pub fn frontier_figure(f: &crate::synthesis::frontier::Frontier) -> Option<String> {
+    let curve: Vec<(f64, f64)> = f
+        .points
+        .iter()
+        .filter_map(|p| p.smallest_sigma_squared.filter(|s| *s > 0.0).map(|s| (p.decay_rate, s)))
+        .collect();
+    if curve.is_empty() {
+        return None;
+    }
+    let requested = (f.requested.decay_rate, f.requested.sigma_squared);
+    let x_top = curve.iter().map(|p| p.0).fold(requested.0, f64::max) * 1.08;
+    // sigma^2 spans decades (it grows without bound towards the largest decay rate): log scale.
+    let positive = || curve.iter().map(|p| p.1).chain([requested.1]).filter(|v| *v > 0.0);
+    let y_top = positive().fold(f64::MIN_POSITIVE, f64::max) * 2.0;
+    let y_bottom = positive().fold(f64::INFINITY, f64::min) / 2.0;
+    if !(x_top.is_finite() && y_top.is_finite() && y_bottom.is_finite() && x_top > 0.0) {
+        return None;
+    }
+    render(640, 420, |area| frontier_chart(area, f, &curve, requested, (x_top, y_bottom, y_top))).ok()
+}
+
+fn frontier_chart(
+    area: &Area,
+    f: &crate::synthesis::frontier::Frontier,
+    curve: &[(f64, f64)],
+    requested: (f64, f64),
+    (x_top, y_bottom, y_top): (f64, f64, f64),
+) -> Result<()> {
+    let observer = match f.observer_largest_decay_rate {
+        Some(a) => format!(
+            "observer (Lemma 3): decay rate up to {a:.3} (requested {})",
+            f.requested.observer_decay_rate
+        ),
+        None => format!(
+            "observer (Lemma 3): infeasible at every decay rate (requested {})",
+            f.requested.observer_decay_rate
+        ),
+    };
+    let mut c = ChartBuilder::on(area)
+        .caption(format!("Lemma 1 + 2 frontier; {observer}"), ("sans-serif", 13))
+        .margin(10)
+        .x_label_area_size(34)
+        .y_label_area_size(56)
+        .build_cartesian_2d(0.0..x_top, (y_bottom..y_top).log_scale())?;
+    c.configure_mesh()
+        .x_desc("decay rate (1/s)")
+        .y_desc("smallest sigma^2 (input limit, log scale)")
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
+    let last = curve[curve.len() - 1];
+    let mut region = curve.to_vec();
+    region.extend([(last.0, y_top), (curve[0].0, y_top)]);
+    c.draw_series(std::iter::once(Polygon::new(region, THIRD.mix(0.18).filled())))?
+        .label("certified feasible")
+        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 16, y + 5)], THIRD.mix(0.18).filled()));
+    c.draw_series(LineSeries::new(curve.to_vec(), THIRD.stroke_width(2)))?
+        .label("smallest sigma^2")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], THIRD.stroke_width(2)));
+    c.draw_series(curve.iter().map(|p| Circle::new(*p, 3, THIRD.filled())))?;
+    c.draw_series(std::iter::once(Circle::new(requested, 6, ROBOT.stroke_width(2))))?
+        .label(format!("request ({:.3}, {:.3})", requested.0, requested.1))
+        .legend(|(x, y)| Circle::new((x + 8, y), 5, ROBOT.stroke_width(2)));
     c.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
     Ok(())
 }

@@ -7,6 +7,7 @@ pub mod certifications;
 pub mod connections;
 pub mod error;
 pub mod extract;
+pub mod frontiers;
 pub mod gain_tables;
 pub mod keys;
 pub mod operations;
@@ -146,6 +147,7 @@ fn api_router() -> OpenApiRouter<ApiContext> {
         .merge(certifications::router())
         .merge(profiles::router())
         .merge(audit::router())
+        .merge(frontiers::router())
         .merge(trajectories::router())
         .merge(simulations::router())
         .merge(keys::router())

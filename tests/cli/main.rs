@@ -4,6 +4,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod frontier;
 mod independent_certificate;
 mod paper_case;
 mod readme;

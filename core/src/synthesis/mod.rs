@@ -1,5 +1,6 @@
 //! Synthesis of certified PDC and TS-observer gains from a specification.
 
+pub(crate) mod frontier;
 pub(crate) mod lemmas;
 pub(crate) mod nearest;
 pub(crate) mod observer;
