@@ -5,8 +5,7 @@ PDC_GAINS_URL, PDC_GAINS_TOKEN and BROWSER_ARTIFACTS.
 Checks: the tables list and a table's page (its report image loads), the profiles list; the
 design form with the token in sessionStorage only: an infeasible specification shows the 422's
 failed conditions and nearest settings, one click applies one, the keyboard submits it and the
-new table is shown and opens; the frontier plot (SKIP when the service has no POST
-/v1/frontiers yet); no request leaves the service's origin (Chromium's network log and the
+new table is shown and opens; the frontier plot of POST /v1/frontiers and its field-named 422; no request leaves the service's origin (Chromium's network log and the
 pages' resource timing entries) and the CSP is never violated; labels, alt texts, lang; and
 the read-only pages render their content with JavaScript disabled.
 
@@ -222,16 +221,23 @@ def with_javascript(c):
         wait(d, SYNTHESIS_WAIT, lambda d: d.find_elements(By.ID, "frontier-plot")
              or d.find_elements(By.ID, "frontier-missing")
              or d.find_elements(By.CSS_SELECTOR, "#frontier-result .problem"), "the frontier answer")
-        if d.find_elements(By.ID, "frontier-missing"):
-            log("SKIP frontier plot: this build has no POST /v1/frontiers (the page says so)")
-        else:
-            c.check(not d.find_elements(By.CSS_SELECTOR, "#frontier-result .problem"),
-                    "POST /v1/frontiers answered 200")
-            plotted = wait(d, PAGE_WAIT, lambda d: d.execute_script(
-                "const i = document.getElementById('frontier-plot'); return i && i.complete && i.naturalWidth > 0"),
-                "the frontier image")
-            c.check(bool(plotted), "the frontier SVG shows as an image (blob: URL)")
-            shot(d, "05-frontier.png")
+        c.check(not d.find_elements(By.ID, "frontier-missing"), "the service has POST /v1/frontiers")
+        c.check(not d.find_elements(By.CSS_SELECTOR, "#frontier-result .problem"), "POST /v1/frontiers answered 200")
+        plotted = wait(d, PAGE_WAIT, lambda d: d.execute_script(
+            "const i = document.getElementById('frontier-plot'); return i && i.complete && i.naturalWidth > 0"),
+            "the frontier image")
+        c.check(bool(plotted), "the frontier SVG shows as an image (blob: URL)")
+        points = d.find_elements(By.CSS_SELECTOR, "#frontier-result table tbody tr")
+        c.check(len(points) == 12, f"the frontier lists its {len(points)} points")
+        shot(d, "05-frontier.png")
+        # A field-named 422: the form shows the field to blame.
+        spec_box = d.find_element(By.ID, "specification")
+        spec_box.clear()
+        spec_box.send_keys('{"decay_rate": -1}')
+        d.find_element(By.ID, "frontier").click()
+        wait(d, PAGE_WAIT, lambda d: d.find_elements(By.CSS_SELECTOR, "#frontier-result .problem"), "the frontier's 422")
+        shown = d.find_element(By.ID, "frontier-result").text
+        c.check("422" in shown and "Field: specification" in shown, f"the frontier's 422 names the field ({shown!r})")
         c.collect(d)
 
         link = d.find_element(By.ID, "new-table")

@@ -181,15 +181,24 @@
         show(out, el("p", { id: "frontier-missing" }, "This service has no POST /v1/frontiers (yet)."));
         return;
       }
-      if (!r.ok || !r.json || typeof r.json.svg !== "string") {
+      if (!r.ok || !r.json) {
         show(out, ...problemNodes(r.status, r.json));
         return;
       }
       const f = r.json;
-      // The SVG as an image (a blob: URL): it never becomes part of this document, and the
-      // CSP allows images from blob: only, nothing else.
-      if (frontierUrl) URL.revokeObjectURL(frontierUrl);
-      frontierUrl = URL.createObjectURL(new Blob([f.svg], { type: "image/svg+xml" }));
+      let plot = el("p", { id: "frontier-none" }, "No plot: Lemma 1 fails even at decay rate 0 (the polytope cannot be stabilized).");
+      if (typeof f.svg === "string") {
+        // The SVG as an image (a blob: URL): it never becomes part of this document, and the
+        // CSP allows images from blob: only, nothing else.
+        if (frontierUrl) URL.revokeObjectURL(frontierUrl);
+        frontierUrl = URL.createObjectURL(new Blob([f.svg], { type: "image/svg+xml" }));
+        plot = el("img", {
+          id: "frontier-plot",
+          class: "report",
+          src: frontierUrl,
+          alt: "Feasibility frontier: the smallest input limit σ² for each decay rate, with the requested point",
+        });
+      }
       const requested = f.requested || {};
       const rows = (f.points || []).map((p) =>
         el("tr", {}, el("td", { class: "num" }, fmt(p.decay_rate)), el("td", { class: "num" }, fmt(p.smallest_sigma_squared))),
@@ -199,15 +208,11 @@
         el(
           "p",
           {},
-          `Largest feasible decay rate ${fmt(f.largest_decay_rate)} (observer ${fmt(f.observer_largest_decay_rate)}); ` +
+          `Largest certified decay rate ${fmt(f.largest_decay_rate)}${f.decay_rate_unbounded ? " or more (the search stopped at its cap)" : ""}; ` +
+            `observer ${fmt(f.observer_largest_decay_rate)}${f.observer_decay_rate_unbounded ? " or more" : ""}; ` +
             `requested decay rate ${fmt(requested.decay_rate)} with σ² = ${fmt(requested.sigma_squared)}.`,
         ),
-        el("img", {
-          id: "frontier-plot",
-          class: "report",
-          src: frontierUrl,
-          alt: "Feasibility frontier: the smallest input limit σ² for each decay rate, with the requested point",
-        }),
+        plot,
         el(
           "table",
           { class: "data" },
