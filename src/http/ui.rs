@@ -147,12 +147,12 @@ fn ui<T>(result: Result<T, ApiError>, page: impl FnOnce(T) -> Markup) -> Respons
 async fn tables_page(State(ctx): State<ApiContext>, query: Result<Query<ListParams>, ApiError>) -> Response {
     let result = async {
         let Query(params) = query?;
-        let after = params.after.clone();
+        let (after, limit) = (params.after.clone(), params.limit);
         let page = super::gain_tables::list_tables(State(ctx), Query(params)).await?.0;
-        Ok((after, page))
+        Ok((after, limit, page))
     }
     .await;
-    ui(result, |(after, page)| {
+    ui(result, |(after, limit, page)| {
         layout(
             "Gain tables",
             Nav::Tables,
@@ -179,7 +179,7 @@ async fn tables_page(State(ctx): State<ApiContext>, query: Result<Query<ListPara
                     }
                 }
                 @if let Some(next) = &page.next {
-                    p { a rel="next" href={ "/?after=" (next) } { "Next page" } }
+                    p { a rel="next" href={ "/?after=" (next) @if let Some(l) = limit { "&limit=" (l) } } { "Next page" } }
                 }
             },
         )
@@ -192,11 +192,11 @@ async fn profiles_page(
 ) -> Response {
     let result = async {
         let Query(params) = query?;
-        let after = params.after.clone();
-        Ok((after, profile_page(&ctx, params).await?))
+        let (after, limit) = (params.after.clone(), params.limit);
+        Ok((after, limit, profile_page(&ctx, params).await?))
     }
     .await;
-    ui(result, |(after, page)| {
+    ui(result, |(after, limit, page)| {
         layout(
             "Profiles",
             Nav::Profiles,
@@ -223,7 +223,7 @@ async fn profiles_page(
                     }
                 }
                 @if let Some(next) = &page.next {
-                    p { a rel="next" href={ "/profiles?after=" (next) } { "Next page" } }
+                    p { a rel="next" href={ "/profiles?after=" (next) @if let Some(l) = limit { "&limit=" (l) } } { "Next page" } }
                 }
             },
         )

@@ -51,6 +51,19 @@ fn the_pages_are_html_under_a_strict_csp_and_a_missing_table_is_404() {
     assert!(list.contains(&format!("href=\"/tables/{id}\"")), "the list links the table");
     let profiles = page(&server, server.get("/profiles"), 200);
     assert!(profiles.contains("robot-1") && profiles.contains(&format!("href=\"/tables/{id}\"")));
+    let put =
+        server.send_json(reqwest::Method::PUT, "/v1/profiles/robot-2", &format!("{{\"table_id\":\"{id}\"}}"));
+    assert_eq!(put.status().as_u16(), 201);
+    let first = page(&server, server.get("/profiles?limit=1"), 200);
+    assert!(
+        first.contains("href=\"/profiles?after=robot-1&amp;limit=1\""),
+        "the next page keeps the page size"
+    );
+    let second = page(&server, server.get("/profiles?after=robot-1&limit=1"), 200);
+    assert!(
+        second.contains("<td><code>robot-2</code></td>") && !second.contains("<td><code>robot-1</code></td>"),
+        "{second}"
+    );
 
     let table = page(&server, server.get(&format!("/tables/{id}")), 200);
     for expected in [
