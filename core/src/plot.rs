@@ -249,7 +249,7 @@ pub fn frontier_figure(f: &crate::synthesis::frontier::Frontier) -> Option<Strin
         return None;
     }
     let requested = (f.requested.decay_rate, f.requested.sigma_squared);
-    let x_top = curve.iter().map(|p| p.0).fold(requested.0, f64::max) * 1.08;
+    let x_top = curve.iter().map(|p| p.0).chain(f.largest_decay_rate).fold(requested.0, f64::max) * 1.08;
     // sigma^2 spans decades (it grows without bound towards the largest decay rate): log scale.
     let positive = || curve.iter().map(|p| p.1).chain([requested.1]).filter(|v| *v > 0.0);
     let y_top = positive().fold(f64::MIN_POSITIVE, f64::max) * 2.0;
@@ -267,16 +267,12 @@ fn frontier_chart(
     requested: (f64, f64),
     (x_top, y_bottom, y_top): (f64, f64, f64),
 ) -> Result<()> {
-    let observer = match f.observer_largest_decay_rate {
-        Some(a) => format!(
-            "observer (Lemma 3): decay rate up to {a:.3} (requested {})",
-            f.requested.observer_decay_rate
-        ),
-        None => format!(
-            "observer (Lemma 3): infeasible at every decay rate (requested {})",
-            f.requested.observer_decay_rate
-        ),
+    let observer = match (f.observer_largest_decay_rate, f.observer_decay_rate_unbounded) {
+        (Some(a), true) => format!("observer (Lemma 3): decay rate {a:.0} and beyond"),
+        (Some(a), false) => format!("observer (Lemma 3): decay rate up to {a:.4}"),
+        (None, _) => "observer (Lemma 3): infeasible at every decay rate".to_string(),
     };
+    let observer = format!("{observer} (requested {})", f.requested.observer_decay_rate);
     let mut c = ChartBuilder::on(area)
         .caption(format!("Lemma 1 + 2 frontier; {observer}"), ("sans-serif", 13))
         .margin(10)
@@ -298,6 +294,14 @@ fn frontier_chart(
         .label("smallest sigma^2")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], THIRD.stroke_width(2)));
     c.draw_series(curve.iter().map(|p| Circle::new(*p, 3, THIRD.filled())))?;
+    if let (Some(top), false) = (f.largest_decay_rate, f.decay_rate_unbounded) {
+        let limit = vec![(top, y_bottom), (top, y_top)];
+        c.draw_series(LineSeries::new(limit, REFERENCE.stroke_width(1)))?
+            .label(format!("Lemma 1 limit {top:.4}"))
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x + 8, y - 6), (x + 8, y + 6)], REFERENCE.stroke_width(1))
+            });
+    }
     c.draw_series(std::iter::once(Circle::new(requested, 6, ROBOT.stroke_width(2))))?
         .label(format!("request ({:.3}, {:.3})", requested.0, requested.1))
         .legend(|(x, y)| Circle::new((x + 8, y), 5, ROBOT.stroke_width(2)));
