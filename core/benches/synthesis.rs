@@ -70,5 +70,40 @@ fn paper_case(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, paper_case);
+/// Infeasible requests answered end to end: the refutation and both nearest settings (the smallest
+/// sigma^2 at the requested decay rate, the largest decay rate at the requested sigma^2), each
+/// certified. The paper's own request, and the feasible variant tightened three ways.
+fn infeasible(c: &mut Criterion) {
+    let feasible = include_str!("../../fixtures/paper-feasible/request.json");
+    let tightened = |f: &dyn Fn(&mut Specification)| {
+        let mut spec: Specification = from_json(feasible).unwrap();
+        f(&mut spec);
+        spec.validate().unwrap()
+    };
+    let paper: Specification = from_json(include_str!("../../fixtures/paper/request.json")).unwrap();
+    let cases = [
+        ("paper_request", paper.validate().unwrap()),
+        ("decay_rate_0.07", tightened(&|s| s.decay_rate = 0.07)),
+        ("sigma_squared_2", tightened(&|s| s.input_limit.sigma_squared = 2.0)),
+        (
+            "decay_rate_0.065_sigma_squared_8",
+            tightened(&|s| {
+                s.decay_rate = 0.065;
+                s.input_limit.sigma_squared = 8.0;
+            }),
+        ),
+    ];
+    let mut group = c.benchmark_group("infeasible");
+    group.sample_size(10);
+    for (name, spec) in &cases {
+        let Outcome::Infeasible(report) = synthesize(spec) else { panic!("{name} must be infeasible") };
+        assert!(
+            report.nearest_feasible.sigma_squared.is_some() && report.nearest_feasible.decay_rate.is_some()
+        );
+        group.bench_function(*name, |b| b.iter(|| black_box(synthesize(black_box(spec)))));
+    }
+    group.finish();
+}
+
+criterion_group!(benches, paper_case, infeasible);
 criterion_main!(benches);

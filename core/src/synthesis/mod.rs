@@ -8,11 +8,15 @@ pub(crate) mod search;
 
 use crate::certificate::exact::{prove_exact, ExactCertificate, ExactClaim};
 use crate::certificate::{ControllerCertificate, ObserverCertificate};
+use crate::lmi;
 use crate::matrix::{to_rows, Rows};
 use crate::polytope::{Polytope, PremiseBounds};
 use crate::specification::ValidSpec;
+use pdc::ControllerCandidate;
 use pdc::{ControllerProblem, SigmaSquared};
-use search::{certified_controller, certified_observer, Search, SolverRun};
+use search::{
+    certified_controller, certified_controller_or_smallest_sigma, certified_observer, Search, SolverRun,
+};
 use serde::{Deserialize, Serialize};
 
 /// How the rules are numbered and how memberships are computed, spelled out for controllers.
@@ -128,7 +132,8 @@ pub fn synthesize(spec: &ValidSpec) -> Outcome {
     let polytope = Polytope::from_spec(spec);
     let problem = controller_problem(spec, &polytope);
     let mut runs = Vec::new();
-    let controller = certified_controller(&problem, spec.error_box.bounds(), &mut runs);
+    let (controller, smallest) =
+        certified_controller_or_smallest_sigma(&problem, spec.error_box.bounds(), &mut runs);
     let observer = certified_observer(&polytope, spec.observer.decay_rate, &mut runs);
     match (controller, observer) {
         (Search::Certified(c, cc), Search::Certified(o, oc)) => {
@@ -157,7 +162,8 @@ pub fn synthesize(spec: &ValidSpec) -> Outcome {
             }))
         }
         (controller, observer) => {
-            Outcome::Infeasible(Box::new(explain(spec, &problem, controller, observer, runs)))
+            let searches = Searches { controller, smallest, observer };
+            Outcome::Infeasible(Box::new(explain(spec, &problem, searches, runs)))
         }
     }
 }
@@ -182,13 +188,21 @@ fn not_proven(exact: &ExactCertificate, runs: Vec<SolverRun>) -> Infeasibility {
     }
 }
 
+/// How the searches of an infeasible request ended.
+struct Searches<C, K, O, L> {
+    controller: Search<C, K>,
+    /// The full problem's smallest sigma^2 at the requested decay rate, when it was solved.
+    smallest: Option<ControllerCandidate>,
+    observer: Search<O, L>,
+}
+
 fn explain<C, K, O, L>(
     spec: &ValidSpec,
     problem: &ControllerProblem,
-    controller: Search<C, K>,
-    observer: Search<O, L>,
+    searches: Searches<C, K, O, L>,
     runs: Vec<SolverRun>,
 ) -> Infeasibility {
+    let Searches { controller, smallest, observer } = searches;
     let mut failed = Vec::new();
     let mut nearest = NearestFeasible::default();
     let mut scratch = Vec::new();
@@ -198,9 +212,19 @@ fn explain<C, K, O, L>(
         Search::Undecided(why) => failed
             .push(FailedCondition { condition: "undecided".into(), reason: format!("Lemma 1 + 2: {why}") }),
         Search::Infeasible => {
-            failed.push(controller_failure(spec, problem, b, &mut scratch));
-            nearest.sigma_squared = nearest::smallest_sigma_squared(problem, b, &mut scratch);
-            nearest.decay_rate = nearest::largest_decay_rate(problem, b, &mut scratch);
+            nearest.sigma_squared = match &smallest {
+                Some(optimum) => nearest::sigma_from_optimum(problem, optimum, b, &mut scratch),
+                None => nearest::smallest_sigma_squared(problem, b, &mut scratch),
+            };
+            // A certified suggestion is a certified solution of Lemma 1 (and of the box, when
+            // imposed): without a box the failing condition can only be Lemma 2's input limit.
+            failed.push(if nearest.sigma_squared.is_some() && problem.ellipsoid_box.is_none() {
+                lemma2_failure(spec)
+            } else {
+                controller_failure(spec, problem, b, &mut scratch)
+            });
+            let known = smallest.filter(|o| o.verdict == lmi::Verdict::Candidate).map(|o| o.sigma_squared);
+            nearest.decay_rate = nearest::largest_decay_rate_from(problem, b, known, &mut scratch);
         }
     }
     match observer {
@@ -258,6 +282,10 @@ fn controller_failure(
             };
         }
     }
+    lemma2_failure(spec)
+}
+
+fn lemma2_failure(spec: &ValidSpec) -> FailedCondition {
     FailedCondition {
         condition: "lemma2_input_limit".into(),
         reason: format!(

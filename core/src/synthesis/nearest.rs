@@ -2,21 +2,26 @@
 //!
 //! sigma^2 enters Lemma 2 linearly, so the smallest sigma^2 for the requested decay rate is one SDP.
 //! The decay rate multiplies X (a generalised eigenvalue problem), so the largest decay rate for
-//! the requested sigma^2 is found by bisection: feasibility is monotone in gamma, because a
-//! solution at gamma is one at every smaller gamma.
-//! Every value suggested here has been synthesised and certified, not only solved.
+//! the requested sigma^2 is a root-find: the smallest sigma^2 s*(gamma) grows with gamma (a
+//! solution at gamma is one at every smaller gamma), and the answer is where s*(gamma) crosses the
+//! requested sigma^2. ln s*(gamma) is smooth and nearly linear there, so a bracketing secant
+//! (Illinois) on it needs a handful of solves where a bisection to the same resolution needs a dozen.
+//! Every value suggested here has been certified, not only solved.
 
-use super::pdc::{ControllerProblem, Encoding, SigmaSquared};
-use super::search::{certified_controller, certified_observer, SolverRun};
+use super::pdc::{ControllerCandidate, ControllerProblem, Encoding, SigmaSquared};
+use super::search::{certified_controller, certified_observer, certify_candidate, SolverRun};
 use crate::lmi::{SolverSettings, Verdict};
 use crate::polytope::Polytope;
 
-/// Relative resolution of the decay-rate bisections.
+/// Relative resolution of the decay-rate searches.
 pub(crate) const BISECTION_RELATIVE_TOLERANCE: f64 = 1e-3;
 
 /// Headroom added to the smallest sigma^2, so that the suggestion is strictly feasible (at the
 /// optimum itself the margins are tight and a fresh solve may stall).
 pub(crate) const SIGMA_HEADROOM: f64 = 1e-3;
+
+/// At most this many solves in one root-find; the Illinois steps need far fewer.
+const MAX_PROBES: usize = 40;
 
 /// Largest `g` in `[0, infeasible_at)` with `feasible(g)`, to the bisection tolerance; `None` when
 /// even `g = 0` fails.
@@ -51,13 +56,28 @@ pub(crate) fn smallest_sigma_squared(
         certified: false,
         report: optimum.report.clone(),
     });
+    sigma_from_optimum(problem, &optimum, error_box, runs)
+}
+
+/// The suggestion from an accurate solve of the full problem's smallest sigma^2 (`optimum`). The
+/// optimum's own point satisfies every LMI at the suggestion too (raising sigma^2 only adds slack
+/// to Lemma 2's input blocks), so it is certified there first; fresh syntheses only when that fails.
+pub(crate) fn sigma_from_optimum(
+    problem: &ControllerProblem,
+    optimum: &ControllerCandidate,
+    error_box: [f64; 3],
+    runs: &mut Vec<SolverRun>,
+) -> Option<f64> {
     if optimum.verdict != Verdict::Candidate || !optimum.sigma_squared.is_finite() {
         return None;
     }
     let mut suggestion = optimum.sigma_squared * (1.0 + SIGMA_HEADROOM);
+    let at = |s: f64| ControllerProblem { sigma_squared: SigmaSquared::Fixed(s), ..problem.clone() };
+    if certify_candidate(&at(suggestion), optimum, error_box).holds {
+        return Some(suggestion);
+    }
     for _ in 0..3 {
-        let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(suggestion), ..problem.clone() };
-        if certified_controller(&fixed, error_box, runs).is_certified() {
+        if certified_controller(&at(suggestion), error_box, runs).is_certified() {
             return Some(suggestion);
         }
         suggestion *= 1.01;
@@ -66,7 +86,43 @@ pub(crate) fn smallest_sigma_squared(
 }
 
 /// The largest decay rate below the requested one for which Lemma 1 + 2 hold at the requested sigma^2.
+#[allow(
+    dead_code,
+    reason = "the frontier sweep calls it; `synthesize` reuses a solve via `largest_decay_rate_from`"
+)]
 pub(crate) fn largest_decay_rate(
+    problem: &ControllerProblem,
+    error_box: [f64; 3],
+    runs: &mut Vec<SolverRun>,
+) -> Option<f64> {
+    largest_decay_rate_from(problem, error_box, None, runs)
+}
+
+/// [`largest_decay_rate`], given the full problem's smallest sigma^2 at the requested decay rate
+/// when it is known already (`known`), which saves a solve.
+pub(crate) fn largest_decay_rate_from(
+    problem: &ControllerProblem,
+    error_box: [f64; 3],
+    known: Option<f64>,
+    runs: &mut Vec<SolverRun>,
+) -> Option<f64> {
+    let SigmaSquared::Fixed(requested) = problem.sigma_squared else {
+        return bisect_decay_rate(problem, error_box, runs);
+    };
+    let roots = Roots { problem, requested };
+    let top = match known {
+        Some(s) => Probe { gamma: problem.decay_rate, excess: (s / requested).ln(), found: None },
+        None => roots.probe(problem.decay_rate, Encoding::Full, runs),
+    };
+    if top.excess <= 0.0 {
+        // The solver finds the requested rate feasible after all: no smooth crossing to look for.
+        return bisect_decay_rate(problem, error_box, runs);
+    }
+    roots.largest(top, error_box, runs).or_else(|| bisect_decay_rate(problem, error_box, runs))
+}
+
+/// The plain bisection, each step certified: the fallback when the root-find cannot conclude.
+fn bisect_decay_rate(
     problem: &ControllerProblem,
     error_box: [f64; 3],
     runs: &mut Vec<SolverRun>,
@@ -75,6 +131,128 @@ pub(crate) fn largest_decay_rate(
         let trial = ControllerProblem { decay_rate: gamma, ..problem.clone() };
         certified_controller(&trial, error_box, runs).is_certified()
     })
+}
+
+/// One evaluation of the root-find: `excess = ln(s*(gamma) / requested)`, `+inf` where no sigma^2
+/// works (or the solver cannot tell), `-inf` for the unprobed `gamma = 0`.
+#[derive(Clone, Debug)]
+struct Probe {
+    gamma: f64,
+    excess: f64,
+    /// The optimum's point, where it is feasible at the requested sigma^2.
+    found: Option<ControllerCandidate>,
+}
+
+/// The root-find of s*(gamma) = requested sigma^2.
+struct Roots<'p, 'a> {
+    problem: &'p ControllerProblem<'a>,
+    requested: f64,
+}
+
+impl Roots<'_, '_> {
+    fn at(&self, gamma: f64, sigma_squared: SigmaSquared) -> ControllerProblem<'_> {
+        ControllerProblem { decay_rate: gamma, sigma_squared, ..self.problem.clone() }
+    }
+
+    /// The smallest sigma^2 at `gamma`, at early-stop accuracy: the probes only steer the search,
+    /// the answer is certified at the end.
+    fn probe(&self, gamma: f64, encoding: Encoding, runs: &mut Vec<SolverRun>) -> Probe {
+        let Some(c) = self.at(gamma, SigmaSquared::Minimize).solve(encoding, SolverSettings::FAST) else {
+            return Probe { gamma, excess: f64::INFINITY, found: None };
+        };
+        runs.push(SolverRun {
+            stage: format!(
+                "largest decay rate {}",
+                if encoding == Encoding::Full { "full" } else { "symmetric" }
+            ),
+            verdict: c.verdict,
+            certified: false,
+            report: c.report.clone(),
+        });
+        let excess = match c.verdict {
+            Verdict::Candidate if c.sigma_squared.is_finite() => (c.sigma_squared / self.requested).ln(),
+            _ => f64::INFINITY,
+        };
+        let found = (excess <= 0.0).then_some(c);
+        Probe { gamma, excess, found }
+    }
+
+    /// The largest certified decay rate below `top` (infeasible for the full problem), to the
+    /// relative resolution: the answer is certified, and the full problem refutes one resolution
+    /// step above it. The probes use the symmetric encoding (half the cones); its "infeasible"
+    /// proves nothing, so only the full problem's refutation ends the search.
+    fn largest(&self, top: Probe, error_box: [f64; 3], runs: &mut Vec<SolverRun>) -> Option<f64> {
+        let mut lo = Probe { gamma: 0.0, excess: f64::NEG_INFINITY, found: None };
+        let mut encoding = Encoding::Symmetric;
+        for _ in 0..3 {
+            lo = self.bracket(lo, top.clone(), encoding, runs);
+            let above = lo.gamma * (1.0 + BISECTION_RELATIVE_TOLERANCE);
+            if lo.gamma == 0.0 || above >= top.gamma {
+                break;
+            }
+            let confirm = self.probe(above, Encoding::Full, runs);
+            if confirm.excess > 0.0 {
+                break;
+            }
+            (lo, encoding) = (confirm, Encoding::Full);
+        }
+        self.certified(lo, error_box, runs)
+    }
+
+    /// Raises the feasible (or unprobed, at 0) `lo` below the infeasible `hi` until the root lies
+    /// within half a resolution step above it (or the bracket is that narrow).
+    fn bracket(&self, mut lo: Probe, mut hi: Probe, encoding: Encoding, runs: &mut Vec<SolverRun>) -> Probe {
+        // Illinois: an end kept twice in a row has its weight halved, so both ends move.
+        let (mut w_lo, mut w_hi, mut lo_moved_last) = (1.0, 1.0, None);
+        for _ in 0..MAX_PROBES {
+            let tol = BISECTION_RELATIVE_TOLERANCE * hi.gamma;
+            let root = estimate(&lo, &hi, w_lo, w_hi);
+            if hi.gamma - lo.gamma <= tol || (lo.excess.is_finite() && root - lo.gamma <= 0.5 * tol) {
+                break;
+            }
+            // Aim a little below the estimated root, so that the next estimate ends the search.
+            let gamma = (root - 0.25 * tol).clamp(lo.gamma + 0.25 * tol, hi.gamma - 0.25 * tol);
+            let p = self.probe(gamma, encoding, runs);
+            let lo_moved = p.excess <= 0.0;
+            if lo_moved {
+                (lo, w_lo) = (p, 1.0);
+            } else {
+                (hi, w_hi) = (p, 1.0);
+            }
+            match (lo_moved_last, lo_moved) {
+                (Some(true), true) => w_hi *= 0.5,
+                (Some(false), false) => w_lo *= 0.5,
+                _ => {}
+            }
+            lo_moved_last = Some(lo_moved);
+        }
+        lo
+    }
+
+    /// Certifies the bracket's lower end at the requested sigma^2: its own optimum's point first,
+    /// a fresh synthesis when that fails. `gamma = 0` (no feasible probe) is synthesised too.
+    fn certified(&self, lo: Probe, error_box: [f64; 3], runs: &mut Vec<SolverRun>) -> Option<f64> {
+        let fixed = self.at(lo.gamma, SigmaSquared::Fixed(self.requested));
+        if lo.found.as_ref().is_some_and(|c| certify_candidate(&fixed, c, error_box).holds) {
+            return Some(lo.gamma);
+        }
+        certified_controller(&fixed, error_box, runs).is_certified().then_some(lo.gamma)
+    }
+}
+
+/// The next decay rate to try: the secant of ln s* between the ends (weighted, Illinois); a
+/// proportional model s* ~ gamma while the lower end is unprobed; the midpoint where the upper end
+/// has no finite s*.
+fn estimate(lo: &Probe, hi: &Probe, w_lo: f64, w_hi: f64) -> f64 {
+    if !hi.excess.is_finite() {
+        return 0.5 * (lo.gamma + hi.gamma);
+    }
+    if !lo.excess.is_finite() {
+        // s*(gamma) = s*(hi) * gamma / hi crosses the requested sigma^2 at hi * exp(-excess).
+        return hi.gamma * (-hi.excess).exp();
+    }
+    let (f_lo, f_hi) = (w_lo * lo.excess, w_hi * hi.excess);
+    lo.gamma - f_lo * (hi.gamma - lo.gamma) / (f_hi - f_lo)
 }
 
 /// The largest observer decay rate below `alpha` for which Lemma 3 holds.

@@ -42,49 +42,135 @@ impl<C, K> Search<C, K> {
 
 const ACCURACIES: [SolverSettings; 2] = [SolverSettings::FAST, SolverSettings::ACCURATE];
 
+/// How the attempts at one encoding ended; `Undecided` holds the solver's last status alone.
+type Attempt = Search<ControllerCandidate, ControllerCertificate>;
+
+/// Re-checks a candidate of `problem` against every LMI `problem` imposes, with the sigma^2 the
+/// problem fixes (or, when it fixes none, the candidate's own).
+pub(crate) fn certify_candidate(
+    problem: &ControllerProblem,
+    candidate: &ControllerCandidate,
+    error_box: [f64; 3],
+) -> ControllerCertificate {
+    let sigma_squared = match problem.sigma_squared {
+        SigmaSquared::Fixed(s) => s,
+        _ => candidate.sigma_squared,
+    };
+    let claim = ControllerClaim {
+        polytope: problem.polytope,
+        decay_rate: problem.decay_rate,
+        sigma_squared,
+        initial_error: problem.initial_error,
+        error_box,
+    };
+    let mut cert = certify_controller(&claim, &candidate.gains, &candidate.x);
+    if problem.sigma_squared == SigmaSquared::Unconstrained {
+        // Lemma 2 was not imposed: only Lemma 1 and X > 0 are claimed.
+        cert.holds = cert.x_positive.holds && cert.lemma1_diagonal.holds && cert.lemma1_pairs.holds;
+    }
+    if problem.ellipsoid_box.is_some() {
+        cert.holds &= cert.ellipsoid_in_box.holds;
+    }
+    cert
+}
+
+/// One encoding, at early-stop accuracy and then at the default tolerances.
+fn attempt(
+    problem: &ControllerProblem,
+    encoding: Encoding,
+    error_box: [f64; 3],
+    runs: &mut Vec<SolverRun>,
+) -> Attempt {
+    let mut last = String::from("no solver run");
+    for settings in ACCURACIES {
+        let Some(candidate) = problem.solve(encoding, settings) else { break };
+        let stage = format!("lemma1+2 {}", if encoding == Encoding::Full { "full" } else { "symmetric" });
+        let certificate = (candidate.verdict == Verdict::Candidate)
+            .then(|| certify_candidate(problem, &candidate, error_box));
+        let certified = certificate.as_ref().is_some_and(|c| c.holds);
+        last = candidate.report.status.clone();
+        let verdict = candidate.verdict;
+        runs.push(SolverRun { stage, verdict, certified, report: candidate.report.clone() });
+        match (verdict, certificate) {
+            (_, Some(cert)) if cert.holds => return Search::Certified(candidate, cert),
+            (Verdict::Infeasible, _) => return Search::Infeasible,
+            _ => {}
+        }
+    }
+    Search::Undecided(last)
+}
+
+fn undecided<C, K>(last: &str) -> Search<C, K> {
+    Search::Undecided(format!("the solver ended with status {last} and its answer did not pass the re-check"))
+}
+
 /// Lemma 1 + 2, certified against `error_box` (which the certificate reports on).
 pub fn certified_controller(
     problem: &ControllerProblem,
     error_box: [f64; 3],
     runs: &mut Vec<SolverRun>,
 ) -> Search<ControllerCandidate, ControllerCertificate> {
-    let mut last = String::from("no solver run");
-    for encoding in [Encoding::Symmetric, Encoding::Full] {
-        for settings in ACCURACIES {
-            let Some(candidate) = problem.solve(encoding, settings) else { break };
-            let stage = format!("lemma1+2 {}", if encoding == Encoding::Full { "full" } else { "symmetric" });
-            let certificate = (candidate.verdict == Verdict::Candidate).then(|| {
-                let claim = ControllerClaim {
-                    polytope: problem.polytope,
-                    decay_rate: problem.decay_rate,
-                    sigma_squared: candidate.sigma_squared,
-                    initial_error: problem.initial_error,
-                    error_box,
-                };
-                let mut cert = certify_controller(&claim, &candidate.gains, &candidate.x);
-                if problem.sigma_squared == SigmaSquared::Unconstrained {
-                    // Lemma 2 was not imposed: only Lemma 1 and X > 0 are claimed.
-                    cert.holds =
-                        cert.x_positive.holds && cert.lemma1_diagonal.holds && cert.lemma1_pairs.holds;
-                }
-                if problem.ellipsoid_box.is_some() {
-                    cert.holds &= cert.ellipsoid_in_box.holds;
-                }
-                cert
-            });
-            let certified = certificate.as_ref().is_some_and(|c| c.holds);
-            last = candidate.report.status.clone();
-            let verdict = candidate.verdict;
-            runs.push(SolverRun { stage, verdict, certified, report: candidate.report.clone() });
-            match (verdict, certificate) {
-                (_, Some(cert)) if cert.holds => return Search::Certified(candidate, cert),
-                (Verdict::Infeasible, _) if encoding == Encoding::Full => return Search::Infeasible,
-                (Verdict::Infeasible, _) => break,
-                _ => {}
-            }
-        }
+    let last = match attempt(problem, Encoding::Symmetric, error_box, runs) {
+        Search::Certified(c, k) => return Search::Certified(c, k),
+        // The symmetric restriction's infeasibility proves nothing: the full problem decides.
+        Search::Infeasible => String::from("no solver run"),
+        Search::Undecided(last) => last,
+    };
+    match attempt(problem, Encoding::Full, error_box, runs) {
+        Search::Certified(c, k) => Search::Certified(c, k),
+        Search::Infeasible => Search::Infeasible,
+        Search::Undecided(full) => undecided(if full == "no solver run" { &last } else { &full }),
     }
-    Search::Undecided(format!("the solver ended with status {last} and its answer did not pass the re-check"))
+}
+
+/// Stage name of the full problem's smallest-sigma^2 solve in the solver runs.
+pub(crate) const SMALLEST_SIGMA_STAGE: &str = "smallest sigma^2 full";
+
+/// A fixed sigma^2 counts as refuted only when the full problem's smallest sigma^2 exceeds it by
+/// more than this (relative), well above the accurate solve's 1e-8 gap; closer calls are left
+/// to a fixed-sigma^2 solve of the full problem.
+pub(crate) const REFUTATION_GAP: f64 = 1e-6;
+
+/// [`certified_controller`] for a fixed sigma^2, deciding with one accurate solve of the full
+/// problem's smallest sigma^2 where the symmetric restriction fails: that solve refutes the
+/// request (smallest sigma^2 above it, or no solution at all) and is also where the nearest
+/// feasible settings start, so it is returned for them.
+pub(crate) fn certified_controller_or_smallest_sigma(
+    problem: &ControllerProblem,
+    error_box: [f64; 3],
+    runs: &mut Vec<SolverRun>,
+) -> (Search<ControllerCandidate, ControllerCertificate>, Option<ControllerCandidate>) {
+    let SigmaSquared::Fixed(requested) = problem.sigma_squared else {
+        return (certified_controller(problem, error_box, runs), None);
+    };
+    if let Search::Certified(c, k) = attempt(problem, Encoding::Symmetric, error_box, runs) {
+        return (Search::Certified(c, k), None);
+    }
+    let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..problem.clone() };
+    let Some(optimum) = minimize.solve(Encoding::Full, SolverSettings::ACCURATE) else {
+        return (certified_controller(problem, error_box, runs), None);
+    };
+    runs.push(SolverRun {
+        stage: SMALLEST_SIGMA_STAGE.into(),
+        verdict: optimum.verdict,
+        certified: false,
+        report: optimum.report.clone(),
+    });
+    let refuted = match optimum.verdict {
+        // Lemma 1 (with the box, when imposed) has no solution at any sigma^2.
+        Verdict::Infeasible => true,
+        Verdict::Candidate => optimum.sigma_squared > requested * (1.0 + REFUTATION_GAP),
+        Verdict::Undecided => false,
+    };
+    if refuted {
+        return (Search::Infeasible, Some(optimum));
+    }
+    let search = match attempt(problem, Encoding::Full, error_box, runs) {
+        Search::Certified(c, k) => Search::Certified(c, k),
+        Search::Infeasible => Search::Infeasible,
+        Search::Undecided(last) => undecided(&last),
+    };
+    (search, Some(optimum))
 }
 
 /// Lemma 3 at observer decay rate `alpha`, certified.
