@@ -29,7 +29,15 @@ pub struct Cli {
 pub enum Command {
     /// Synthesize and certify gains for a specification, then verify them by simulation of the
     /// request's trajectory (the paper's when none is given); prints the result as JSON.
-    Synth { request: PathBuf },
+    Synth {
+        request: PathBuf,
+        /// Stop after the certificate: no trajectory planned for the verification, no simulation.
+        /// Prints the same JSON without `verification` (exit 0 certified, 1 infeasible, 2 bad
+        /// input). The request's `trajectory` is planned only when it must supply the velocity
+        /// bounds, and `simulation` settings are checked only as far as the table's case goes.
+        #[arg(long)]
+        lmi_only: bool,
+    },
     /// Certify supplied gains against a specification; prints the report as JSON.
     Certify { gains: PathBuf },
     /// Plan a reference trajectory (Bezier segments under acceleration limits); prints JSON.
@@ -127,7 +135,8 @@ fn bad_input(e: InputError) -> ExitCode {
 /// Runs one command; the process exit code is the return value.
 pub fn run(cli: Cli) -> ExitCode {
     match cli.command {
-        Command::Synth { request } => synth(&request),
+        Command::Synth { request, lmi_only: false } => synth(&request),
+        Command::Synth { request, lmi_only: true } => synth_lmi_only(&request),
         Command::Certify { gains } => {
             let request = match read_text(&gains)
                 .and_then(|t| CertificationRequest::from_json(&t))
@@ -194,6 +203,24 @@ fn synth(path: &Path) -> ExitCode {
     };
     print_json(&report);
     ExitCode::from(if made.is_ok() { 0 } else { 1 })
+}
+
+/// `synth --lmi-only`: the synthesis and its certificate alone, the way `synth` prints them.
+fn synth_lmi_only(path: &Path) -> ExitCode {
+    let spec = match read_text(path)
+        .and_then(|t| TableSpecification::from_json(&t))
+        .and_then(|r| r.check_fields())
+    {
+        Ok(s) => s,
+        Err(e) => return bad_input(e),
+    };
+    let outcome = pdc_core::synthesize(&spec);
+    let (outcome, code) = match &outcome {
+        Outcome::Certified(s) => (OutcomeRef::Certified(s), 0),
+        Outcome::Infeasible(i) => (OutcomeRef::Infeasible(i), 1),
+    };
+    print_json(&SynthReport { outcome, verification: None, verification_failed: None });
+    ExitCode::from(code)
 }
 
 /// What `synth` prints: the synthesis outcome (`status`, gains and certificate, or the

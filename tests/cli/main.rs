@@ -5,6 +5,7 @@
 mod common;
 
 mod independent_certificate;
+mod lmi_only;
 mod paper_case;
 mod readme;
 mod request;
