@@ -76,6 +76,24 @@ pub(crate) fn sigma_from_optimum(
     if certify_candidate(&at(suggestion), optimum, error_box).holds {
         return Some(suggestion);
     }
+    // A suggestion needs a certified point, not a refutation: early-stop solves of the symmetric
+    // restriction first (at the optimum's tight margins the solver may stall, 1% more does not).
+    for k in 0..3 {
+        let s = suggestion * 1.01f64.powi(k);
+        let candidate = at(s).solve(Encoding::Symmetric, SolverSettings::FAST);
+        if let Some(c) = candidate.filter(|c| c.verdict == Verdict::Candidate) {
+            let holds = certify_candidate(&at(s), &c, error_box).holds;
+            runs.push(SolverRun {
+                stage: "lemma1+2 symmetric".into(),
+                verdict: c.verdict,
+                certified: holds,
+                report: c.report,
+            });
+            if holds {
+                return Some(s);
+            }
+        }
+    }
     for _ in 0..3 {
         if certified_controller(&at(suggestion), error_box, runs).is_certified() {
             return Some(suggestion);
