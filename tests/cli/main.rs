@@ -6,6 +6,7 @@ mod common;
 
 mod frontier;
 mod independent_certificate;
+mod lmi_only;
 mod paper_case;
 mod readme;
 mod request;
