@@ -201,7 +201,7 @@ fn frontier(path: &Path, points: usize, svg: Option<&Path>) -> ExitCode {
         Ok(c) => c,
         Err(e) => return bad_input(e),
     };
-    let frontier = pdc_core::frontier(&spec, grid);
+    let frontier = pdc_core::frontier(&spec, grid, effort().verification_threads);
     if let Some(file) = svg {
         let Some(figure) = pdc_core::plot::frontier_figure(&frontier) else {
             eprintln!("error: no frontier to draw: Lemma 1 fails even at decay rate 0");

@@ -1,5 +1,5 @@
 //! The design frontier of the paper-feasible case on the default grid (12 decay rates, each
-//! point certified; the largest decay rates of Lemma 1 and Lemma 3).
+//! point certified; the largest decay rates of Lemma 1 and Lemma 3), on 2 threads.
 //! Run with `OPENBLAS_NUM_THREADS=1 cargo bench --bench frontier`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -12,7 +12,7 @@ fn paper_feasible(c: &mut Criterion) {
     let mut group = c.benchmark_group("frontier");
     group.sample_size(10);
     group.bench_function("paper_feasible_default_grid", |b| {
-        b.iter(|| black_box(frontier(black_box(&spec), Grid::default())))
+        b.iter(|| black_box(frontier(black_box(&spec), Grid::default(), 2)))
     });
     group.finish();
 }

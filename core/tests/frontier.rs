@@ -28,7 +28,7 @@ fn lemma1_2_holds(spec: &ValidSpec) -> bool {
 #[test]
 fn each_point_is_feasible_while_one_percent_less_sigma_squared_is_not() {
     let spec = at(0.05, 12.0);
-    let f = frontier(&spec, Grid::new(6).unwrap());
+    let f = frontier(&spec, Grid::new(6).unwrap(), 2);
     let top = f.largest_decay_rate.expect("Lemma 1 holds on the paper's polytope");
     assert!(!f.decay_rate_unbounded);
     // The requested decay rate is feasible, so the largest one lies beyond it.
@@ -52,7 +52,7 @@ fn each_point_is_feasible_while_one_percent_less_sigma_squared_is_not() {
 #[test]
 fn a_synthesis_at_a_point_agrees_and_lemma1_fails_past_the_largest_decay_rate() {
     let spec = at(0.05, 12.0);
-    let f = frontier(&spec, Grid::new(3).unwrap());
+    let f = frontier(&spec, Grid::new(3).unwrap(), 2);
     let middle = &f.points[1];
     let sigma2 = middle.smallest_sigma_squared.expect("the middle point has a sigma^2");
     // A whole synthesis asking for 1% less at that decay rate is refused, and names the

@@ -74,7 +74,7 @@ pub async fn create_frontier(
         .run(&ctx, move || {
             let (planned, _) = specification.plan().map_err(|e| e.within("specification"))?;
             let spec = planned.check_fields().map_err(|e| e.within("specification"))?;
-            let frontier = pdc_core::frontier(&spec, grid);
+            let frontier = pdc_core::frontier(&spec, grid, super::solver_threads::SOLVER_THREADS);
             let svg = pdc_core::plot::frontier_figure(&frontier);
             Ok::<_, InputError>(FrontierDocument { specification_hash: planned.hash(), frontier, svg })
         })

@@ -4,14 +4,15 @@
 //! one answer instead of running one synthesis per point.
 //!
 //! Every number here is certified, as the nearest feasible settings are: each largest decay rate
-//! is the certified end of a bisection, and each point's sigma^2 is one for which a certified
-//! synthesis exists (the optimum plus a headroom of [`nearest::SIGMA_HEADROOM`]).
+//! is the certified end of a bisection, and each point's sigma^2 is one at which gains were
+//! certified (the optimum plus a headroom of [`nearest::SIGMA_HEADROOM`]).
 
 use super::controller_problem;
-use super::nearest::{self, largest_feasible};
-use super::pdc::{ControllerProblem, SigmaSquared};
-use super::search::{certified_controller, certified_observer};
+use super::nearest;
+use super::pdc::{ControllerCandidate, ControllerProblem, Encoding, SigmaSquared};
+use super::search::{certified_controller, certified_observer, certify_candidate, SolverRun};
 use crate::input::InputError;
+use crate::lmi::{SolverSettings, Verdict};
 use crate::polytope::Polytope;
 use crate::specification::ValidSpec;
 use serde::{Deserialize, Serialize};
@@ -55,8 +56,9 @@ impl Default for Grid {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct FrontierPoint {
     pub decay_rate: f64,
-    /// The smallest certified sigma^2 at this decay rate; `null` when none was found (at the
-    /// largest decay rate the margins are tight and the solver may not certify one).
+    /// The smallest sigma^2 at this decay rate that a synthesis certifies; `null` when none was
+    /// confirmed: at decay rate 0 the optimum (~1e-5 on the paper's case) is below the early-stop
+    /// solve's resolution, and at the largest decay rate the margins are too tight.
     pub smallest_sigma_squared: Option<f64>,
 }
 
@@ -87,34 +89,28 @@ pub struct Frontier {
     pub observer_decay_rate_unbounded: bool,
 }
 
-/// The frontier of `spec` on `grid` decay rates.
-pub fn frontier(spec: &ValidSpec, grid: Grid) -> Frontier {
+/// The frontier of `spec` on `grid` decay rates, with up to `threads` solves at once (the
+/// searches probe several decay rates per round, the grid points are shared out).
+pub fn frontier(spec: &ValidSpec, grid: Grid, threads: usize) -> Frontier {
+    let threads = threads.max(1);
     let polytope = Polytope::from_spec(spec);
     let problem = controller_problem(spec, &polytope);
     let error_box = spec.error_box.bounds();
-    let mut runs = Vec::new();
-    let lemma1 = |gamma: f64, runs: &mut Vec<_>| {
-        let trial = ControllerProblem {
-            decay_rate: gamma,
-            sigma_squared: SigmaSquared::Unconstrained,
-            ellipsoid_box: None,
-            ..problem.clone()
-        };
-        certified_controller(&trial, error_box, runs).is_certified()
-    };
-    let (largest, unbounded) = largest_up_to_cap(spec.decay_rate, |g| lemma1(g, &mut runs));
-    let points = largest.map_or_else(Vec::new, |top| {
-        (0..grid.points())
-            .map(|k| {
-                let decay_rate = top * k as f64 / (grid.points() - 1) as f64;
-                let at = ControllerProblem { decay_rate, ..problem.clone() };
-                let smallest_sigma_squared = nearest::smallest_sigma_squared(&at, error_box, &mut runs);
-                FrontierPoint { decay_rate, smallest_sigma_squared }
-            })
-            .collect()
+    let (largest, unbounded) = largest_up_to_cap(spec.decay_rate, threads, |g| {
+        lemma1_holds(&problem, g, error_box, &mut Vec::new())
     });
-    let (observer, observer_unbounded) = largest_up_to_cap(spec.observer.decay_rate, |a| {
-        certified_observer(&polytope, a, &mut runs).is_certified()
+    let rates: Vec<f64> = largest.map_or_else(Vec::new, |top| {
+        (0..grid.points()).map(|k| top * k as f64 / (grid.points() - 1) as f64).collect()
+    });
+    let points = parallel_map(&rates, threads, |&decay_rate| {
+        let at = ControllerProblem { decay_rate, ..problem.clone() };
+        FrontierPoint {
+            decay_rate,
+            smallest_sigma_squared: smallest_sigma_squared(&at, error_box, &mut Vec::new()),
+        }
+    });
+    let (observer, observer_unbounded) = largest_up_to_cap(spec.observer.decay_rate, threads, |a| {
+        certified_observer(&polytope, a, &mut Vec::new()).is_certified()
     });
     Frontier {
         requested: RequestedPoint {
@@ -130,27 +126,161 @@ pub fn frontier(spec: &ValidSpec, grid: Grid) -> Frontier {
     }
 }
 
-/// The largest feasible value in `[0, DECAY_RATE_CAP]`, and whether the cap itself was feasible.
-/// Feasibility is monotone (a solution at gamma is one at every smaller gamma), so the bracket
-/// grows fourfold from `start` until a value fails (fourfold: a bracket step costs a solve, as
-/// does a bisection step, and the observer's is often unbounded), then [`largest_feasible`]
-/// bisects below it.
-fn largest_up_to_cap(start: f64, mut feasible: impl FnMut(f64) -> bool) -> (Option<f64>, bool) {
-    let mut upper = start.clamp(0.05, DECAY_RATE_CAP);
-    let mut known_feasible = 0.0;
-    while feasible(upper) {
-        if upper >= DECAY_RATE_CAP {
-            return (Some(DECAY_RATE_CAP), true);
+/// `f` of every item, in order, on up to `threads` scoped threads taking items as they free up
+/// (the points near the largest decay rate take several times longer than the others).
+fn parallel_map<T: Sync, R: Send>(items: &[T], threads: usize, f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let work = || {
+        let mut done = Vec::new();
+        loop {
+            let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let Some(item) = items.get(i) else { return done };
+            done.push((i, f(item)));
         }
-        known_feasible = upper;
-        upper = (4.0 * upper).min(DECAY_RATE_CAP);
+    };
+    let mut all = std::thread::scope(|scope| {
+        let others: Vec<_> = (1..threads.min(items.len())).map(|_| scope.spawn(work)).collect();
+        let mut mine = work();
+        for other in others {
+            mine.extend(other.join().expect("a frontier solve does not panic"));
+        }
+        mine
+    });
+    all.sort_by_key(|(i, _)| *i);
+    all.into_iter().map(|(_, r)| r).collect()
+}
+
+/// Whether Lemma 1 alone (any input, no box) holds at `gamma`, certified. The symmetric encoding
+/// decides it: without Lemma 2's initial-error block the conditions are invariant under the
+/// polytope's symmetry, so the mirror of a solution is one too, and by convexity so is their
+/// average, which is symmetric; the restriction loses nothing, and its infeasibility is a proof
+/// (it is not for Lemma 1 + 2). An asymmetric polytope takes the full search.
+fn lemma1_holds(
+    problem: &ControllerProblem,
+    gamma: f64,
+    error_box: [f64; 3],
+    runs: &mut Vec<SolverRun>,
+) -> bool {
+    let trial = ControllerProblem {
+        decay_rate: gamma,
+        sigma_squared: SigmaSquared::Unconstrained,
+        ellipsoid_box: None,
+        ..problem.clone()
+    };
+    for settings in [SolverSettings::FAST, SolverSettings::ACCURATE] {
+        let Some(candidate) = trial.solve(Encoding::Symmetric, settings) else {
+            return certified_controller(&trial, error_box, runs).is_certified();
+        };
+        let holds =
+            candidate.verdict == Verdict::Candidate && certify_candidate(&trial, &candidate, error_box).holds;
+        record(runs, "lemma1 symmetric", &candidate, holds);
+        if holds {
+            return true;
+        }
+        if candidate.verdict == Verdict::Infeasible {
+            return false;
+        }
     }
-    if known_feasible > 0.0 {
-        // feasible(0) is implied by feasible(known_feasible): bisect [known_feasible, upper).
-        let offset = largest_feasible(upper - known_feasible, |d| feasible(known_feasible + d));
-        return (offset.map(|d| known_feasible + d), false);
+    false
+}
+
+/// The smallest certified sigma^2 of Lemma 1 + 2 at `at.decay_rate`: the optimum of the symmetric
+/// restriction (half the variables of the full problem, so several times faster; being a
+/// restriction, its optimum is at or above the full problem's, within 0.1% on the paper's case,
+/// and `core/tests/frontier.rs` holds every point within 1% of infeasible), plus the headroom. An
+/// asymmetric polytope takes the full search of the nearest settings.
+fn smallest_sigma_squared(
+    at: &ControllerProblem,
+    error_box: [f64; 3],
+    runs: &mut Vec<SolverRun>,
+) -> Option<f64> {
+    let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..at.clone() };
+    let Some(optimum) = minimize.solve(Encoding::Symmetric, SolverSettings::ACCURATE) else {
+        return nearest::smallest_sigma_squared(at, error_box, runs);
+    };
+    record(runs, "smallest sigma^2 symmetric", &optimum, false);
+    if optimum.verdict != Verdict::Candidate || !optimum.sigma_squared.is_finite() {
+        return None;
     }
-    (largest_feasible(upper, feasible), false)
+    // Confirmed by the first attempt of the search a synthesis at that sigma^2 runs (the
+    // symmetric encoding at early-stop accuracy: deterministic, so a synthesis asked for the point
+    // certifies it as well); then 0.4% higher, which keeps the point within 1% of the optimum.
+    let suggestion = optimum.sigma_squared * (1.0 + nearest::SIGMA_HEADROOM);
+    [suggestion, suggestion * 1.004].into_iter().find(|&s| {
+        let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(s), ..at.clone() };
+        let Some(candidate) = fixed.solve(Encoding::Symmetric, SolverSettings::FAST) else {
+            return certified_controller(&fixed, error_box, runs).is_certified();
+        };
+        let holds =
+            candidate.verdict == Verdict::Candidate && certify_candidate(&fixed, &candidate, error_box).holds;
+        record(runs, "lemma1+2 symmetric", &candidate, holds);
+        holds
+    })
+}
+
+fn record(runs: &mut Vec<SolverRun>, stage: &str, candidate: &ControllerCandidate, certified: bool) {
+    runs.push(SolverRun {
+        stage: stage.into(),
+        verdict: candidate.verdict,
+        certified,
+        report: candidate.report.clone(),
+    });
+}
+
+/// The largest feasible value in `[0, DECAY_RATE_CAP]`, and whether the cap itself was feasible.
+/// Feasibility is monotone (a solution at gamma is one at every smaller gamma), so each round
+/// probes `threads` values at once: first growing fourfold from `start` until one fails (a
+/// bracket step costs a solve, as a search step does, and the observer's is often unbounded),
+/// then evenly inside the bracket, which shrinks `threads + 1`-fold per round, to the relative
+/// resolution of the nearest settings.
+fn largest_up_to_cap(
+    start: f64,
+    threads: usize,
+    feasible: impl Fn(f64) -> bool + Sync,
+) -> (Option<f64>, bool) {
+    let mut lo = None::<f64>;
+    let mut probe = start.clamp(0.05, DECAY_RATE_CAP);
+    let hi = loop {
+        let rates: Vec<f64> =
+            (0..threads).map(|k| (probe * 4f64.powi(k as i32)).min(DECAY_RATE_CAP)).collect();
+        let verdicts = parallel_map(&rates, threads, |&g| feasible(g));
+        match verdicts.iter().position(|ok| !ok) {
+            Some(first_failed) => {
+                if let Some(k) = first_failed.checked_sub(1) {
+                    lo = Some(rates[k]);
+                }
+                break rates[first_failed];
+            }
+            None if rates.last() == Some(&DECAY_RATE_CAP) => return (Some(DECAY_RATE_CAP), true),
+            None => {
+                lo = rates.last().copied();
+                probe = (rates[rates.len() - 1] * 4.0).min(DECAY_RATE_CAP);
+            }
+        }
+    };
+    let lo = match lo {
+        Some(lo) => lo,
+        None if feasible(0.0) => 0.0,
+        None => return (None, false),
+    };
+    (Some(narrow(lo, hi, threads, &feasible)), false)
+}
+
+/// The largest feasible value in `[lo, hi)` (`lo` feasible, `hi` not), to the relative resolution.
+fn narrow(mut lo: f64, mut hi: f64, threads: usize, feasible: &(impl Fn(f64) -> bool + Sync)) -> f64 {
+    while hi - lo > nearest::BISECTION_RELATIVE_TOLERANCE * hi {
+        let step = (hi - lo) / (threads + 1) as f64;
+        let rates: Vec<f64> = (1..=threads).map(|k| lo + step * k as f64).collect();
+        let verdicts = parallel_map(&rates, threads, |&g| feasible(g));
+        let failed = verdicts.iter().position(|ok| !ok).unwrap_or(threads);
+        if failed > 0 {
+            lo = rates[failed - 1];
+        }
+        if failed < threads {
+            hi = rates[failed];
+        }
+    }
+    lo
 }
 
 /// A `POST /v1/frontiers` body: `{"specification": <a table request>, "points": 12}`.

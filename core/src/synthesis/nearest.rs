@@ -59,9 +59,8 @@ pub(crate) fn smallest_sigma_squared(
     sigma_from_optimum(problem, &optimum, error_box, runs)
 }
 
-/// The suggestion from an accurate solve of the full problem's smallest sigma^2 (`optimum`). The
-/// optimum's own point satisfies every LMI at the suggestion too (raising sigma^2 only adds slack
-/// to Lemma 2's input blocks), so it is certified there first; fresh syntheses only when that fails.
+/// The suggestion from an accurate solve of the full problem's smallest sigma^2 (`optimum`),
+/// confirmed by the search a synthesis at that value runs, then by cheaper and higher tries.
 pub(crate) fn sigma_from_optimum(
     problem: &ControllerProblem,
     optimum: &ControllerCandidate,
@@ -73,7 +72,10 @@ pub(crate) fn sigma_from_optimum(
     }
     let mut suggestion = optimum.sigma_squared * (1.0 + SIGMA_HEADROOM);
     let at = |s: f64| ControllerProblem { sigma_squared: SigmaSquared::Fixed(s), ..problem.clone() };
-    if certify_candidate(&at(suggestion), optimum, error_box).holds {
+    // The optimum's own gains would certify the suggestion too, but a suggestion is for a
+    // synthesis to take: it must be one that a synthesis (the same deterministic search) certifies,
+    // and at the optimum's tight margins the solver may not find such a point.
+    if certified_controller(&at(suggestion), error_box, runs).is_certified() {
         return Some(suggestion);
     }
     // A suggestion needs a certified point, not a refutation: early-stop solves of the symmetric
@@ -129,7 +131,7 @@ pub(crate) fn largest_decay_rate_from(
     };
     let roots = Roots { problem, requested };
     let top = match known {
-        Some(s) => Probe { gamma: problem.decay_rate, excess: (s / requested).ln(), found: None },
+        Some(s) => Probe { gamma: problem.decay_rate, excess: (s / requested).ln() },
         None => roots.probe(problem.decay_rate, Encoding::Full, runs),
     };
     if top.excess <= 0.0 {
@@ -157,8 +159,6 @@ fn bisect_decay_rate(
 struct Probe {
     gamma: f64,
     excess: f64,
-    /// The optimum's point, where it is feasible at the requested sigma^2.
-    found: Option<ControllerCandidate>,
 }
 
 /// The root-find of s*(gamma) = requested sigma^2.
@@ -176,7 +176,7 @@ impl Roots<'_, '_> {
     /// the answer is certified at the end.
     fn probe(&self, gamma: f64, encoding: Encoding, runs: &mut Vec<SolverRun>) -> Probe {
         let Some(c) = self.at(gamma, SigmaSquared::Minimize).solve(encoding, SolverSettings::FAST) else {
-            return Probe { gamma, excess: f64::INFINITY, found: None };
+            return Probe { gamma, excess: f64::INFINITY };
         };
         runs.push(SolverRun {
             stage: format!(
@@ -191,8 +191,7 @@ impl Roots<'_, '_> {
             Verdict::Candidate if c.sigma_squared.is_finite() => (c.sigma_squared / self.requested).ln(),
             _ => f64::INFINITY,
         };
-        let found = (excess <= 0.0).then_some(c);
-        Probe { gamma, excess, found }
+        Probe { gamma, excess }
     }
 
     /// The largest certified decay rate below `top` (infeasible for the full problem), to the
@@ -200,7 +199,7 @@ impl Roots<'_, '_> {
     /// step above it. The probes use the symmetric encoding (half the cones); its "infeasible"
     /// proves nothing, so only the full problem's refutation ends the search.
     fn largest(&self, top: Probe, error_box: [f64; 3], runs: &mut Vec<SolverRun>) -> Option<f64> {
-        let mut lo = Probe { gamma: 0.0, excess: f64::NEG_INFINITY, found: None };
+        let mut lo = Probe { gamma: 0.0, excess: f64::NEG_INFINITY };
         let mut encoding = Encoding::Symmetric;
         for _ in 0..3 {
             lo = self.bracket(lo, top.clone(), encoding, runs);
@@ -247,13 +246,11 @@ impl Roots<'_, '_> {
         lo
     }
 
-    /// Certifies the bracket's lower end at the requested sigma^2: its own optimum's point first,
-    /// a fresh synthesis when that fails. `gamma = 0` (no feasible probe) is synthesised too.
+    /// Certifies the bracket's lower end at the requested sigma^2 by the search a synthesis at
+    /// that decay rate runs (its probe's own point could certify it too, but a suggestion is for a
+    /// synthesis to take, so it must be one a synthesis certifies).
     fn certified(&self, lo: Probe, error_box: [f64; 3], runs: &mut Vec<SolverRun>) -> Option<f64> {
         let fixed = self.at(lo.gamma, SigmaSquared::Fixed(self.requested));
-        if lo.found.as_ref().is_some_and(|c| certify_candidate(&fixed, c, error_box).holds) {
-            return Some(lo.gamma);
-        }
         certified_controller(&fixed, error_box, runs).is_certified().then_some(lo.gamma)
     }
 }
