@@ -367,15 +367,18 @@ fn every_kind_of_bad_input_is_a_problem_naming_the_field() {
 fn a_full_synthesis_queue_answers_503_with_retry_after() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(dir.path(), &["--synthesis-workers", "1", "--synthesis-queue", "0"]);
-    let slow = std::fs::read_to_string(fixture("paper/request.json")).unwrap();
+    // The worker's job must outlast the wait below: a frontier of 24 points is several seconds of
+    // solves (an infeasible synthesis, this test's first job once, now answers in under 0.7 s).
+    let spec: serde_json::Value = serde_json::from_str(&feasible()).unwrap();
+    let slow = serde_json::json!({"specification": spec, "points": 24}).to_string();
     std::thread::scope(|s| {
-        let first = s.spawn(|| server.post("/v1/gain-tables", &slow).status().as_u16());
+        let first = s.spawn(|| server.post("/v1/frontiers", &slow).status().as_u16());
         std::thread::sleep(std::time::Duration::from_millis(700));
         let busy = server.post("/v1/gain-tables", &feasible());
         assert_eq!(busy.headers()["retry-after"], "5");
         problem(busy, 503);
         assert_eq!(server.get("/healthz").status().as_u16(), 200, "reads stay available");
-        assert_eq!(first.join().unwrap(), 422);
+        assert_eq!(first.join().unwrap(), 200);
     });
     let metrics = server.get("/metrics").text().unwrap();
     assert!(metrics.contains("pdc_syntheses_rejected_total 1"), "{metrics}");
