@@ -1,19 +1,17 @@
-# Multi-stage build: the same system packages as scripts/setup (Debian's OpenBLAS: the -dev
-# package to link, the runtime library to run).
+# Multi-stage build: the same system packages as scripts/setup (Debian's reference BLAS and
+# LAPACK, linked statically; at run time the binary needs only their Fortran runtime).
 FROM rust:1-bookworm AS build
-RUN apt-get update && apt-get install -y libopenblas-dev && rm -rf /var/lib/apt/lists/*
+RUN apt-get update && apt-get install -y libblas-dev liblapack-dev && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
 RUN cargo build --release --locked
 
 FROM debian:bookworm-slim
-RUN apt-get update && apt-get install -y libopenblas0-pthread && rm -rf /var/lib/apt/lists/* \
+RUN apt-get update && apt-get install -y libgfortran5 && rm -rf /var/lib/apt/lists/* \
  && useradd --system --uid 10001 --home-dir /data pdc \
  && mkdir -p /data && chown pdc /data
 COPY --from=build /src/target/release/pdc-gains /usr/local/bin/pdc-gains
 COPY fixtures /usr/share/pdc-gains/fixtures
-# One BLAS thread per solve: the solver's matrices are small, and syntheses run in parallel.
-ENV OPENBLAS_NUM_THREADS=1
 # `docker stop` sends SIGKILL 10 s after SIGTERM: in-flight requests get 8 s to finish, so the
 # service always ends by itself (raise both together, e.g. compose's stop_grace_period).
 ENV PDC_GAINS_SHUTDOWN_TIMEOUT=8s

@@ -1,13 +1,20 @@
-//! Links Debian's OpenBLAS for Clarabel's SDP support, records the Clarabel version that is
-//! built in, for the provenance of every gain table, and a digest of the core's sources.
+//! Links Debian's reference BLAS and LAPACK for Clarabel's SDP support, records the Clarabel
+//! version that is built in, for the provenance of every gain table, and a digest of the core's
+//! sources.
 //!
-//! Clarabel's `sdp-openblas` feature downloads and builds OpenBLAS, which fails offline; instead we
-//! enable `blas-src`/`lapack-src` without a provider and link the system library
-//! (`apt-get install -y libopenblas-dev`).
+//! Clarabel's PSD cones call BLAS/LAPACK on 3x3 to 5x5 matrices thousands of times per solve. The
+//! reference (netlib) implementation does that fastest here: OpenBLAS spends more on each call's
+//! set-up than on the arithmetic, and takes a process-wide lock in its buffer allocator, so two
+//! solves on two threads ran at a third of their speed (README, Benchmarks). Clarabel's
+//! `sdp-*` features would download and build a BLAS, which fails offline; instead `blas-src` and
+//! `lapack-src` are enabled without a provider and the static archives of Debian's `libblas-dev`
+//! and `liblapack-dev` are linked here. Static, because Debian picks `libblas.so.3` at run time
+//! through its alternatives (OpenBLAS, where installed, takes precedence): a binary linked this
+//! way runs the code it was measured with, and needs only `libgfortran5` at run time.
 use std::path::{Path, PathBuf};
 
 fn main() {
-    println!("cargo:rustc-link-lib=dylib=openblas");
+    link_reference_blas();
     println!("cargo:rerun-if-changed=build.rs");
     let lock = lock_file();
     println!("cargo:rerun-if-changed={}", lock.display());
@@ -17,6 +24,23 @@ fn main() {
     println!("cargo:rustc-env=PDC_CORE_CLARABEL_VERSION={version}");
     println!("cargo:rerun-if-changed=src");
     println!("cargo:rustc-env=PDC_CORE_SOURCE_ID={:016x}", source_id(&text));
+}
+
+/// The static reference BLAS and LAPACK from Debian's multiarch directories, and the Fortran
+/// runtime they call (named verbatim: Debian ships `libgfortran.so` only with the compiler).
+fn link_reference_blas() {
+    let arch = std::env::var("CARGO_CFG_TARGET_ARCH").expect("cargo sets it");
+    let lib = format!("/usr/lib/{arch}-linux-gnu");
+    for (dir, name, package) in [("lapack", "lapack", "liblapack-dev"), ("blas", "blas", "libblas-dev")] {
+        let archive = format!("{lib}/{dir}/lib{name}.a");
+        if !Path::new(&archive).is_file() {
+            panic!("{archive} not found: install {package} (scripts/setup does: apt-get install -y libblas-dev liblapack-dev)");
+        }
+        println!("cargo:rustc-link-search=native={lib}/{dir}");
+        println!("cargo:rustc-link-lib=static={name}");
+        println!("cargo:rerun-if-changed={archive}");
+    }
+    println!("cargo:rustc-link-lib=dylib:+verbatim=libgfortran.so.5");
 }
 
 /// A digest of the core's sources and the lock file: two builds with the same id compute the

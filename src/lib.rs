@@ -3,7 +3,6 @@
 //! ([`http`]), signing keys ([`signing`]), the table store ([`store`]), TLS ([`tls`]), write tokens ([`tokens`]), and the process around
 //! them ([`startup`], [`configuration`], [`telemetry`], [`blas`]).
 
-pub mod blas;
 pub mod cli;
 pub mod configuration;
 pub mod http;

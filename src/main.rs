@@ -3,6 +3,5 @@ use pdc_gains::cli::{run, Cli};
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    pdc_gains::blas::single_threaded();
     run(Cli::parse())
 }

@@ -1,6 +1,6 @@
 //! The design frontier of the paper-feasible case on the default grid (12 decay rates, each
 //! point certified; the largest decay rates of Lemma 1 and Lemma 3), on 2 threads.
-//! Run with `OPENBLAS_NUM_THREADS=1 cargo bench --bench frontier`.
+//! Run with `cargo bench -p pdc-core --bench frontier`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use pdc_core::{from_json, frontier, Grid, Specification};

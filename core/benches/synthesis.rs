@@ -1,6 +1,6 @@
 //! The paper's case (feasible variant): Lemma 1 + 2, Lemma 3, the certificate re-check in f64 and
 //! the exact proof of the published numbers.
-//! Run with `OPENBLAS_NUM_THREADS=1 cargo bench --bench synthesis`.
+//! Run with `cargo bench -p pdc-core --bench synthesis`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use pdc_core::from_json;

@@ -7,8 +7,8 @@
 //! [`certify_given_gains`] certifies gains an engineer brings.
 //!
 //! No I/O, no process-wide settings, no threads of its own: the caller passes how many threads a
-//! verification may use ([`Effort`]) and sets BLAS up for its process (the service runs OpenBLAS
-//! on one thread). Every input is parsed into a validated type first; errors are [`InputError`]s
+//! verification may use ([`Effort`]); the BLAS is the reference one, linked statically by
+//! `build.rs`, which has no threads or global state either. Every input is parsed into a validated type first; errors are [`InputError`]s
 //! naming the field.
 
 #![warn(unreachable_pub)]
