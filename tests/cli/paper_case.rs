@@ -15,14 +15,14 @@ fn outcome(spec: Specification) -> Outcome {
     synthesize(&spec.validate().unwrap())
 }
 
-/// Infeasible verdicts must come from the full encoding (the symmetric one is only a restriction):
-/// a full solve that is primal infeasible, or the full problem's smallest sigma^2 (solved to
-/// optimality) above the requested one.
-fn proven_by_full_problem(report: &pdc_core::Infeasibility, sigma_squared: f64) -> bool {
+/// Infeasible verdicts must come from the full encoding or the symmetric relaxation (the symmetric
+/// encoding is only a restriction): a full solve that is primal infeasible, or the smallest
+/// sigma^2 (solved to optimality) of the full problem or of the relaxation above the requested one.
+fn proven_by_refutation(report: &pdc_core::Infeasibility, sigma_squared: f64) -> bool {
     use pdc_core::stages::Verdict;
     report.solver_runs.iter().any(|r| {
         (r.stage == "lemma1+2 full" && r.verdict == Verdict::Infeasible)
-            || (r.stage == "smallest sigma^2 full"
+            || ((r.stage == "smallest sigma^2 full" || r.stage == "smallest sigma^2 symmetric relaxation")
                 && (r.verdict == Verdict::Infeasible
                     || (r.verdict == Verdict::Candidate && r.report.objective > sigma_squared)))
     })
@@ -33,7 +33,7 @@ fn the_paper_request_is_infeasible_with_certified_nearest_settings() {
     let Outcome::Infeasible(report) = outcome(paper_spec()) else {
         panic!("the paper's request must be infeasible")
     };
-    assert!(proven_by_full_problem(&report, 5.0));
+    assert!(proven_by_refutation(&report, 5.0));
     let conditions: Vec<&str> = report.failed.iter().map(|f| f.condition.as_str()).collect();
     assert_eq!(conditions, ["lemma2_input_limit"], "{:?}", report.failed);
     let sigma2 = report.nearest_feasible.sigma_squared.expect("a larger sigma^2 works");
@@ -45,14 +45,14 @@ fn the_paper_request_is_infeasible_with_certified_nearest_settings() {
     at.input_limit.sigma_squared = sigma2;
     assert!(matches!(outcome(at.clone()), Outcome::Certified(s) if s.certificate.holds));
     at.input_limit.sigma_squared = 0.99 * sigma2;
-    assert!(matches!(outcome(at), Outcome::Infeasible(r) if proven_by_full_problem(&r, 0.99 * sigma2)));
+    assert!(matches!(outcome(at), Outcome::Infeasible(r) if proven_by_refutation(&r, 0.99 * sigma2)));
 
     // The suggested decay rate is feasible at sigma^2 = 5 and 1% above it is not.
     let mut at = paper_spec();
     at.decay_rate = gamma;
     assert!(matches!(outcome(at.clone()), Outcome::Certified(s) if s.certificate.holds));
     at.decay_rate = 1.01 * gamma;
-    assert!(matches!(outcome(at), Outcome::Infeasible(r) if proven_by_full_problem(&r, 5.0)));
+    assert!(matches!(outcome(at), Outcome::Infeasible(r) if proven_by_refutation(&r, 5.0)));
 }
 
 #[test]

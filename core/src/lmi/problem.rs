@@ -40,8 +40,10 @@ pub struct SolverSettings {
 impl SolverSettings {
     /// Clarabel's own defaults.
     pub const ACCURATE: Self = Self { tol_gap_abs: 1e-8, tol_gap_rel: 1e-8, tol_feas: 1e-8, max_iter: 200 };
-    /// Early stop: enough for a feasibility point that is then re-checked with margin.
-    pub const FAST: Self = Self { tol_gap_abs: 1e-6, tol_gap_rel: 1e-6, tol_feas: 1e-7, max_iter: 200 };
+    /// Early stop: enough for a feasibility point that is then re-checked with margin. Solves that
+    /// converge take 12 to 40 iterations; one that has not after 50 is stalling at tight margins
+    /// (a frontier's last point took 200 twice), and the accurate retry or a higher value follows.
+    pub const FAST: Self = Self { tol_gap_abs: 1e-6, tol_gap_rel: 1e-6, tol_feas: 1e-7, max_iter: 50 };
 
     fn clarabel(&self) -> DefaultSettings<f64> {
         DefaultSettingsBuilder::default()

@@ -8,8 +8,8 @@
 //! certified (the optimum plus a headroom of [`nearest::SIGMA_HEADROOM`]).
 
 use super::controller_problem;
-use super::nearest;
-use super::pdc::{ControllerCandidate, ControllerProblem, Encoding, SigmaSquared};
+use super::nearest::{self, Restricted};
+use super::pdc::{ControllerProblem, Encoding, SigmaSquared};
 use super::search::{certified_controller, certified_observer, certify_candidate, SolverRun};
 use crate::input::InputError;
 use crate::lmi::{SolverSettings, Verdict};
@@ -106,10 +106,12 @@ pub fn frontier(spec: &ValidSpec, grid: Grid, threads: usize) -> Frontier {
         let at = ControllerProblem { decay_rate, ..problem.clone() };
         FrontierPoint {
             decay_rate,
-            smallest_sigma_squared: smallest_sigma_squared(&at, error_box, &mut Vec::new()),
+            smallest_sigma_squared: point_sigma_squared(&at, error_box, &mut Vec::new()),
         }
     });
-    let (observer, observer_unbounded) = largest_up_to_cap(spec.observer.decay_rate, threads, |a| {
+    // With C = I, Lemma 3 holds at every decay rate (P = I and N_j = c I for c large enough), so
+    // the search starts at the cap, where one solve settles it.
+    let (observer, observer_unbounded) = largest_up_to_cap(DECAY_RATE_CAP, threads, |a| {
         certified_observer(&polytope, a, &mut Vec::new()).is_certified()
     });
     Frontier {
@@ -173,7 +175,7 @@ fn lemma1_holds(
         };
         let holds =
             candidate.verdict == Verdict::Candidate && certify_candidate(&trial, &candidate, error_box).holds;
-        record(runs, "lemma1 symmetric", &candidate, holds);
+        nearest::record(runs, "lemma1 symmetric", &candidate, holds);
         if holds {
             return true;
         }
@@ -184,47 +186,32 @@ fn lemma1_holds(
     false
 }
 
-/// The smallest certified sigma^2 of Lemma 1 + 2 at `at.decay_rate`: the optimum of the symmetric
-/// restriction (half the variables of the full problem, so several times faster; being a
-/// restriction, its optimum is at or above the full problem's, within 0.1% on the paper's case,
-/// and `core/tests/frontier.rs` holds every point within 1% of infeasible), plus the headroom. An
-/// asymmetric polytope takes the full search of the nearest settings.
-fn smallest_sigma_squared(
+/// The smallest certified sigma^2 of Lemma 1 + 2 at `at.decay_rate`: the symmetric restriction's
+/// optimum (see [`nearest::symmetric_smallest_sigma_squared`]) plus the headroom, confirmed by the
+/// first attempt of the search a synthesis at that value runs, so that a synthesis asked for a
+/// point certifies it (the optimum's own gains would certify the point too, but a synthesis there
+/// may still stall: `core/tests/frontier.rs` found one). Where the optimum's own gains do not pass
+/// the certificate, near the largest decay rate, its margins are too tight and the first try
+/// stalls (50 iterations where a solve takes 20), so the retry's headroom is tried at once. An
+/// asymmetric polytope takes the full search.
+fn point_sigma_squared(
     at: &ControllerProblem,
     error_box: [f64; 3],
     runs: &mut Vec<SolverRun>,
 ) -> Option<f64> {
-    let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..at.clone() };
-    let Some(optimum) = minimize.solve(Encoding::Symmetric, SolverSettings::ACCURATE) else {
-        return nearest::smallest_sigma_squared(at, error_box, runs);
+    let optimum = match nearest::symmetric_optimum(at, runs) {
+        Restricted::Found(optimum) => optimum,
+        Restricted::NotFound => return None,
+        Restricted::Asymmetric => return nearest::smallest_sigma_squared(at, error_box, runs),
     };
-    record(runs, "smallest sigma^2 symmetric", &optimum, false);
-    if optimum.verdict != Verdict::Candidate || !optimum.sigma_squared.is_finite() {
-        return None;
-    }
-    // Confirmed by the first attempt of the search a synthesis at that sigma^2 runs (the
-    // symmetric encoding at early-stop accuracy: deterministic, so a synthesis asked for the point
-    // certifies it as well); then 0.4% higher, which keeps the point within 1% of the optimum.
     let suggestion = optimum.sigma_squared * (1.0 + nearest::SIGMA_HEADROOM);
-    [suggestion, suggestion * 1.004].into_iter().find(|&s| {
-        let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(s), ..at.clone() };
-        let Some(candidate) = fixed.solve(Encoding::Symmetric, SolverSettings::FAST) else {
-            return certified_controller(&fixed, error_box, runs).is_certified();
-        };
-        let holds =
-            candidate.verdict == Verdict::Candidate && certify_candidate(&fixed, &candidate, error_box).holds;
-        record(runs, "lemma1+2 symmetric", &candidate, holds);
-        holds
-    })
-}
-
-fn record(runs: &mut Vec<SolverRun>, stage: &str, candidate: &ControllerCandidate, certified: bool) {
-    runs.push(SolverRun {
-        stage: stage.into(),
-        verdict: candidate.verdict,
-        certified,
-        report: candidate.report.clone(),
-    });
+    let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(suggestion), ..at.clone() };
+    let factors: &[f64] = if certify_candidate(&fixed, &optimum, error_box).holds {
+        &[1.0, nearest::RETRY_HEADROOM]
+    } else {
+        &[nearest::RETRY_HEADROOM]
+    };
+    nearest::confirm_suggestion(at, optimum.sigma_squared, factors, error_box, runs)
 }
 
 /// The largest feasible value in `[0, DECAY_RATE_CAP]`, and whether the cap itself was feasible.
@@ -241,8 +228,9 @@ fn largest_up_to_cap(
     let mut lo = None::<f64>;
     let mut probe = start.clamp(0.05, DECAY_RATE_CAP);
     let hi = loop {
-        let rates: Vec<f64> =
+        let mut rates: Vec<f64> =
             (0..threads).map(|k| (probe * 4f64.powi(k as i32)).min(DECAY_RATE_CAP)).collect();
+        rates.dedup();
         let verdicts = parallel_map(&rates, threads, |&g| feasible(g));
         match verdicts.iter().position(|ok| !ok) {
             Some(first_failed) => {

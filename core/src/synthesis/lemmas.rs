@@ -80,6 +80,16 @@ pub(crate) fn impose_initial_error(problem: &mut LmiProblem, x: &AffineMatrix, e
     problem.psd(block.minus(&AffineMatrix::identity(4, SOLVER_MARGIN)));
 }
 
+/// What a symmetrized full solution keeps of Lemma 2's initial condition (the relaxation in
+/// [`super::pdc`]): `X >= (e0 e0' + T e0 e0' T) / 2 + m I`.
+pub(crate) fn impose_symmetrized_initial_error(problem: &mut LmiProblem, x: &AffineMatrix, e0: &[f64; 3]) {
+    let e = nalgebra::Vector3::from_column_slice(e0);
+    let t = crate::polytope::symmetry_t();
+    let (outer, mirrored) = (e * e.transpose(), t * e * e.transpose() * t);
+    let bound = dynamic(&((outer + mirrored) * 0.5 + nalgebra::Matrix3::identity() * SOLVER_MARGIN));
+    problem.psd(x.clone().minus(&AffineMatrix::constant(&bound)));
+}
+
 /// Lemma 2, input bound for one rule: `[X M_i'; M_i sigma^2 I] >= m I`, with `sigma^2 I` given as
 /// an affine matrix so that sigma^2 may be a decision variable.
 pub(crate) fn impose_input_bound(

@@ -213,9 +213,19 @@ fn explain<C, K, O, L>(
         Search::Undecided(why) => failed
             .push(FailedCondition { condition: "undecided".into(), reason: format!("Lemma 1 + 2: {why}") }),
         Search::Infeasible => {
+            // The smallest sigma^2 the decay-rate search starts from: the full problem's when it
+            // was solved, else the symmetric restriction's.
+            let mut known =
+                smallest.as_ref().filter(|o| o.verdict == lmi::Verdict::Candidate).map(|o| o.sigma_squared);
             nearest.sigma_squared = match &smallest {
                 Some(optimum) => nearest::sigma_from_optimum(problem, optimum, b, &mut scratch),
-                None => nearest::smallest_sigma_squared(problem, b, &mut scratch),
+                None => match nearest::symmetric_smallest_sigma_squared(problem, b, &mut scratch) {
+                    nearest::Restricted::Found(s) => {
+                        known = Some(s.optimum);
+                        Some(s.suggestion)
+                    }
+                    _ => nearest::smallest_sigma_squared(problem, b, &mut scratch),
+                },
             };
             // A certified suggestion is a certified solution of Lemma 1 (and of the box, when
             // imposed): without a box the failing condition can only be Lemma 2's input limit.
@@ -224,7 +234,6 @@ fn explain<C, K, O, L>(
             } else {
                 controller_failure(spec, problem, b, &mut scratch)
             });
-            let known = smallest.filter(|o| o.verdict == lmi::Verdict::Candidate).map(|o| o.sigma_squared);
             nearest.decay_rate = nearest::largest_decay_rate_from(problem, b, known, &mut scratch);
         }
     }

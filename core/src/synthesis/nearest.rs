@@ -16,6 +16,10 @@ use crate::polytope::Polytope;
 /// Relative resolution of the decay-rate searches.
 pub(crate) const BISECTION_RELATIVE_TOLERANCE: f64 = 1e-3;
 
+/// The relative resolution to which the symmetric relaxation proves a largest decay rate, where
+/// the full problem would take two and a half times as long to prove [`BISECTION_RELATIVE_TOLERANCE`].
+pub(crate) const RELAXED_RESOLUTION: f64 = 1e-2;
+
 /// Headroom added to the smallest sigma^2, so that the suggestion is strictly feasible (at the
 /// optimum itself the margins are tight and a fresh solve may stall).
 pub(crate) const SIGMA_HEADROOM: f64 = 1e-3;
@@ -41,8 +45,103 @@ pub(crate) fn largest_feasible(infeasible_at: f64, mut feasible: impl FnMut(f64)
     Some(lo)
 }
 
+/// What a search on the symmetric restriction found.
+pub(crate) enum Restricted<T> {
+    Found(T),
+    NotFound,
+    /// The polytope has no symmetry: the restriction does not exist.
+    Asymmetric,
+}
+
+/// A suggested sigma^2 and the optimum it was made from.
+pub(crate) struct SigmaSuggestion {
+    pub suggestion: f64,
+    pub optimum: f64,
+}
+
+/// The smallest certified sigma^2 of Lemma 1 + 2 at `at.decay_rate` by the symmetric restriction:
+/// its optimum (the full problem's optimum is at or below it, by 1e-6 relative on the paper's
+/// polytope, and the relaxation's within 1.5% below; `core/tests/frontier.rs` holds every frontier
+/// point within 1% of infeasible), plus the headroom. Half the variables of the full problem, so
+/// about 2.5 times faster.
+pub(crate) fn symmetric_smallest_sigma_squared(
+    at: &ControllerProblem,
+    error_box: [f64; 3],
+    runs: &mut Vec<SolverRun>,
+) -> Restricted<SigmaSuggestion> {
+    match symmetric_optimum(at, runs) {
+        Restricted::Found(optimum) => {
+            match confirm_suggestion(at, optimum.sigma_squared, &[1.0, RETRY_HEADROOM], error_box, runs) {
+                Some(suggestion) => {
+                    Restricted::Found(SigmaSuggestion { suggestion, optimum: optimum.sigma_squared })
+                }
+                None => Restricted::NotFound,
+            }
+        }
+        Restricted::NotFound => Restricted::NotFound,
+        Restricted::Asymmetric => Restricted::Asymmetric,
+    }
+}
+
+/// The symmetric restriction's smallest sigma^2 at `at.decay_rate`, solved accurately.
+pub(crate) fn symmetric_optimum(
+    at: &ControllerProblem,
+    runs: &mut Vec<SolverRun>,
+) -> Restricted<ControllerCandidate> {
+    let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..at.clone() };
+    let Some(optimum) = minimize.solve(Encoding::Symmetric, SolverSettings::ACCURATE) else {
+        return Restricted::Asymmetric;
+    };
+    record(runs, "smallest sigma^2 symmetric", &optimum, false);
+    if optimum.verdict != Verdict::Candidate || !optimum.sigma_squared.is_finite() {
+        return Restricted::NotFound;
+    }
+    Restricted::Found(optimum)
+}
+
+/// Extra headroom on a second try, where the first stalled at the optimum's tight margins; it
+/// keeps a suggestion within 0.5% of the optimum.
+pub(crate) const RETRY_HEADROOM: f64 = 1.004;
+
+/// The suggestion made from an optimum: with headroom, confirmed by the first attempt of the search
+/// a synthesis at that sigma^2 runs (the symmetric encoding at early-stop accuracy: deterministic,
+/// so a synthesis asked for it certifies it as well), trying `factors` of it in turn.
+pub(crate) fn confirm_suggestion(
+    at: &ControllerProblem,
+    optimum: f64,
+    factors: &[f64],
+    error_box: [f64; 3],
+    runs: &mut Vec<SolverRun>,
+) -> Option<f64> {
+    let suggestion = optimum * (1.0 + SIGMA_HEADROOM);
+    factors.iter().map(|f| suggestion * f).find(|&s| {
+        let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(s), ..at.clone() };
+        let Some(candidate) = fixed.solve(Encoding::Symmetric, SolverSettings::FAST) else {
+            return certified_controller(&fixed, error_box, runs).is_certified();
+        };
+        let holds =
+            candidate.verdict == Verdict::Candidate && certify_candidate(&fixed, &candidate, error_box).holds;
+        record(runs, "lemma1+2 symmetric", &candidate, holds);
+        holds
+    })
+}
+
+pub(crate) fn record(
+    runs: &mut Vec<SolverRun>,
+    stage: &str,
+    candidate: &ControllerCandidate,
+    certified: bool,
+) {
+    runs.push(SolverRun {
+        stage: stage.into(),
+        verdict: candidate.verdict,
+        certified,
+        report: candidate.report.clone(),
+    });
+}
+
 /// The smallest sigma^2 (plus headroom) for which Lemma 1 + 2 hold at `problem.decay_rate`,
-/// confirmed by a certified synthesis at the suggested value.
+/// confirmed by a certified synthesis at the suggested value, from the full problem's optimum.
 pub(crate) fn smallest_sigma_squared(
     problem: &ControllerProblem,
     error_box: [f64; 3],
@@ -118,8 +217,9 @@ pub(crate) fn largest_decay_rate(
     largest_decay_rate_from(problem, error_box, None, runs)
 }
 
-/// [`largest_decay_rate`], given the full problem's smallest sigma^2 at the requested decay rate
-/// when it is known already (`known`), which saves a solve.
+/// [`largest_decay_rate`], given the smallest sigma^2 at the requested decay rate when it is known
+/// already (`known`: the full problem's, or the symmetric restriction's, which the probes use
+/// anyway), which saves a solve.
 pub(crate) fn largest_decay_rate_from(
     problem: &ControllerProblem,
     error_box: [f64; 3],
@@ -131,7 +231,9 @@ pub(crate) fn largest_decay_rate_from(
     };
     let roots = Roots { problem, requested };
     let top = match known {
-        Some(s) => Probe { gamma: problem.decay_rate, excess: (s / requested).ln() },
+        Some(s) => {
+            Probe { gamma: problem.decay_rate, excess: (s / requested).ln(), verdict: Verdict::Candidate }
+        }
         None => roots.probe(problem.decay_rate, Encoding::Full, runs),
     };
     if top.excess <= 0.0 {
@@ -159,6 +261,8 @@ fn bisect_decay_rate(
 struct Probe {
     gamma: f64,
     excess: f64,
+    /// The solver's verdict (`Undecided` for the unprobed `gamma = 0`).
+    verdict: Verdict,
 }
 
 /// The root-find of s*(gamma) = requested sigma^2.
@@ -176,13 +280,10 @@ impl Roots<'_, '_> {
     /// the answer is certified at the end.
     fn probe(&self, gamma: f64, encoding: Encoding, runs: &mut Vec<SolverRun>) -> Probe {
         let Some(c) = self.at(gamma, SigmaSquared::Minimize).solve(encoding, SolverSettings::FAST) else {
-            return Probe { gamma, excess: f64::INFINITY };
+            return Probe { gamma, excess: f64::INFINITY, verdict: Verdict::Undecided };
         };
         runs.push(SolverRun {
-            stage: format!(
-                "largest decay rate {}",
-                if encoding == Encoding::Full { "full" } else { "symmetric" }
-            ),
+            stage: format!("largest decay rate {}", encoding.name()),
             verdict: c.verdict,
             certified: false,
             report: c.report.clone(),
@@ -191,15 +292,15 @@ impl Roots<'_, '_> {
             Verdict::Candidate if c.sigma_squared.is_finite() => (c.sigma_squared / self.requested).ln(),
             _ => f64::INFINITY,
         };
-        Probe { gamma, excess }
+        Probe { gamma, excess, verdict: c.verdict }
     }
 
-    /// The largest certified decay rate below `top` (infeasible for the full problem), to the
-    /// relative resolution: the answer is certified, and the full problem refutes one resolution
-    /// step above it. The probes use the symmetric encoding (half the cones); its "infeasible"
-    /// proves nothing, so only the full problem's refutation ends the search.
+    /// The largest certified decay rate below `top` (infeasible for the full problem): the answer
+    /// is certified, and 1% above it the symmetric relaxation refutes it, or else one resolution
+    /// step above it the full problem does. The probes use the symmetric encoding (half the cones);
+    /// its "infeasible" proves nothing, so only a refutation ends the search.
     fn largest(&self, top: Probe, error_box: [f64; 3], runs: &mut Vec<SolverRun>) -> Option<f64> {
-        let mut lo = Probe { gamma: 0.0, excess: f64::NEG_INFINITY };
+        let mut lo = Probe { gamma: 0.0, excess: f64::NEG_INFINITY, verdict: Verdict::Undecided };
         let mut encoding = Encoding::Symmetric;
         for _ in 0..3 {
             lo = self.bracket(lo, top.clone(), encoding, runs);
@@ -207,13 +308,33 @@ impl Roots<'_, '_> {
             if lo.gamma == 0.0 || above >= top.gamma {
                 break;
             }
-            let confirm = self.probe(above, Encoding::Full, runs);
-            if confirm.excess > 0.0 {
+            // The relaxation (half the full problem's cones) proves the answer within 1%: its
+            // smallest sigma^2 sits up to 1.5% below the full one, which 1% more decay rate
+            // outgrows (sigma^2 grows about four times faster than the decay rate near the answer).
+            let near = lo.gamma * (1.0 + RELAXED_RESOLUTION);
+            if near < top.gamma && self.refuted(near, Encoding::SymmetricRelaxation, runs).0 {
+                break;
+            }
+            let (refuted, confirm) = self.refuted(above, Encoding::Full, runs);
+            if refuted {
                 break;
             }
             (lo, encoding) = (confirm, Encoding::Full);
         }
         self.certified(lo, error_box, runs)
+    }
+
+    /// Whether `encoding` (the full problem or the relaxation) refutes the requested sigma^2 at
+    /// `gamma`: no solution at all, or a smallest sigma^2 above it by more than the early-stop
+    /// solve's resolution (its gap is 1e-6; 1e-4 keeps clear of it). "Undecided" refutes nothing.
+    fn refuted(&self, gamma: f64, encoding: Encoding, runs: &mut Vec<SolverRun>) -> (bool, Probe) {
+        let p = self.probe(gamma, encoding, runs);
+        let refuted = match p.verdict {
+            Verdict::Infeasible => true,
+            Verdict::Candidate => p.excess > 1e-4,
+            Verdict::Undecided => false,
+        };
+        (refuted, p)
     }
 
     /// Raises the feasible (or unprobed, at 0) `lo` below the infeasible `hi` until the root lies

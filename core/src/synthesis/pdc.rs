@@ -7,6 +7,14 @@
 //! The initial-error LMI is not invariant (T e(0) != e(0)), so the symmetric problem is a
 //! *restriction*: its solutions are valid (and are re-checked on all LMIs), but its infeasibility
 //! proves nothing until the full problem confirms it.
+//!
+//! The *symmetric relaxation* bounds the full problem from the other side at the symmetric
+//! problem's size. A full solution (X, M) with `[1 e0'; e0 X] >= m I`, so `X >= e0 e0' + m I`, has
+//! a mirror image (T X T, S M_s(i) T) that meets every LMI but the initial-error one, which it
+//! meets for T e0. Their average is symmetric, meets Lemma 1 and the input blocks (convexity),
+//! and has `X >= E + m I` with `E = (e0 e0' + T e0 e0' T) / 2`. So the symmetric encoding with that
+//! bound in place of the initial-error block is a relaxation: its solutions prove nothing, but its
+//! infeasibility, or a smallest sigma^2 above the requested one, refutes the full problem.
 
 use super::lemmas::{self, DynamicVertices};
 use crate::lmi::{AffineMatrix, LmiProblem, SolverReport, SolverSettings, Var, VarSpace, Verdict};
@@ -40,6 +48,20 @@ pub struct ControllerProblem<'a> {
 pub enum Encoding {
     Full,
     Symmetric,
+    /// The symmetric encoding with the initial-error block relaxed (see the module's text): only
+    /// its refutations count.
+    SymmetricRelaxation,
+}
+
+impl Encoding {
+    /// How solver runs name it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Encoding::Full => "full",
+            Encoding::Symmetric => "symmetric",
+            Encoding::SymmetricRelaxation => "symmetric relaxation",
+        }
+    }
 }
 
 /// The solver's candidate: gains and Lyapunov matrix (not yet certified).
@@ -68,7 +90,7 @@ impl ControllerProblem<'_> {
                 let m: Vec<_> = (0..RULES).map(|_| vs.matrix(2, 3)).collect();
                 (x, m, (0..RULES).collect::<Vec<_>>())
             }
-            Encoding::Symmetric => {
+            Encoding::Symmetric | Encoding::SymmetricRelaxation => {
                 let mirror = self.polytope.mirror()?;
                 let t = symmetry_t();
                 // X = T X T zeroes the entries where T's signs differ.
@@ -101,7 +123,11 @@ impl ControllerProblem<'_> {
             |i: usize, j: usize| lemmas::controller_upsilon(&dv.a[i], &dv.b[i], &x, &m[j], self.decay_rate);
         lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&firsts, RULES), y);
         if let Some(sigma2_i) = &sigma2_i {
-            lemmas::impose_initial_error(&mut problem, &x, &self.initial_error);
+            if encoding == Encoding::SymmetricRelaxation {
+                lemmas::impose_symmetrized_initial_error(&mut problem, &x, &self.initial_error);
+            } else {
+                lemmas::impose_initial_error(&mut problem, &x, &self.initial_error);
+            }
             for &i in &firsts {
                 lemmas::impose_input_bound(&mut problem, &x, &m[i], sigma2_i);
             }
@@ -177,6 +203,44 @@ mod tests {
         for (f, &j) in sym.gains.iter().zip(&mirror) {
             let mapped = symmetry_s() * f * t;
             assert!((mapped - sym.gains[j]).norm() < 1e-9 * (1.0 + f.norm()));
+        }
+    }
+
+    /// The relaxation bounds the full problem from below and the restriction from above, on the
+    /// paper's request and at two other decay rates: the sandwich the refutations rest on. The
+    /// relaxation's optimum must also differ from the full one (else the test could not tell the
+    /// encodings apart), and on the paper's request (sigma^2 = 5) it refutes. Tolerance 1e-6
+    /// relative for the orderings: each SDP is solved to a 1e-8 gap.
+    #[test]
+    fn the_relaxation_bounds_the_full_problem_from_below() {
+        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
+        let spec = spec.validate().unwrap();
+        let polytope = Polytope::from_spec(&spec);
+        for gamma in [0.02, spec.decay_rate, 0.07] {
+            let problem = ControllerProblem {
+                polytope: &polytope,
+                decay_rate: gamma,
+                sigma_squared: SigmaSquared::Minimize,
+                initial_error: spec.input_limit.initial_error,
+                ellipsoid_box: None,
+            };
+            let [relaxed, full, restricted] =
+                [Encoding::SymmetricRelaxation, Encoding::Full, Encoding::Symmetric].map(|e| {
+                    let c = problem.solve(e, SolverSettings::ACCURATE).unwrap();
+                    assert_eq!(c.verdict, Verdict::Candidate, "{} at {gamma}", e.name());
+                    c.sigma_squared
+                });
+            assert!(
+                relaxed <= full * (1.0 + 1e-6) && full <= restricted * (1.0 + 1e-6),
+                "{relaxed} {full} {restricted}"
+            );
+            assert!(
+                relaxed < full * (1.0 - 1e-4),
+                "the relaxation is a different problem: {relaxed} vs {full}"
+            );
+            if gamma == spec.decay_rate {
+                assert!(relaxed > spec.input_limit.sigma_squared, "{relaxed}");
+            }
         }
     }
 }

@@ -84,7 +84,7 @@ fn attempt(
     let mut last = String::from("no solver run");
     for settings in ACCURACIES {
         let Some(candidate) = problem.solve(encoding, settings) else { break };
-        let stage = format!("lemma1+2 {}", if encoding == Encoding::Full { "full" } else { "symmetric" });
+        let stage = format!("lemma1+2 {}", encoding.name());
         let certificate = (candidate.verdict == Verdict::Candidate)
             .then(|| certify_candidate(problem, &candidate, error_box));
         let certified = certificate.as_ref().is_some_and(|c| c.holds);
@@ -126,15 +126,29 @@ pub fn certified_controller(
 /// Stage name of the full problem's smallest-sigma^2 solve in the solver runs.
 pub(crate) const SMALLEST_SIGMA_STAGE: &str = "smallest sigma^2 full";
 
+/// Stage name of the symmetric relaxation's smallest-sigma^2 solve.
+pub(crate) const SMALLEST_SIGMA_RELAXATION_STAGE: &str = "smallest sigma^2 symmetric relaxation";
+
+/// Whether the smallest sigma^2 of the full problem or of a relaxation of it refutes `requested`.
+fn refutes(optimum: &ControllerCandidate, requested: f64) -> bool {
+    match optimum.verdict {
+        // Lemma 1 (with the box, when imposed) has no solution at any sigma^2.
+        Verdict::Infeasible => true,
+        Verdict::Candidate => optimum.sigma_squared > requested * (1.0 + REFUTATION_GAP),
+        Verdict::Undecided => false,
+    }
+}
+
 /// A fixed sigma^2 counts as refuted only when the full problem's smallest sigma^2 exceeds it by
 /// more than this (relative), well above the accurate solve's 1e-8 gap; closer calls are left
 /// to a fixed-sigma^2 solve of the full problem.
 pub(crate) const REFUTATION_GAP: f64 = 1e-6;
 
-/// [`certified_controller`] for a fixed sigma^2, deciding with one accurate solve of the full
-/// problem's smallest sigma^2 where the symmetric restriction fails: that solve refutes the
-/// request (smallest sigma^2 above it, or no solution at all) and is also where the nearest
-/// feasible settings start, so it is returned for them.
+/// [`certified_controller`] for a fixed sigma^2, deciding with accurate solves of the smallest
+/// sigma^2 where the symmetric restriction fails: the symmetric relaxation's first, then the full
+/// problem's. Either refutes the request (smallest sigma^2 above it, or no solution at all); the
+/// full problem's, when it was solved, is also where the nearest feasible settings start, so it is
+/// returned for them.
 pub(crate) fn certified_controller_or_smallest_sigma(
     problem: &ControllerProblem,
     error_box: [f64; 3],
@@ -147,6 +161,19 @@ pub(crate) fn certified_controller_or_smallest_sigma(
         return (Search::Certified(c, k), None);
     }
     let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..problem.clone() };
+    // The symmetric relaxation (half the full problem's cones) refutes most infeasible requests:
+    // its smallest sigma^2 is at most 1.5% below the full problem's on the paper's polytope.
+    if let Some(relaxed) = minimize.solve(Encoding::SymmetricRelaxation, SolverSettings::ACCURATE) {
+        runs.push(SolverRun {
+            stage: SMALLEST_SIGMA_RELAXATION_STAGE.into(),
+            verdict: relaxed.verdict,
+            certified: false,
+            report: relaxed.report.clone(),
+        });
+        if refutes(&relaxed, requested) {
+            return (Search::Infeasible, None);
+        }
+    }
     let Some(optimum) = minimize.solve(Encoding::Full, SolverSettings::ACCURATE) else {
         return (certified_controller(problem, error_box, runs), None);
     };
@@ -156,13 +183,7 @@ pub(crate) fn certified_controller_or_smallest_sigma(
         certified: false,
         report: optimum.report.clone(),
     });
-    let refuted = match optimum.verdict {
-        // Lemma 1 (with the box, when imposed) has no solution at any sigma^2.
-        Verdict::Infeasible => true,
-        Verdict::Candidate => optimum.sigma_squared > requested * (1.0 + REFUTATION_GAP),
-        Verdict::Undecided => false,
-    };
-    if refuted {
+    if refutes(&optimum, requested) {
         return (Search::Infeasible, Some(optimum));
     }
     let search = match attempt(problem, Encoding::Full, error_box, runs) {
