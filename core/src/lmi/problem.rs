@@ -53,6 +53,10 @@ impl SolverSettings {
             .tol_feas(self.tol_feas)
             .max_iter(self.max_iter)
             .max_threads(1)
+            // The LMIs are 3x3 to 5x5: nothing to gain from splitting them. Clarabel found 10
+            // of the symmetric encoding's cones decomposable (the zeros of X = T X T), and the
+            // paper-feasible request took 14 iterations that way, 12 without (8% less time).
+            .chordal_decomposition_enable(false)
             .build()
             .expect("static solver settings are valid")
     }
