@@ -184,11 +184,11 @@ pub fn run(cli: Cli) -> ExitCode {
     }
 }
 
-/// The verification's threads: the machine's, up to one per simulated case (the service gives a
-/// synthesis one, since it runs several).
+/// The threads of one command: the machine's, up to one per simulated case (Lemma 3 beside
+/// Lemma 1 + 2, then the verification's cases).
 fn effort() -> Effort {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    Effort { verification_threads: cores.min(4) }
+    Effort { threads: cores.min(4) }
 }
 
 /// `frontier`: every point certified; exit 0, or 2 for bad input.
@@ -201,7 +201,7 @@ fn frontier(path: &Path, points: usize, svg: Option<&Path>) -> ExitCode {
         Ok(c) => c,
         Err(e) => return bad_input(e),
     };
-    let frontier = pdc_core::frontier(&spec, grid, effort().verification_threads);
+    let frontier = pdc_core::frontier(&spec, grid, effort().threads);
     if let Some(file) = svg {
         let Some(figure) = pdc_core::plot::frontier_figure(&frontier) else {
             eprintln!("error: no frontier to draw: Lemma 1 fails even at decay rate 0");
@@ -252,7 +252,7 @@ fn synth_lmi_only(path: &Path) -> ExitCode {
         Ok(s) => s,
         Err(e) => return bad_input(e),
     };
-    let outcome = pdc_core::synthesize(&spec);
+    let outcome = pdc_core::synthesize_on(&spec, effort().threads);
     let (outcome, code) = match &outcome {
         Outcome::Certified(s) => (OutcomeRef::Certified(s), 0),
         Outcome::Infeasible(i) => (OutcomeRef::Infeasible(i), 1),

@@ -371,7 +371,7 @@ mod tests {
             created_at: "2026-01-01T00:00:00Z".into(),
             key_id: "k".into(),
         };
-        let verified = make_table(request, None, Effort { verification_threads: 2 }).expect("verified");
+        let verified = make_table(request, None, Effort { threads: 2 }).expect("verified");
         serde_json::to_string(&verified.into_table(provenance)).unwrap()
     }
 

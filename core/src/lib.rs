@@ -51,7 +51,9 @@ pub use synthesis::frontier::{frontier, Frontier, FrontierPoint, FrontierRequest
 pub use synthesis::frontier::{
     DECAY_RATE_CAP, DEFAULT_POINTS as FRONTIER_DEFAULT_POINTS, MAX_POINTS as FRONTIER_MAX_POINTS,
 };
-pub use synthesis::{synthesize, FailedCondition, Infeasibility, NearestFeasible, Outcome, Synthesis};
+pub use synthesis::{
+    synthesize, synthesize_on, FailedCondition, Infeasibility, NearestFeasible, Outcome, Synthesis,
+};
 #[cfg(feature = "openapi")]
 pub use table_specification::TableSpecificationDoc;
 pub use table_specification::{TableSpecification, UnplannedSpecification};

@@ -411,7 +411,7 @@ mod tests {
                 created_at: "2026-01-01T00:00:00Z".into(),
                 key_id: "k".into(),
             };
-            let verified = make_table(request.clone(), None, Effort { verification_threads: 2 });
+            let verified = make_table(request.clone(), None, Effort { threads: 2 });
             let table = verified.expect("the paper's feasible case is verified").into_table(provenance);
             serde_json::to_string(&table).unwrap()
         })

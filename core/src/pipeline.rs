@@ -8,7 +8,7 @@ use crate::input::InputError;
 use crate::simulation::cases::Case;
 use crate::simulation::{Plan, Simulation, SimulationError, SimulationReport, SimulationRequest};
 use crate::specification::ValidSpec;
-use crate::synthesis::{synthesize, Infeasibility, Outcome, Synthesis};
+use crate::synthesis::{synthesize_on, Infeasibility, Outcome, Synthesis};
 use crate::table_specification::TableSpecification;
 use crate::trajectory::Trajectory;
 use crate::verification::{failed_case, Verification};
@@ -17,9 +17,9 @@ use crate::verification::{failed_case, Verification};
 /// synthesis one thread, so that it never takes more cores than it was admitted for).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Effort {
-    /// Threads the verification's independent cases may run on, the caller's included (at
-    /// least one).
-    pub verification_threads: usize,
+    /// Threads the work may run on, the caller's included (at least one): the synthesis's
+    /// Lemma 3 beside its Lemma 1 + 2, then the verification's independent cases.
+    pub threads: usize,
 }
 
 /// Certified gains that passed their verification: everything a table holds but its provenance.
@@ -89,11 +89,11 @@ pub struct FailedVerification {
 /// `POST /v1/simulations` and `pdc-gains simulate`: the request's closed loop, with its own gains
 /// or, when it brings none, certified ones synthesized for its specification.
 pub fn simulate(request: &SimulationRequest, effort: Effort) -> Result<Simulation, SimulationError> {
-    let plan = Plan::new(request, |spec| match synthesize(spec) {
+    let plan = Plan::new(request, |spec| match synthesize_on(spec, effort.threads) {
         Outcome::Certified(s) => Ok(gains_from_rows(&s.controller.gains, Some(&s.observer.gains))?),
         Outcome::Infeasible(r) => Err(SimulationError::Infeasible(r)),
     })?;
-    Ok(plan.run_on(effort.verification_threads))
+    Ok(plan.run_on(effort.threads))
 }
 
 /// Validates (planning the trajectory unless `planned` already holds it), synthesizes and
@@ -104,13 +104,12 @@ pub fn make_table(
     effort: Effort,
 ) -> Result<VerifiedTable, Refusal> {
     let valid = request.clone().validate_planned(planned).map_err(Refusal::Invalid)?;
-    let synthesis = match synthesize(&valid.spec) {
+    let synthesis = match synthesize_on(&valid.spec, effort.threads) {
         Outcome::Infeasible(i) => return Err(Refusal::Infeasible(i)),
         Outcome::Certified(s) => *s,
     };
     let mut verification =
-        crate::verification::run_scenarios(&valid, &synthesis, effort.verification_threads)
-            .map_err(Refusal::Invalid)?;
+        crate::verification::run_scenarios(&valid, &synthesis, effort.threads).map_err(Refusal::Invalid)?;
     verification.nominal.report.reference = Some(valid.reference.clone());
     if let Some((case, scenario, at)) = failed_case(&valid.spec, &verification) {
         return Err(Refusal::VerificationFailed(Box::new(FailedVerification {

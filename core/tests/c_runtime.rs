@@ -24,7 +24,7 @@ fn paper_feasible_table() -> GainTable {
         created_at: "2026-12-17T00:00:00Z".into(),
         key_id: "test".into(),
     };
-    make_table(request, None, Effort { verification_threads: 2 }).expect("verified").into_table(provenance)
+    make_table(request, None, Effort { threads: 2 }).expect("verified").into_table(provenance)
 }
 
 /// The table's numbers as the Rust runtime holds them, read from its JSON.

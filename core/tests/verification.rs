@@ -12,7 +12,7 @@ fn feasible() -> Value {
 
 fn made(request: &Value) -> Result<VerifiedTable, Refusal> {
     let request = TableSpecification::from_json(&request.to_string()).unwrap();
-    make_table(request, None, Effort { verification_threads: 2 })
+    make_table(request, None, Effort { threads: 2 })
 }
 
 fn report(table: &VerifiedTable) -> Value {

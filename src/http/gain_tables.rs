@@ -292,7 +292,7 @@ async fn plan_synthesize_and_store(
     let hash = request.hash();
     // Validation too runs on the solver thread: it plans the verification trajectory (the
     // paper's when none is given: ~6 ms) unless `planned` holds it already.
-    let effort = Effort { verification_threads: SOLVER_THREADS };
+    let effort = Effort { threads: SOLVER_THREADS };
     // The report is drawn on the solver thread too, and only for a verified table.
     let made = move || pdc_core::make_table(request, planned, effort).map(|v| (v.draw_report(), v));
     let (report_svg, verified) = match admission.run(ctx, made).await? {

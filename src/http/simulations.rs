@@ -40,7 +40,7 @@ pub async fn create_simulation(
     Body(request): Body<SimulationRequest>,
 ) -> Result<Json<SimulationReport>, ApiError> {
     let result = super::solver_threads::run_blocking(&ctx, move || {
-        let effort = Effort { verification_threads: super::solver_threads::SOLVER_THREADS };
+        let effort = Effort { threads: super::solver_threads::SOLVER_THREADS };
         pdc_core::simulate(&request, effort).map(|simulation| simulation.report)
     })
     .await?;

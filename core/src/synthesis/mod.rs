@@ -130,12 +130,29 @@ pub fn controller_problem<'a>(spec: &ValidSpec, polytope: &'a Polytope) -> Contr
 
 /// Synthesises and certifies controller and observer gains, or explains why there are none.
 pub fn synthesize(spec: &ValidSpec) -> Outcome {
+    synthesize_on(spec, 1)
+}
+
+/// [`synthesize`] on up to `threads` threads, the caller's included: with two or more, Lemma 3
+/// is solved on a scoped thread beside Lemma 1 + 2 (the two are independent). The answer is the
+/// same either way, solver runs in the same order.
+pub fn synthesize_on(spec: &ValidSpec, threads: usize) -> Outcome {
     let polytope = Polytope::from_spec(spec);
     let problem = controller_problem(spec, &polytope);
     let mut runs = Vec::new();
-    let (controller, smallest) =
-        certified_controller_or_smallest_sigma(&problem, spec.error_box.bounds(), &mut runs);
-    let observer = certified_observer(&polytope, spec.observer.decay_rate, &mut runs);
+    let mut observer_runs = Vec::new();
+    let mut controller =
+        || certified_controller_or_smallest_sigma(&problem, spec.error_box.bounds(), &mut runs);
+    let mut observer = || certified_observer(&polytope, spec.observer.decay_rate, &mut observer_runs);
+    let ((controller, smallest), observer) = if threads >= 2 {
+        std::thread::scope(|scope| {
+            let observer = scope.spawn(observer);
+            (controller(), observer.join().expect("a Lemma 3 solve does not panic"))
+        })
+    } else {
+        (controller(), observer())
+    };
+    runs.append(&mut observer_runs);
     match (controller, observer) {
         (Search::Certified(c, cc), Search::Certified(o, oc)) => {
             let polytope = PolytopeReport::new(&polytope);
@@ -302,5 +319,45 @@ fn lemma2_failure(spec: &ValidSpec) -> FailedCondition {
             "the decay rate {} needs more input than sigma^2 = {} allows from the initial error {:?} (Lemma 1 alone is feasible)",
             spec.decay_rate, spec.input_limit.sigma_squared, spec.input_limit.initial_error
         ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::input::from_json;
+    use crate::specification::Specification;
+
+    /// Lemma 3 on its own thread changes nothing but the time: the same gains, Lyapunov matrices
+    /// and verdicts, the solver runs in the same order, for a feasible and an infeasible request.
+    #[test]
+    fn two_threads_give_the_same_outcome_as_one() {
+        for text in [
+            include_str!("../../../fixtures/paper-feasible/request.json"),
+            include_str!("../../../fixtures/paper/request.json"),
+        ] {
+            let spec: Specification = from_json(text).unwrap();
+            let spec = spec.validate().unwrap();
+            let stages = |o: &Outcome| -> Vec<String> {
+                let runs = match o {
+                    Outcome::Certified(s) => &s.certificate.solver_runs,
+                    Outcome::Infeasible(i) => &i.solver_runs,
+                };
+                runs.iter().map(|r| format!("{} {:?} {}", r.stage, r.verdict, r.report.iterations)).collect()
+            };
+            let (one, two) = (synthesize_on(&spec, 1), synthesize_on(&spec, 2));
+            assert_eq!(stages(&one), stages(&two));
+            match (&one, &two) {
+                (Outcome::Certified(a), Outcome::Certified(b)) => {
+                    assert_eq!((&a.controller, &a.observer), (&b.controller, &b.observer));
+                    assert!(a.certificate.holds && b.certificate.holds);
+                }
+                (Outcome::Infeasible(a), Outcome::Infeasible(b)) => {
+                    assert_eq!((&a.failed, &a.nearest_feasible), (&b.failed, &b.nearest_feasible));
+                }
+                _ => panic!("the outcomes differ in kind"),
+            }
+            assert!(!stages(&one).is_empty());
+        }
     }
 }
