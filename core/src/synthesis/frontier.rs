@@ -102,13 +102,20 @@ pub fn frontier(spec: &ValidSpec, grid: Grid, threads: usize) -> Frontier {
     let rates: Vec<f64> = largest.map_or_else(Vec::new, |top| {
         (0..grid.points()).map(|k| top * k as f64 / (grid.points() - 1) as f64).collect()
     });
-    let points = parallel_map(&rates, threads, |&decay_rate| {
+    // The costliest points first, so that no thread is left with one at the end: the solves
+    // take longer towards the largest decay rate, and the two ends longest.
+    let mut ordered: Vec<f64> = rates.iter().rev().copied().collect();
+    if let Some(zero) = ordered.pop() {
+        ordered.insert(ordered.len().min(1), zero);
+    }
+    let mut points = parallel_map(&ordered, threads, |&decay_rate| {
         let at = ControllerProblem { decay_rate, ..problem.clone() };
         FrontierPoint {
             decay_rate,
             smallest_sigma_squared: point_sigma_squared(&at, error_box, &mut Vec::new()),
         }
     });
+    points.sort_by(|a, b| a.decay_rate.total_cmp(&b.decay_rate));
     // With C = I, Lemma 3 holds at every decay rate (P = I and N_j = c I for c large enough), so
     // the search starts at the cap, where one solve settles it.
     let (observer, observer_unbounded) = largest_up_to_cap(DECAY_RATE_CAP, threads, |a| {
@@ -204,6 +211,11 @@ fn point_sigma_squared(
         Restricted::NotFound => return None,
         Restricted::Asymmetric => return nearest::smallest_sigma_squared(at, error_box, runs),
     };
+    if optimum.sigma_squared * nearest::SIGMA_HEADROOM < SolverSettings::FAST.tol_gap_abs {
+        // The headroom is below what the early-stop solve resolves (at decay rate 0 the optimum is
+        // ~1e-5): no confirmation could tell the point from the optimum.
+        return None;
+    }
     let suggestion = optimum.sigma_squared * (1.0 + nearest::SIGMA_HEADROOM);
     let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(suggestion), ..at.clone() };
     let factors: &[f64] = if certify_candidate(&fixed, &optimum, error_box).holds {
