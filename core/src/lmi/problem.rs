@@ -91,6 +91,8 @@ pub struct SolverReport {
 pub(crate) struct LmiSolution {
     pub verdict: Verdict,
     pub x: Vec<f64>,
+    /// The dual point, in the order of [`LmiProblem::slacks`].
+    pub z: Vec<f64>,
     pub report: SolverReport,
 }
 
@@ -130,6 +132,7 @@ impl LmiProblem {
         LmiSolution {
             verdict,
             x: solver.solution.x.clone(),
+            z: solver.solution.z.clone(),
             report: SolverReport {
                 status: format!("{:?}", solver.solution.status),
                 iterations: info.iterations,
@@ -145,33 +148,46 @@ impl LmiProblem {
         }
     }
 
+    /// Every constraint's entries in Clarabel's svec order (upper triangle by columns), each with
+    /// its svec scale (1 on the diagonal, sqrt 2 off it).
+    fn svec_entries(&self) -> impl Iterator<Item = (f64, &super::AffineExpr)> {
+        self.constraints.iter().flat_map(|con| {
+            let m = &con.matrix;
+            (0..m.rows()).flat_map(move |c| {
+                (0..=c).map(move |r| {
+                    debug_assert!(same_expr(m.get(r, c), m.get(c, r)), "LMI not symmetric at ({r},{c})");
+                    (if r == c { 1.0 } else { SQRT_2 }, m.get(r, c))
+                })
+            })
+        })
+    }
+
+    /// The slack `svec(G(x))` of every constraint at `x`: with a dual point `z` of the same
+    /// problem, `z . slacks` pairs them the way Clarabel's duality does.
+    pub(crate) fn slacks(&self, x: &[f64]) -> Vec<f64> {
+        self.svec_entries().map(|(scale, e)| scale * e.eval(x)).collect()
+    }
+
     fn standard_form(&self) -> (CscMatrix<f64>, Vec<f64>, Vec<SupportedConeT<f64>>) {
         let (mut rows, mut cols, mut vals) = (Vec::new(), Vec::new(), Vec::new());
         let mut b = Vec::new();
-        let mut cones = Vec::with_capacity(self.constraints.len());
-        for con in &self.constraints {
-            let m = &con.matrix;
-            let n = m.rows();
-            for c in 0..n {
-                for r in 0..=c {
-                    let scale = if r == c { 1.0 } else { SQRT_2 };
-                    let e = m.get(r, c);
-                    debug_assert!(same_expr(e, m.get(c, r)), "LMI not symmetric at ({r},{c})");
-                    let row = b.len();
-                    b.push(scale * e.constant);
-                    for &(v, k) in &e.terms {
-                        rows.push(row);
-                        cols.push(v);
-                        vals.push(-scale * k);
-                    }
-                }
+        for (scale, e) in self.svec_entries() {
+            let row = b.len();
+            b.push(scale * e.constant);
+            for &(v, k) in &e.terms {
+                rows.push(row);
+                cols.push(v);
+                vals.push(-scale * k);
             }
-            cones.push(if n == 1 {
-                SupportedConeT::NonnegativeConeT(1)
-            } else {
-                SupportedConeT::PSDTriangleConeT(n)
-            });
         }
+        let cones = self
+            .constraints
+            .iter()
+            .map(|con| match con.matrix.rows() {
+                1 => SupportedConeT::NonnegativeConeT(1),
+                n => SupportedConeT::PSDTriangleConeT(n),
+            })
+            .collect();
         let a = CscMatrix::new_from_triplets(b.len(), self.variables, rows, cols, vals);
         (a, b, cones)
     }

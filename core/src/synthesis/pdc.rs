@@ -71,6 +71,9 @@ pub struct ControllerCandidate {
     pub gains: Vec<Matrix2x3<f64>>,
     pub x: Matrix3<f64>,
     pub sigma_squared: f64,
+    /// For a smallest-sigma^2 solve, how fast that smallest sigma^2 grows with the decay rate here
+    /// (d s*/d gamma): what the root-find for the largest decay rate steps by.
+    pub decay_rate_slope: Option<f64>,
     pub report: SolverReport,
 }
 
@@ -162,7 +165,29 @@ impl ControllerProblem<'_> {
         } else {
             Verdict::Undecided
         };
-        Some(ControllerCandidate { verdict, gains, x, sigma_squared, report: sol.report })
+        let decay_rate_slope = (self.sigma_squared == SigmaSquared::Minimize
+            && verdict == Verdict::Candidate)
+            .then(|| self.decay_rate_slope(encoding, &problem, &sol.x, &sol.z))
+            .flatten();
+        Some(ControllerCandidate { verdict, gains, x, sigma_squared, decay_rate_slope, report: sol.report })
+    }
+
+    /// d s*/d gamma at the optimum `(x, z)` of `problem` (this problem built with `encoding`), by
+    /// the envelope theorem: only the constraints move with gamma, so the optimal value moves by
+    /// `-z . d svec(G(x))/d gamma`. The constraints are affine in gamma, so the difference of the
+    /// slacks at gamma + 1 and at gamma is that derivative exactly.
+    fn decay_rate_slope(
+        &self,
+        encoding: Encoding,
+        problem: &LmiProblem,
+        x: &[f64],
+        z: &[f64],
+    ) -> Option<f64> {
+        let (moved, _) =
+            ControllerProblem { decay_rate: self.decay_rate + 1.0, ..self.clone() }.build(encoding)?;
+        let (at, shifted) = (problem.slacks(x), moved.slacks(x));
+        let slope = -z.iter().zip(at.iter().zip(&shifted)).map(|(z, (a, b))| z * (b - a)).sum::<f64>();
+        slope.is_finite().then_some(slope)
     }
 }
 
@@ -242,5 +267,38 @@ mod tests {
                 assert!(relaxed > spec.input_limit.sigma_squared, "{relaxed}");
             }
         }
+    }
+
+    /// The dual slope d s*/d gamma against a central difference of two accurate solves 1e-4
+    /// apart, on the paper's request, for the full encoding and both symmetric ones. s* is smooth
+    /// there (~11.6, slope ~1000), so the difference's truncation error is O(h^2), ~1e-6 relative;
+    /// the solves stop at slightly different points of their 1e-8 tolerances, and the two sides
+    /// agreed to 2e-4 relative here. Tolerance 2e-3 relative, ten times that.
+    #[test]
+    fn the_dual_slope_matches_a_finite_difference() {
+        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
+        let spec = spec.validate().unwrap();
+        let polytope = Polytope::from_spec(&spec);
+        let at = |gamma: f64| ControllerProblem {
+            polytope: &polytope,
+            decay_rate: gamma,
+            sigma_squared: SigmaSquared::Minimize,
+            initial_error: spec.input_limit.initial_error,
+            ellipsoid_box: None,
+        };
+        let (gamma, h) = (spec.decay_rate, 5e-5);
+        for encoding in [Encoding::Full, Encoding::Symmetric, Encoding::SymmetricRelaxation] {
+            let solve = |g: f64| at(g).solve(encoding, SolverSettings::ACCURATE).unwrap();
+            let slope = solve(gamma).decay_rate_slope.expect("a smallest-sigma^2 solve has a slope");
+            let difference = (solve(gamma + h).sigma_squared - solve(gamma - h).sigma_squared) / (2.0 * h);
+            assert!(slope > 0.0, "s* grows with the decay rate: {slope}");
+            assert!(
+                (slope - difference).abs() < 2e-3 * difference,
+                "{}: dual slope {slope} vs difference {difference}",
+                encoding.name()
+            );
+        }
+        let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(20.0), ..at(gamma) };
+        assert_eq!(fixed.solve(Encoding::Symmetric, SolverSettings::FAST).unwrap().decay_rate_slope, None);
     }
 }
