@@ -232,8 +232,8 @@ fn explain<C, K, O, L>(
         Search::Infeasible => {
             // The smallest sigma^2 the decay-rate search starts from: the full problem's when it
             // was solved, else the symmetric restriction's.
-            let mut known =
-                smallest.as_ref().filter(|o| o.verdict == lmi::Verdict::Candidate).map(|o| o.sigma_squared);
+            let mut known: Option<nearest::Optimum> =
+                smallest.as_ref().filter(|o| o.verdict == lmi::Verdict::Candidate).map(Into::into);
             nearest.sigma_squared = match &smallest {
                 Some(optimum) => nearest::sigma_from_optimum(problem, optimum, b, &mut scratch),
                 None => match nearest::symmetric_smallest_sigma_squared(problem, b, &mut scratch) {

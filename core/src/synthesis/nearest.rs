@@ -4,8 +4,9 @@
 //! The decay rate multiplies X (a generalised eigenvalue problem), so the largest decay rate for
 //! the requested sigma^2 is a root-find: the smallest sigma^2 s*(gamma) grows with gamma (a
 //! solution at gamma is one at every smaller gamma), and the answer is where s*(gamma) crosses the
-//! requested sigma^2. ln s*(gamma) is smooth and nearly linear there, so a bracketing secant
-//! (Illinois) on it needs a handful of solves where a bisection to the same resolution needs a dozen.
+//! requested sigma^2. ln s*(gamma) is smooth and nearly linear there, and each smallest-sigma^2
+//! solve gives its slope from the dual point (the envelope theorem), so bracketed Newton steps on it
+//! need two or three solves where a bisection to the same resolution needs a dozen.
 //! Every value suggested here has been certified, not only solved.
 
 use super::pdc::{ControllerCandidate, ControllerProblem, Encoding, SigmaSquared};
@@ -56,7 +57,21 @@ pub(crate) enum Restricted<T> {
 /// A suggested sigma^2 and the optimum it was made from.
 pub(crate) struct SigmaSuggestion {
     pub suggestion: f64,
-    pub optimum: f64,
+    pub optimum: Optimum,
+}
+
+/// A smallest sigma^2 at the requested decay rate, already solved, and how fast it grows with the
+/// decay rate there (when the solve gave it): where the root-find for the largest decay rate starts.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Optimum {
+    pub sigma_squared: f64,
+    pub slope: Option<f64>,
+}
+
+impl From<&ControllerCandidate> for Optimum {
+    fn from(c: &ControllerCandidate) -> Self {
+        Self { sigma_squared: c.sigma_squared, slope: c.decay_rate_slope }
+    }
 }
 
 /// The smallest certified sigma^2 of Lemma 1 + 2 at `at.decay_rate` by the symmetric restriction:
@@ -73,7 +88,7 @@ pub(crate) fn symmetric_smallest_sigma_squared(
         Restricted::Found(optimum) => {
             match confirm_suggestion(at, optimum.sigma_squared, &[1.0, RETRY_HEADROOM], error_box, runs) {
                 Some(suggestion) => {
-                    Restricted::Found(SigmaSuggestion { suggestion, optimum: optimum.sigma_squared })
+                    Restricted::Found(SigmaSuggestion { suggestion, optimum: (&optimum).into() })
                 }
                 None => Restricted::NotFound,
             }
@@ -223,7 +238,7 @@ pub(crate) fn largest_decay_rate(
 pub(crate) fn largest_decay_rate_from(
     problem: &ControllerProblem,
     error_box: [f64; 3],
-    known: Option<f64>,
+    known: Option<Optimum>,
     runs: &mut Vec<SolverRun>,
 ) -> Option<f64> {
     let SigmaSquared::Fixed(requested) = problem.sigma_squared else {
@@ -231,9 +246,12 @@ pub(crate) fn largest_decay_rate_from(
     };
     let roots = Roots { problem, requested };
     let top = match known {
-        Some(s) => {
-            Probe { gamma: problem.decay_rate, excess: (s / requested).ln(), verdict: Verdict::Candidate }
-        }
+        Some(known) => Probe {
+            gamma: problem.decay_rate,
+            excess: (known.sigma_squared / requested).ln(),
+            slope: known.slope.map(|d| d / known.sigma_squared),
+            verdict: Verdict::Candidate,
+        },
         None => roots.probe(problem.decay_rate, Encoding::Full, runs),
     };
     if top.excess <= 0.0 {
@@ -261,6 +279,8 @@ fn bisect_decay_rate(
 struct Probe {
     gamma: f64,
     excess: f64,
+    /// d excess / d gamma, from the solve's dual point, where it gave one.
+    slope: Option<f64>,
     /// The solver's verdict (`Undecided` for the unprobed `gamma = 0`).
     verdict: Verdict,
 }
@@ -280,7 +300,7 @@ impl Roots<'_, '_> {
     /// the answer is certified at the end.
     fn probe(&self, gamma: f64, encoding: Encoding, runs: &mut Vec<SolverRun>) -> Probe {
         let Some(c) = self.at(gamma, SigmaSquared::Minimize).solve(encoding, SolverSettings::FAST) else {
-            return Probe { gamma, excess: f64::INFINITY, verdict: Verdict::Undecided };
+            return Probe { gamma, excess: f64::INFINITY, slope: None, verdict: Verdict::Undecided };
         };
         runs.push(SolverRun {
             stage: format!("largest decay rate {}", encoding.name()),
@@ -288,11 +308,13 @@ impl Roots<'_, '_> {
             certified: false,
             report: c.report.clone(),
         });
-        let excess = match c.verdict {
-            Verdict::Candidate if c.sigma_squared.is_finite() => (c.sigma_squared / self.requested).ln(),
-            _ => f64::INFINITY,
+        let (excess, slope) = match c.verdict {
+            Verdict::Candidate if c.sigma_squared.is_finite() => {
+                ((c.sigma_squared / self.requested).ln(), c.decay_rate_slope.map(|d| d / c.sigma_squared))
+            }
+            _ => (f64::INFINITY, None),
         };
-        Probe { gamma, excess, verdict: c.verdict }
+        Probe { gamma, excess, slope, verdict: c.verdict }
     }
 
     /// The largest certified decay rate below `top` (infeasible for the full problem): the answer
@@ -300,7 +322,8 @@ impl Roots<'_, '_> {
     /// step above it the full problem does. The probes use the symmetric encoding (half the cones);
     /// its "infeasible" proves nothing, so only a refutation ends the search.
     fn largest(&self, top: Probe, error_box: [f64; 3], runs: &mut Vec<SolverRun>) -> Option<f64> {
-        let mut lo = Probe { gamma: 0.0, excess: f64::NEG_INFINITY, verdict: Verdict::Undecided };
+        let mut lo =
+            Probe { gamma: 0.0, excess: f64::NEG_INFINITY, slope: None, verdict: Verdict::Undecided };
         let mut encoding = Encoding::Symmetric;
         for _ in 0..3 {
             lo = self.bracket(lo, top.clone(), encoding, runs);
@@ -376,12 +399,18 @@ impl Roots<'_, '_> {
     }
 }
 
-/// The next decay rate to try: the secant of ln s* between the ends (weighted, Illinois); a
-/// proportional model s* ~ gamma while the lower end is unprobed; the midpoint where the upper end
-/// has no finite s*.
+/// The next decay rate to try: a Newton step on ln s* from the upper end where its solve gave the
+/// slope and the step stays inside the bracket (ln s* is nearly linear near the root: on the
+/// paper's request the first step from the requested rate lands 0.5% above the root and the next
+/// within the resolution, two probes where the secant took four); else the secant of ln s* between the ends (weighted, Illinois); a proportional model s* ~ gamma while
+/// the lower end is unprobed; the midpoint where the upper end has no finite s*.
 fn estimate(lo: &Probe, hi: &Probe, w_lo: f64, w_hi: f64) -> f64 {
     if !hi.excess.is_finite() {
         return 0.5 * (lo.gamma + hi.gamma);
+    }
+    let newton = hi.slope.filter(|&d| d > 0.0).map(|d| hi.gamma - hi.excess / d);
+    if let Some(step) = newton.filter(|&g| g > lo.gamma && g < hi.gamma) {
+        return step;
     }
     if !lo.excess.is_finite() {
         // s*(gamma) = s*(hi) * gamma / hi crosses the requested sigma^2 at hi * exp(-excess).
