@@ -246,12 +246,7 @@ pub(crate) fn largest_decay_rate_from(
     };
     let roots = Roots { problem, requested };
     let top = match known {
-        Some(known) => Probe {
-            gamma: problem.decay_rate,
-            excess: (known.sigma_squared / requested).ln(),
-            slope: known.slope.map(|d| d / known.sigma_squared),
-            verdict: Verdict::Candidate,
-        },
+        Some(known) => roots.measured(problem.decay_rate, known, Verdict::Candidate),
         None => roots.probe(problem.decay_rate, Encoding::Full, runs),
     };
     if top.excess <= 0.0 {
@@ -308,13 +303,17 @@ impl Roots<'_, '_> {
             certified: false,
             report: c.report.clone(),
         });
-        let (excess, slope) = match c.verdict {
-            Verdict::Candidate if c.sigma_squared.is_finite() => {
-                ((c.sigma_squared / self.requested).ln(), c.decay_rate_slope.map(|d| d / c.sigma_squared))
-            }
-            _ => (f64::INFINITY, None),
-        };
-        Probe { gamma, excess, slope, verdict: c.verdict }
+        match c.verdict {
+            Verdict::Candidate if c.sigma_squared.is_finite() => self.measured(gamma, (&c).into(), c.verdict),
+            _ => Probe { gamma, excess: f64::INFINITY, slope: None, verdict: c.verdict },
+        }
+    }
+
+    /// The probe a finite smallest sigma^2 at `gamma` makes: its excess over the requested sigma^2
+    /// in logarithms, and the slope of that.
+    fn measured(&self, gamma: f64, optimum: Optimum, verdict: Verdict) -> Probe {
+        let excess = (optimum.sigma_squared / self.requested).ln();
+        Probe { gamma, excess, slope: optimum.slope.map(|d| d / optimum.sigma_squared), verdict }
     }
 
     /// The largest certified decay rate below `top` (infeasible for the full problem): the answer
@@ -402,8 +401,9 @@ impl Roots<'_, '_> {
 /// The next decay rate to try: a Newton step on ln s* from the upper end where its solve gave the
 /// slope and the step stays inside the bracket (ln s* is nearly linear near the root: on the
 /// paper's request the first step from the requested rate lands 0.5% above the root and the next
-/// within the resolution, two probes where the secant took four); else the secant of ln s* between the ends (weighted, Illinois); a proportional model s* ~ gamma while
-/// the lower end is unprobed; the midpoint where the upper end has no finite s*.
+/// within the resolution, two probes where the secant took four); else the secant of ln s*
+/// between the ends (weighted, Illinois); a proportional model s* ~ gamma while the lower end is
+/// unprobed; the midpoint where the upper end has no finite s*.
 fn estimate(lo: &Probe, hi: &Probe, w_lo: f64, w_hi: f64) -> f64 {
     if !hi.excess.is_finite() {
         return 0.5 * (lo.gamma + hi.gamma);
