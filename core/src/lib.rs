@@ -65,7 +65,7 @@ pub mod stages {
     pub use crate::certificate::exact::{ldl_positive_definite, prove_exact, ExactCertificate, ExactClaim};
     pub use crate::certificate::{certify_controller, certify_observer, ControllerClaim};
     pub use crate::given_gains::GainSet;
-    pub use crate::lmi::{SolverSettings, Verdict};
+    pub use crate::lmi::{Method, SolverSettings, Verdict};
     pub use crate::polytope::Polytope;
     pub use crate::simulation::Plan;
     pub use crate::synthesis::controller_problem;
