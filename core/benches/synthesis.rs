@@ -32,6 +32,14 @@ fn paper_case(c: &mut Criterion) {
     group.bench_function("lemma1_2_full_encoding_solve", |b| {
         b.iter(|| black_box(problem.solve(Encoding::Full, pdc_core::stages::SolverSettings::FAST)))
     });
+    // One solve of the symmetric restriction by each method: the dense one first, Clarabel's early
+    // stop where it does not converge.
+    for (name, settings) in [
+        ("lemma1_2_symmetric_solve_dense", pdc_core::stages::SolverSettings::DENSE),
+        ("lemma1_2_symmetric_solve_clarabel", pdc_core::stages::SolverSettings::FAST),
+    ] {
+        group.bench_function(name, |b| b.iter(|| black_box(problem.solve(Encoding::Symmetric, settings))));
+    }
     group.bench_function("lemma3_certified", |b| {
         b.iter(|| {
             let mut runs = Vec::new();

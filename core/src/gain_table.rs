@@ -47,7 +47,8 @@ impl Predictor {
 pub struct SolverInfo {
     pub name: String,
     pub version: String,
-    /// The early-stop and the accurate settings (each answer is re-checked whatever the settings).
+    /// The dense method's, the early-stop and the accurate settings (each answer is re-checked
+    /// whatever the settings).
     #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub settings: Value,
 }
@@ -59,6 +60,7 @@ impl SolverInfo {
             name: "clarabel".into(),
             version: env!("PDC_CORE_CLARABEL_VERSION").into(),
             settings: serde_json::json!({
+                "dense": settings(SolverSettings::DENSE),
                 "fast": settings(SolverSettings::FAST),
                 "accurate": settings(SolverSettings::ACCURATE),
             }),

@@ -98,16 +98,19 @@ pub(crate) fn symmetric_smallest_sigma_squared(
     }
 }
 
-/// The symmetric restriction's smallest sigma^2 at `at.decay_rate`, solved accurately.
+/// The symmetric restriction's smallest sigma^2 at `at.decay_rate`: by the dense method (to a 1e-6
+/// gap, well inside the headroom a suggestion adds), or accurately by Clarabel where it does not
+/// converge.
 pub(crate) fn symmetric_optimum(
     at: &ControllerProblem,
     runs: &mut Vec<SolverRun>,
 ) -> Restricted<ControllerCandidate> {
     let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..at.clone() };
-    let Some(optimum) = minimize.solve(Encoding::Symmetric, SolverSettings::ACCURATE) else {
+    let Some(optimum) = solve_dense_first(&minimize, Encoding::Symmetric, SolverSettings::ACCURATE, |c| {
+        record(runs, "smallest sigma^2 symmetric", c, false)
+    }) else {
         return Restricted::Asymmetric;
     };
-    record(runs, "smallest sigma^2 symmetric", &optimum, false);
     if optimum.verdict != Verdict::Candidate || !optimum.sigma_squared.is_finite() {
         return Restricted::NotFound;
     }
@@ -118,8 +121,26 @@ pub(crate) fn symmetric_optimum(
 /// keeps a suggestion within 0.5% of the optimum.
 pub(crate) const RETRY_HEADROOM: f64 = 1.004;
 
+/// `problem` solved by the dense method, and again with `fallback` (Clarabel) where the dense
+/// method does not converge; `seen` is shown every solve.
+pub(crate) fn solve_dense_first(
+    problem: &ControllerProblem,
+    encoding: Encoding,
+    fallback: SolverSettings,
+    mut seen: impl FnMut(&ControllerCandidate),
+) -> Option<ControllerCandidate> {
+    let dense = problem.solve(encoding, SolverSettings::DENSE)?;
+    seen(&dense);
+    if dense.verdict == Verdict::Candidate {
+        return Some(dense);
+    }
+    let again = problem.solve(encoding, fallback)?;
+    seen(&again);
+    Some(again)
+}
+
 /// The suggestion made from an optimum: with headroom, confirmed by the first attempt of the search
-/// a synthesis at that sigma^2 runs (the symmetric encoding at early-stop accuracy: deterministic,
+/// a synthesis at that sigma^2 runs (the symmetric encoding by the dense method: deterministic,
 /// so a synthesis asked for it certifies it as well), trying `factors` of it in turn.
 pub(crate) fn confirm_suggestion(
     at: &ControllerProblem,
@@ -131,7 +152,7 @@ pub(crate) fn confirm_suggestion(
     let suggestion = optimum * (1.0 + SIGMA_HEADROOM);
     factors.iter().map(|f| suggestion * f).find(|&s| {
         let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(s), ..at.clone() };
-        let Some(candidate) = fixed.solve(Encoding::Symmetric, SolverSettings::FAST) else {
+        let Some(candidate) = fixed.solve(Encoding::Symmetric, SolverSettings::DENSE) else {
             return certified_controller(&fixed, error_box, runs).is_certified();
         };
         let holds =
@@ -247,7 +268,7 @@ pub(crate) fn largest_decay_rate_from(
     let roots = Roots { problem, requested };
     let top = match known {
         Some(known) => roots.measured(problem.decay_rate, known, Verdict::Candidate),
-        None => roots.probe(problem.decay_rate, Encoding::Full, runs),
+        None => roots.probe(problem.decay_rate, Encoding::Full, true, runs),
     };
     if top.excess <= 0.0 {
         // The solver finds the requested rate feasible after all: no smooth crossing to look for.
@@ -292,17 +313,25 @@ impl Roots<'_, '_> {
     }
 
     /// The smallest sigma^2 at `gamma`, at early-stop accuracy: the probes only steer the search,
-    /// the answer is certified at the end.
-    fn probe(&self, gamma: f64, encoding: Encoding, runs: &mut Vec<SolverRun>) -> Probe {
-        let Some(c) = self.at(gamma, SigmaSquared::Minimize).solve(encoding, SolverSettings::FAST) else {
+    /// the answer is certified at the end. Steering probes (`dense`) try the dense method first;
+    /// refutations stay Clarabel's, whose answers their margin (1e-4) was set against: near the
+    /// largest decay rate s* moves 0.1% with a 1e-6 change of the LMIs' margin, and the two
+    /// solvers' optima differ by that much there (see the dense method's tests).
+    fn probe(&self, gamma: f64, encoding: Encoding, dense: bool, runs: &mut Vec<SolverRun>) -> Probe {
+        let stage = format!("largest decay rate {}", encoding.name());
+        let minimize = self.at(gamma, SigmaSquared::Minimize);
+        let solved = if dense {
+            solve_dense_first(&minimize, encoding, SolverSettings::FAST, |c| record(runs, &stage, c, false))
+        } else {
+            let c = minimize.solve(encoding, SolverSettings::FAST);
+            if let Some(c) = &c {
+                record(runs, &stage, c, false);
+            }
+            c
+        };
+        let Some(c) = solved else {
             return Probe { gamma, excess: f64::INFINITY, slope: None, verdict: Verdict::Undecided };
         };
-        runs.push(SolverRun {
-            stage: format!("largest decay rate {}", encoding.name()),
-            verdict: c.verdict,
-            certified: false,
-            report: c.report.clone(),
-        });
         match c.verdict {
             Verdict::Candidate if c.sigma_squared.is_finite() => self.measured(gamma, (&c).into(), c.verdict),
             _ => Probe { gamma, excess: f64::INFINITY, slope: None, verdict: c.verdict },
@@ -350,7 +379,7 @@ impl Roots<'_, '_> {
     /// `gamma`: no solution at all, or a smallest sigma^2 above it by more than the early-stop
     /// solve's resolution (its gap is 1e-6; 1e-4 keeps clear of it). "Undecided" refutes nothing.
     fn refuted(&self, gamma: f64, encoding: Encoding, runs: &mut Vec<SolverRun>) -> (bool, Probe) {
-        let p = self.probe(gamma, encoding, runs);
+        let p = self.probe(gamma, encoding, false, runs);
         let refuted = match p.verdict {
             Verdict::Infeasible => true,
             Verdict::Candidate => p.excess > 1e-4,
@@ -372,7 +401,7 @@ impl Roots<'_, '_> {
             }
             // Aim a little below the estimated root, so that the next estimate ends the search.
             let gamma = (root - 0.25 * tol).clamp(lo.gamma + 0.25 * tol, hi.gamma - 0.25 * tol);
-            let p = self.probe(gamma, encoding, runs);
+            let p = self.probe(gamma, encoding, true, runs);
             let lo_moved = p.excess <= 0.0;
             if lo_moved {
                 (lo, w_lo) = (p, 1.0);

@@ -290,6 +290,15 @@ mod tests {
         for encoding in [Encoding::Full, Encoding::Symmetric, Encoding::SymmetricRelaxation] {
             let solve = |g: f64| at(g).solve(encoding, SolverSettings::ACCURATE).unwrap();
             let slope = solve(gamma).decay_rate_slope.expect("a smallest-sigma^2 solve has a slope");
+            // The dense method's dual point, to its 1e-6 gap, gives the same slope.
+            let dense = at(gamma).solve(encoding, SolverSettings::DENSE).unwrap();
+            assert_eq!(dense.verdict, Verdict::Candidate, "{}", encoding.name());
+            let dense_slope = dense.decay_rate_slope.expect("a dense smallest-sigma^2 solve has a slope");
+            assert!(
+                (dense_slope - slope).abs() < 2e-3 * slope,
+                "{}: {dense_slope} vs {slope}",
+                encoding.name()
+            );
             let difference = (solve(gamma + h).sigma_squared - solve(gamma - h).sigma_squared) / (2.0 * h);
             assert!(slope > 0.0, "s* grows with the decay rate: {slope}");
             assert!(
@@ -300,5 +309,55 @@ mod tests {
         }
         let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(20.0), ..at(gamma) };
         assert_eq!(fixed.solve(Encoding::Symmetric, SolverSettings::FAST).unwrap().decay_rate_slope, None);
+    }
+
+    /// The dense method against Clarabel at its default tolerances, on the paper's smallest sigma^2
+    /// for every encoding and three decay rates. At the paper's rate and below: within 1e-5
+    /// relative, ten times the dense method's 1e-6 gap. At 0.07, near the largest rate, s* is
+    /// steep in the LMIs' margin: Clarabel's optimum there violates the 2e-6 margin it was given
+    /// by 9e-7 (within its tolerances) and sits 0.1% below the dense method's, whose point meets
+    /// it exactly; within 0.5% there (or "undecided": the full problem's dual residual can stall
+    /// there, and the method must then not answer). Its feasibility points meet every LMI it was
+    /// given: each has a Cholesky factor by its own stopping rule, checked here by eigenvalues.
+    #[test]
+    fn the_dense_method_agrees_with_clarabel() {
+        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
+        let spec = spec.validate().unwrap();
+        let polytope = Polytope::from_spec(&spec);
+        for gamma in [0.02, spec.decay_rate, 0.07] {
+            let minimize = ControllerProblem {
+                polytope: &polytope,
+                decay_rate: gamma,
+                sigma_squared: SigmaSquared::Minimize,
+                initial_error: spec.input_limit.initial_error,
+                ellipsoid_box: None,
+            };
+            for encoding in [Encoding::Full, Encoding::Symmetric, Encoding::SymmetricRelaxation] {
+                let accurate = minimize.solve(encoding, SolverSettings::ACCURATE).unwrap();
+                let dense = minimize.solve(encoding, SolverSettings::DENSE).unwrap();
+                if gamma > spec.decay_rate && dense.verdict == Verdict::Undecided {
+                    continue;
+                }
+                assert_eq!(dense.verdict, Verdict::Candidate, "{} at {gamma}", encoding.name());
+                let rel = (dense.sigma_squared - accurate.sigma_squared).abs() / accurate.sigma_squared;
+                let tolerance = if gamma > spec.decay_rate { 5e-3 } else { 1e-5 };
+                assert!(
+                    rel < tolerance,
+                    "{} at {gamma}: {} vs {}",
+                    encoding.name(),
+                    dense.sigma_squared,
+                    accurate.sigma_squared
+                );
+            }
+            let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(120.0), ..minimize.clone() };
+            let (problem, _) = fixed.build(Encoding::Symmetric).unwrap();
+            let sol = problem.solve(SolverSettings::DENSE);
+            assert_eq!(sol.verdict, Verdict::Candidate, "feasible at {gamma}");
+            for (k, con) in problem.constraints.iter().enumerate() {
+                let m = &con.matrix;
+                let g = nalgebra::DMatrix::from_fn(m.rows(), m.cols(), |r, c| m.get(r, c).eval(&sol.x));
+                assert!(g.symmetric_eigenvalues().min() >= 0.0, "LMI {k} at {gamma}");
+            }
+        }
     }
 }

@@ -1,8 +1,9 @@
 //! Solve, then certify: the solver's answer counts only once the independent re-check holds.
 //!
-//! Each search tries the cheap encoding at early-stop accuracy first and escalates (default
-//! tolerances, then the full encoding) only when the certificate fails or the cheap encoding says
-//! "infeasible", which for the symmetric restriction proves nothing.
+//! Each search tries the cheap encoding with the dense method first and escalates (Clarabel at
+//! early-stop accuracy, at its default tolerances, then the full encoding) only when the
+//! certificate fails or the cheap encoding finds nothing; the symmetric restriction's
+//! "infeasible" proves nothing, and the dense method never says it.
 
 use super::observer::{solve_observer, ObserverCandidate};
 use super::pdc::{ControllerCandidate, ControllerProblem, Encoding, SigmaSquared};
@@ -40,7 +41,10 @@ impl<C, K> Search<C, K> {
     }
 }
 
-const ACCURACIES: [SolverSettings; 2] = [SolverSettings::FAST, SolverSettings::ACCURATE];
+/// The settings each attempt tries in turn: the dense method, then Clarabel's early stop and its
+/// defaults (the only ones whose "infeasible" counts).
+const ACCURACIES: [SolverSettings; 3] =
+    [SolverSettings::DENSE, SolverSettings::FAST, SolverSettings::ACCURATE];
 
 /// How the attempts at one encoding ended; `Undecided` holds the solver's last status alone.
 type Attempt = Search<ControllerCandidate, ControllerCertificate>;
@@ -74,15 +78,16 @@ pub(crate) fn certify_candidate(
     cert
 }
 
-/// One encoding, at early-stop accuracy and then at the default tolerances.
+/// One encoding, with each of `accuracies` in turn.
 fn attempt(
     problem: &ControllerProblem,
     encoding: Encoding,
+    accuracies: &[SolverSettings],
     error_box: [f64; 3],
     runs: &mut Vec<SolverRun>,
 ) -> Attempt {
     let mut last = String::from("no solver run");
-    for settings in ACCURACIES {
+    for &settings in accuracies {
         let Some(candidate) = problem.solve(encoding, settings) else { break };
         let stage = format!("lemma1+2 {}", encoding.name());
         let certificate = (candidate.verdict == Verdict::Candidate)
@@ -110,13 +115,13 @@ pub fn certified_controller(
     error_box: [f64; 3],
     runs: &mut Vec<SolverRun>,
 ) -> Search<ControllerCandidate, ControllerCertificate> {
-    let last = match attempt(problem, Encoding::Symmetric, error_box, runs) {
+    let last = match attempt(problem, Encoding::Symmetric, &ACCURACIES, error_box, runs) {
         Search::Certified(c, k) => return Search::Certified(c, k),
         // The symmetric restriction's infeasibility proves nothing: the full problem decides.
         Search::Infeasible => String::from("no solver run"),
         Search::Undecided(last) => last,
     };
-    match attempt(problem, Encoding::Full, error_box, runs) {
+    match attempt(problem, Encoding::Full, &ACCURACIES, error_box, runs) {
         Search::Certified(c, k) => Search::Certified(c, k),
         Search::Infeasible => Search::Infeasible,
         Search::Undecided(full) => undecided(if full == "no solver run" { &last } else { &full }),
@@ -145,10 +150,12 @@ fn refutes(optimum: &ControllerCandidate, requested: f64) -> bool {
 pub(crate) const REFUTATION_GAP: f64 = 1e-6;
 
 /// [`certified_controller`] for a fixed sigma^2, deciding with accurate solves of the smallest
-/// sigma^2 where the symmetric restriction fails: the symmetric relaxation's first, then the full
-/// problem's. Either refutes the request (smallest sigma^2 above it, or no solution at all); the
-/// full problem's, when it was solved, is also where the nearest feasible settings start, so it is
-/// returned for them.
+/// sigma^2 where the dense method finds no certified point of the symmetric restriction: the
+/// symmetric relaxation's first, then the full problem's. Either refutes the request (smallest
+/// sigma^2 above it, or no solution at all); the full problem's, when it was solved, is also where
+/// the nearest feasible settings start, so it is returned for them. Clarabel is not asked about
+/// the restriction: its "infeasible" would prove nothing, and a feasible request the dense method
+/// misses still gets its table from the full problem's search below.
 pub(crate) fn certified_controller_or_smallest_sigma(
     problem: &ControllerProblem,
     error_box: [f64; 3],
@@ -157,7 +164,9 @@ pub(crate) fn certified_controller_or_smallest_sigma(
     let SigmaSquared::Fixed(requested) = problem.sigma_squared else {
         return (certified_controller(problem, error_box, runs), None);
     };
-    if let Search::Certified(c, k) = attempt(problem, Encoding::Symmetric, error_box, runs) {
+    if let Search::Certified(c, k) =
+        attempt(problem, Encoding::Symmetric, &[SolverSettings::DENSE], error_box, runs)
+    {
         return (Search::Certified(c, k), None);
     }
     let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..problem.clone() };
@@ -186,7 +195,7 @@ pub(crate) fn certified_controller_or_smallest_sigma(
     if refutes(&optimum, requested) {
         return (Search::Infeasible, Some(optimum));
     }
-    let search = match attempt(problem, Encoding::Full, error_box, runs) {
+    let search = match attempt(problem, Encoding::Full, &ACCURACIES, error_box, runs) {
         Search::Certified(c, k) => Search::Certified(c, k),
         Search::Infeasible => Search::Infeasible,
         Search::Undecided(last) => undecided(&last),
