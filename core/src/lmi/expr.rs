@@ -45,6 +45,11 @@ impl AffineExpr {
         self.terms.retain(|&(_, c)| c != 0.0);
     }
 
+    /// The coefficient of `v` (0 where it does not appear).
+    pub(crate) fn coefficient(&self, v: Var) -> f64 {
+        self.terms.iter().filter(|t| t.0 == v).map(|t| t.1).sum()
+    }
+
     /// Value at the point `x`.
     pub(crate) fn eval(&self, x: &[f64]) -> f64 {
         self.constant + self.terms.iter().map(|&(v, c)| c * x[v]).sum::<f64>()

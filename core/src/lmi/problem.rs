@@ -12,6 +12,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
+use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::SQRT_2;
 
@@ -214,6 +215,69 @@ impl LmiProblem {
                 settings,
             },
         }
+    }
+
+    /// A lower bound on the optimal value from a dual point `z` (either solver's, in svec order)
+    /// that is checked rather than trusted: `z` is corrected to meet `sum_k <F_kv, Z_k> = q_v`
+    /// exactly (the least-squares correction `Z_k += sum_v y_v F_kv`, from the Gram matrix of the
+    /// F's), and where every corrected `Z_k` is positive semidefinite (by eigenvalues), weak
+    /// duality gives `q'x >= -sum_k <C_k, Z_k>` for every feasible x. `None` where the corrected
+    /// point is not dual feasible. Exact up to the rounding of the f64 arithmetic here (relative
+    /// 1e-12 on these problems, far below any margin a refutation uses).
+    pub(crate) fn verified_lower_bound(&self, z: &[f64]) -> Option<f64> {
+        let m = self.variables;
+        let mut q: DVector<f64> = DVector::zeros(m);
+        for &(v, c) in &self.objective {
+            q[v] += c;
+        }
+        let mut offset = 0;
+        let mut blocks = Vec::with_capacity(self.constraints.len());
+        for con in &self.constraints {
+            let n = con.matrix.rows();
+            let mut zk = DMatrix::zeros(n, n);
+            for c in 0..n {
+                for r in 0..=c {
+                    let value = if r == c { z[offset] } else { z[offset] / SQRT_2 };
+                    (zk[(r, c)], zk[(c, r)]) = (value, value);
+                    offset += 1;
+                }
+            }
+            let coefficient = |v: Var| DMatrix::from_fn(n, n, |r, c| con.matrix.get(r, c).coefficient(v));
+            let mut vars: Vec<Var> =
+                (0..n * n).flat_map(|k| con.matrix.get(k % n, k / n).terms.iter().map(|t| t.0)).collect();
+            vars.sort_unstable();
+            vars.dedup();
+            let f: Vec<DMatrix<f64>> = vars.iter().map(|&v| coefficient(v)).collect();
+            let c = DMatrix::from_fn(n, n, |r, col| con.matrix.get(r, col).constant);
+            blocks.push((zk, c, vars, f));
+        }
+        let mut residual = q;
+        let mut gram: DMatrix<f64> = DMatrix::zeros(m, m);
+        for (zk, _, vars, f) in &blocks {
+            for (i, (&u, fu)) in vars.iter().zip(f).enumerate() {
+                residual[u] -= fu.dot(zk);
+                for (&v, fv) in vars.iter().zip(f).take(i + 1) {
+                    let g = fu.dot(fv);
+                    gram[(u, v)] += g;
+                    if u != v {
+                        gram[(v, u)] += g;
+                    }
+                }
+            }
+        }
+        let y = gram.cholesky()?.solve(&residual);
+        let mut bound = 0.0;
+        for (zk, c, vars, f) in &blocks {
+            let mut corrected = zk.clone();
+            for (&v, fv) in vars.iter().zip(f) {
+                corrected += fv * y[v];
+            }
+            if corrected.symmetric_eigenvalues().min() < 0.0 {
+                return None;
+            }
+            bound -= c.dot(&corrected);
+        }
+        bound.is_finite().then_some(bound)
     }
 
     /// Every constraint's entries in Clarabel's svec order (upper triangle by columns), each with

@@ -66,11 +66,12 @@ pub(crate) struct SigmaSuggestion {
 pub(crate) struct Optimum {
     pub sigma_squared: f64,
     pub slope: Option<f64>,
+    pub lower_bound: Option<f64>,
 }
 
 impl From<&ControllerCandidate> for Optimum {
     fn from(c: &ControllerCandidate) -> Self {
-        Self { sigma_squared: c.sigma_squared, slope: c.decay_rate_slope }
+        Self { sigma_squared: c.sigma_squared, slope: c.decay_rate_slope, lower_bound: c.lower_bound }
     }
 }
 
@@ -106,7 +107,7 @@ pub(crate) fn symmetric_optimum(
     runs: &mut Vec<SolverRun>,
 ) -> Restricted<ControllerCandidate> {
     let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..at.clone() };
-    let Some(optimum) = solve_dense_first(&minimize, Encoding::Symmetric, SolverSettings::ACCURATE, |c| {
+    let Some(optimum) = minimize.solve_dense_first(Encoding::Symmetric, SolverSettings::ACCURATE, |c| {
         record(runs, "smallest sigma^2 symmetric", c, false)
     }) else {
         return Restricted::Asymmetric;
@@ -120,24 +121,6 @@ pub(crate) fn symmetric_optimum(
 /// Extra headroom on a second try, where the first stalled at the optimum's tight margins; it
 /// keeps a suggestion within 0.5% of the optimum.
 pub(crate) const RETRY_HEADROOM: f64 = 1.004;
-
-/// `problem` solved by the dense method, and again with `fallback` (Clarabel) where the dense
-/// method does not converge; `seen` is shown every solve.
-pub(crate) fn solve_dense_first(
-    problem: &ControllerProblem,
-    encoding: Encoding,
-    fallback: SolverSettings,
-    mut seen: impl FnMut(&ControllerCandidate),
-) -> Option<ControllerCandidate> {
-    let dense = problem.solve(encoding, SolverSettings::DENSE)?;
-    seen(&dense);
-    if dense.verdict == Verdict::Candidate {
-        return Some(dense);
-    }
-    let again = problem.solve(encoding, fallback)?;
-    seen(&again);
-    Some(again)
-}
 
 /// The suggestion made from an optimum: with headroom, confirmed by the first attempt of the search
 /// a synthesis at that sigma^2 runs (the symmetric encoding by the dense method: deterministic,
@@ -268,7 +251,7 @@ pub(crate) fn largest_decay_rate_from(
     let roots = Roots { problem, requested };
     let top = match known {
         Some(known) => roots.measured(problem.decay_rate, known, Verdict::Candidate),
-        None => roots.probe(problem.decay_rate, Encoding::Full, true, runs),
+        None => roots.probe(problem.decay_rate, Encoding::Full, runs),
     };
     if top.excess <= 0.0 {
         // The solver finds the requested rate feasible after all: no smooth crossing to look for.
@@ -297,6 +280,8 @@ struct Probe {
     excess: f64,
     /// d excess / d gamma, from the solve's dual point, where it gave one.
     slope: Option<f64>,
+    /// The checked lower bound on s*(gamma), where the solve gave one.
+    lower: Option<f64>,
     /// The solver's verdict (`Undecided` for the unprobed `gamma = 0`).
     verdict: Verdict,
 }
@@ -313,28 +298,25 @@ impl Roots<'_, '_> {
     }
 
     /// The smallest sigma^2 at `gamma`, at early-stop accuracy: the probes only steer the search,
-    /// the answer is certified at the end. Steering probes (`dense`) try the dense method first;
-    /// refutations stay Clarabel's, whose answers their margin (1e-4) was set against: near the
-    /// largest decay rate s* moves 0.1% with a 1e-6 change of the LMIs' margin, and the two
-    /// solvers' optima differ by that much there (see the dense method's tests).
-    fn probe(&self, gamma: f64, encoding: Encoding, dense: bool, runs: &mut Vec<SolverRun>) -> Probe {
+    /// the answer is certified at the end (the dense method first, Clarabel's early stop where it
+    /// does not converge).
+    fn probe(&self, gamma: f64, encoding: Encoding, runs: &mut Vec<SolverRun>) -> Probe {
         let stage = format!("largest decay rate {}", encoding.name());
         let minimize = self.at(gamma, SigmaSquared::Minimize);
-        let solved = if dense {
-            solve_dense_first(&minimize, encoding, SolverSettings::FAST, |c| record(runs, &stage, c, false))
-        } else {
-            let c = minimize.solve(encoding, SolverSettings::FAST);
-            if let Some(c) = &c {
-                record(runs, &stage, c, false);
-            }
-            c
-        };
+        let solved =
+            minimize.solve_dense_first(encoding, SolverSettings::FAST, |c| record(runs, &stage, c, false));
         let Some(c) = solved else {
-            return Probe { gamma, excess: f64::INFINITY, slope: None, verdict: Verdict::Undecided };
+            return Probe {
+                gamma,
+                excess: f64::INFINITY,
+                slope: None,
+                lower: None,
+                verdict: Verdict::Undecided,
+            };
         };
         match c.verdict {
             Verdict::Candidate if c.sigma_squared.is_finite() => self.measured(gamma, (&c).into(), c.verdict),
-            _ => Probe { gamma, excess: f64::INFINITY, slope: None, verdict: c.verdict },
+            _ => Probe { gamma, excess: f64::INFINITY, slope: None, lower: None, verdict: c.verdict },
         }
     }
 
@@ -342,7 +324,8 @@ impl Roots<'_, '_> {
     /// in logarithms, and the slope of that.
     fn measured(&self, gamma: f64, optimum: Optimum, verdict: Verdict) -> Probe {
         let excess = (optimum.sigma_squared / self.requested).ln();
-        Probe { gamma, excess, slope: optimum.slope.map(|d| d / optimum.sigma_squared), verdict }
+        let slope = optimum.slope.map(|d| d / optimum.sigma_squared);
+        Probe { gamma, excess, slope, lower: optimum.lower_bound, verdict }
     }
 
     /// The largest certified decay rate below `top` (infeasible for the full problem): the answer
@@ -350,8 +333,13 @@ impl Roots<'_, '_> {
     /// step above it the full problem does. The probes use the symmetric encoding (half the cones);
     /// its "infeasible" proves nothing, so only a refutation ends the search.
     fn largest(&self, top: Probe, error_box: [f64; 3], runs: &mut Vec<SolverRun>) -> Option<f64> {
-        let mut lo =
-            Probe { gamma: 0.0, excess: f64::NEG_INFINITY, slope: None, verdict: Verdict::Undecided };
+        let mut lo = Probe {
+            gamma: 0.0,
+            excess: f64::NEG_INFINITY,
+            slope: None,
+            lower: None,
+            verdict: Verdict::Undecided,
+        };
         let mut encoding = Encoding::Symmetric;
         for _ in 0..3 {
             lo = self.bracket(lo, top.clone(), encoding, runs);
@@ -376,13 +364,13 @@ impl Roots<'_, '_> {
     }
 
     /// Whether `encoding` (the full problem or the relaxation) refutes the requested sigma^2 at
-    /// `gamma`: no solution at all, or a smallest sigma^2 above it by more than the early-stop
-    /// solve's resolution (its gap is 1e-6; 1e-4 keeps clear of it). "Undecided" refutes nothing.
+    /// `gamma`: no solution at all (Clarabel's verdict), or a checked lower bound on its smallest
+    /// sigma^2 above it. "Undecided" refutes nothing.
     fn refuted(&self, gamma: f64, encoding: Encoding, runs: &mut Vec<SolverRun>) -> (bool, Probe) {
-        let p = self.probe(gamma, encoding, false, runs);
+        let p = self.probe(gamma, encoding, runs);
         let refuted = match p.verdict {
             Verdict::Infeasible => true,
-            Verdict::Candidate => p.excess > 1e-4,
+            Verdict::Candidate => p.lower.is_some_and(|b| b > self.requested),
             Verdict::Undecided => false,
         };
         (refuted, p)
@@ -401,7 +389,7 @@ impl Roots<'_, '_> {
             }
             // Aim a little below the estimated root, so that the next estimate ends the search.
             let gamma = (root - 0.25 * tol).clamp(lo.gamma + 0.25 * tol, hi.gamma - 0.25 * tol);
-            let p = self.probe(gamma, encoding, true, runs);
+            let p = self.probe(gamma, encoding, runs);
             let lo_moved = p.excess <= 0.0;
             if lo_moved {
                 (lo, w_lo) = (p, 1.0);

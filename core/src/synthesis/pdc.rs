@@ -74,6 +74,10 @@ pub struct ControllerCandidate {
     /// For a smallest-sigma^2 solve, how fast that smallest sigma^2 grows with the decay rate here
     /// (d s*/d gamma): what the root-find for the largest decay rate steps by.
     pub decay_rate_slope: Option<f64>,
+    /// For a smallest-sigma^2 solve, a lower bound on the smallest sigma^2 from the solve's dual
+    /// point, checked rather than trusted ([`LmiProblem::verified_lower_bound`]): what a
+    /// refutation rests on. `None` where the check fails.
+    pub lower_bound: Option<f64>,
     pub report: SolverReport,
 }
 
@@ -165,11 +169,38 @@ impl ControllerProblem<'_> {
         } else {
             Verdict::Undecided
         };
-        let decay_rate_slope = (self.sigma_squared == SigmaSquared::Minimize
-            && verdict == Verdict::Candidate)
-            .then(|| self.decay_rate_slope(encoding, &problem, &sol.x, &sol.z))
-            .flatten();
-        Some(ControllerCandidate { verdict, gains, x, sigma_squared, decay_rate_slope, report: sol.report })
+        let minimized = self.sigma_squared == SigmaSquared::Minimize && verdict == Verdict::Candidate;
+        let decay_rate_slope =
+            minimized.then(|| self.decay_rate_slope(encoding, &problem, &sol.x, &sol.z)).flatten();
+        let lower_bound = minimized.then(|| problem.verified_lower_bound(&sol.z)).flatten();
+        Some(ControllerCandidate {
+            verdict,
+            gains,
+            x,
+            sigma_squared,
+            decay_rate_slope,
+            lower_bound,
+            report: sol.report,
+        })
+    }
+
+    /// This problem by the dense method, and again with `fallback` (Clarabel) where the dense
+    /// method does not converge; `seen` is shown every solve. `None` when the encoding does not
+    /// apply.
+    pub(crate) fn solve_dense_first(
+        &self,
+        encoding: Encoding,
+        fallback: SolverSettings,
+        mut seen: impl FnMut(&ControllerCandidate),
+    ) -> Option<ControllerCandidate> {
+        let dense = self.solve(encoding, SolverSettings::DENSE)?;
+        seen(&dense);
+        if dense.verdict == Verdict::Candidate {
+            return Some(dense);
+        }
+        let again = self.solve(encoding, fallback)?;
+        seen(&again);
+        Some(again)
     }
 
     /// d s*/d gamma at the optimum `(x, z)` of `problem` (this problem built with `encoding`), by
@@ -357,6 +388,46 @@ mod tests {
                 let m = &con.matrix;
                 let g = nalgebra::DMatrix::from_fn(m.rows(), m.cols(), |r, c| m.get(r, c).eval(&sol.x));
                 assert!(g.symmetric_eigenvalues().min() >= 0.0, "LMI {k} at {gamma}");
+            }
+        }
+    }
+
+    /// The checked lower bound against a value the problem surely attains: the dense method's
+    /// point, checked here to meet every LMI by eigenvalues (Clarabel's accurate point meets them
+    /// only to its 1e-8 tolerances, and s* is steep enough in the margins that its value sat 6e-6
+    /// below this bound). From both solvers' dual points, on the paper's relaxation and full
+    /// problem: the bound is below that value (1e-12 relative for rounding) and within 1e-5 of it
+    /// (the dense method's gap is 1e-6); a dual point of the wrong sign is rejected, not made a
+    /// bound.
+    #[test]
+    fn the_checked_lower_bound_holds_and_is_tight() {
+        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
+        let spec = spec.validate().unwrap();
+        let polytope = Polytope::from_spec(&spec);
+        let minimize = ControllerProblem {
+            polytope: &polytope,
+            decay_rate: spec.decay_rate,
+            sigma_squared: SigmaSquared::Minimize,
+            initial_error: spec.input_limit.initial_error,
+            ellipsoid_box: None,
+        };
+        for encoding in [Encoding::SymmetricRelaxation, Encoding::Full] {
+            let (problem, _) = minimize.build(encoding).unwrap();
+            let feasible = problem.solve(SolverSettings::DENSE);
+            for con in &problem.constraints {
+                let m = &con.matrix;
+                let g = nalgebra::DMatrix::from_fn(m.rows(), m.cols(), |r, c| m.get(r, c).eval(&feasible.x));
+                assert!(g.symmetric_eigenvalues().min() >= 0.0, "{}", encoding.name());
+            }
+            let attained = feasible.report.objective;
+            for settings in [SolverSettings::ACCURATE, SolverSettings::DENSE] {
+                let sol = problem.solve(settings);
+                let bound = problem.verified_lower_bound(&sol.z).expect("a dual point of a solved problem");
+                let name = format!("{} {:?}", encoding.name(), settings.method);
+                assert!(bound <= attained * (1.0 + 1e-12), "{name}: {bound} above {attained}");
+                assert!(bound >= attained * (1.0 - 1e-5), "{name}: {bound} far below {attained}");
+                let flipped: Vec<f64> = sol.z.iter().map(|v| -v).collect();
+                assert_eq!(problem.verified_lower_bound(&flipped), None, "{name}");
             }
         }
     }

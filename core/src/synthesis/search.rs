@@ -134,25 +134,23 @@ pub(crate) const SMALLEST_SIGMA_STAGE: &str = "smallest sigma^2 full";
 /// Stage name of the symmetric relaxation's smallest-sigma^2 solve.
 pub(crate) const SMALLEST_SIGMA_RELAXATION_STAGE: &str = "smallest sigma^2 symmetric relaxation";
 
-/// Whether the smallest sigma^2 of the full problem or of a relaxation of it refutes `requested`.
+/// Whether the smallest sigma^2 of the full problem or of a relaxation of it refutes `requested`:
+/// Clarabel found no solution at all, or the solve's checked lower bound exceeds `requested`
+/// (closer calls are left to a fixed-sigma^2 solve of the full problem).
 fn refutes(optimum: &ControllerCandidate, requested: f64) -> bool {
     match optimum.verdict {
         // Lemma 1 (with the box, when imposed) has no solution at any sigma^2.
         Verdict::Infeasible => true,
-        Verdict::Candidate => optimum.sigma_squared > requested * (1.0 + REFUTATION_GAP),
+        Verdict::Candidate => optimum.lower_bound.is_some_and(|b| b > requested),
         Verdict::Undecided => false,
     }
 }
 
-/// A fixed sigma^2 counts as refuted only when the full problem's smallest sigma^2 exceeds it by
-/// more than this (relative), well above the accurate solve's 1e-8 gap; closer calls are left
-/// to a fixed-sigma^2 solve of the full problem.
-pub(crate) const REFUTATION_GAP: f64 = 1e-6;
-
 /// [`certified_controller`] for a fixed sigma^2, deciding with accurate solves of the smallest
 /// sigma^2 where the dense method finds no certified point of the symmetric restriction: the
-/// symmetric relaxation's first, then the full problem's. Either refutes the request (smallest
-/// sigma^2 above it, or no solution at all); the full problem's, when it was solved, is also where
+/// symmetric relaxation's first, then the full problem's. Either refutes the request (a checked
+/// lower bound on its smallest sigma^2 above it, or no solution at all); the full problem's, when
+/// it was solved, is also where
 /// the nearest feasible settings start, so it is returned for them. Clarabel is not asked about
 /// the restriction: its "infeasible" would prove nothing, and a feasible request the dense method
 /// misses still gets its table from the full problem's search below.
@@ -172,13 +170,17 @@ pub(crate) fn certified_controller_or_smallest_sigma(
     let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..problem.clone() };
     // The symmetric relaxation (half the full problem's cones) refutes most infeasible requests:
     // its smallest sigma^2 is at most 1.5% below the full problem's on the paper's polytope.
-    if let Some(relaxed) = minimize.solve(Encoding::SymmetricRelaxation, SolverSettings::ACCURATE) {
+    let record = |runs: &mut Vec<SolverRun>, c: &ControllerCandidate| {
         runs.push(SolverRun {
             stage: SMALLEST_SIGMA_RELAXATION_STAGE.into(),
-            verdict: relaxed.verdict,
+            verdict: c.verdict,
             certified: false,
-            report: relaxed.report.clone(),
-        });
+            report: c.report.clone(),
+        })
+    };
+    let relaxed = minimize
+        .solve_dense_first(Encoding::SymmetricRelaxation, SolverSettings::ACCURATE, |c| record(runs, c));
+    if let Some(relaxed) = relaxed {
         if refutes(&relaxed, requested) {
             return (Search::Infeasible, None);
         }
