@@ -226,7 +226,26 @@ impl ControllerProblem<'_> {
 mod tests {
     use super::*;
     use crate::input::from_json;
-    use crate::specification::Specification;
+    use crate::specification::{Specification, ValidSpec};
+
+    /// The paper's request (sigma^2 = 5, infeasible) and its polytope.
+    fn paper() -> (ValidSpec, Polytope) {
+        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
+        let spec = spec.validate().unwrap();
+        let polytope = Polytope::from_spec(&spec);
+        (spec, polytope)
+    }
+
+    /// The smallest sigma^2 of Lemma 1 + 2 at `gamma`, with the paper's initial error.
+    fn smallest_sigma<'a>(spec: &ValidSpec, polytope: &'a Polytope, gamma: f64) -> ControllerProblem<'a> {
+        ControllerProblem {
+            polytope,
+            decay_rate: gamma,
+            sigma_squared: SigmaSquared::Minimize,
+            initial_error: spec.input_limit.initial_error,
+            ellipsoid_box: None,
+        }
+    }
 
     /// The symmetric encoding is a restriction, but on the paper's case it loses (almost) nothing:
     /// the smallest sigma^2 of both encodings agree (NOTES.md found 1e-5 with two other stacks).
@@ -236,16 +255,8 @@ mod tests {
     /// under 1e-4; both agree to 3 significant digits everywhere, and the restriction never does better.
     #[test]
     fn symmetric_and_full_encodings_agree_on_the_smallest_sigma_squared() {
-        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
-        let spec = spec.validate().unwrap();
-        let polytope = Polytope::from_spec(&spec);
-        let problem = ControllerProblem {
-            polytope: &polytope,
-            decay_rate: spec.decay_rate,
-            sigma_squared: SigmaSquared::Minimize,
-            initial_error: spec.input_limit.initial_error,
-            ellipsoid_box: None,
-        };
+        let (spec, polytope) = paper();
+        let problem = smallest_sigma(&spec, &polytope, spec.decay_rate);
         let full = problem.solve(Encoding::Full, SolverSettings::ACCURATE).unwrap();
         let sym = problem.solve(Encoding::Symmetric, SolverSettings::ACCURATE).unwrap();
         assert_eq!((full.verdict, sym.verdict), (Verdict::Candidate, Verdict::Candidate));
@@ -269,17 +280,9 @@ mod tests {
     /// relative for the orderings: each SDP is solved to a 1e-8 gap.
     #[test]
     fn the_relaxation_bounds_the_full_problem_from_below() {
-        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
-        let spec = spec.validate().unwrap();
-        let polytope = Polytope::from_spec(&spec);
+        let (spec, polytope) = paper();
         for gamma in [0.02, spec.decay_rate, 0.07] {
-            let problem = ControllerProblem {
-                polytope: &polytope,
-                decay_rate: gamma,
-                sigma_squared: SigmaSquared::Minimize,
-                initial_error: spec.input_limit.initial_error,
-                ellipsoid_box: None,
-            };
+            let problem = smallest_sigma(&spec, &polytope, gamma);
             let [relaxed, full, restricted] =
                 [Encoding::SymmetricRelaxation, Encoding::Full, Encoding::Symmetric].map(|e| {
                     let c = problem.solve(e, SolverSettings::ACCURATE).unwrap();
@@ -307,16 +310,8 @@ mod tests {
     /// agreed to 2e-4 relative here. Tolerance 2e-3 relative, ten times that.
     #[test]
     fn the_dual_slope_matches_a_finite_difference() {
-        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
-        let spec = spec.validate().unwrap();
-        let polytope = Polytope::from_spec(&spec);
-        let at = |gamma: f64| ControllerProblem {
-            polytope: &polytope,
-            decay_rate: gamma,
-            sigma_squared: SigmaSquared::Minimize,
-            initial_error: spec.input_limit.initial_error,
-            ellipsoid_box: None,
-        };
+        let (spec, polytope) = paper();
+        let at = |gamma: f64| smallest_sigma(&spec, &polytope, gamma);
         let (gamma, h) = (spec.decay_rate, 5e-5);
         for encoding in [Encoding::Full, Encoding::Symmetric, Encoding::SymmetricRelaxation] {
             let solve = |g: f64| at(g).solve(encoding, SolverSettings::ACCURATE).unwrap();
@@ -352,17 +347,9 @@ mod tests {
     /// given: each has a Cholesky factor by its own stopping rule, checked here by eigenvalues.
     #[test]
     fn the_dense_method_agrees_with_clarabel() {
-        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
-        let spec = spec.validate().unwrap();
-        let polytope = Polytope::from_spec(&spec);
+        let (spec, polytope) = paper();
         for gamma in [0.02, spec.decay_rate, 0.07] {
-            let minimize = ControllerProblem {
-                polytope: &polytope,
-                decay_rate: gamma,
-                sigma_squared: SigmaSquared::Minimize,
-                initial_error: spec.input_limit.initial_error,
-                ellipsoid_box: None,
-            };
+            let minimize = smallest_sigma(&spec, &polytope, gamma);
             for encoding in [Encoding::Full, Encoding::Symmetric, Encoding::SymmetricRelaxation] {
                 let accurate = minimize.solve(encoding, SolverSettings::ACCURATE).unwrap();
                 let dense = minimize.solve(encoding, SolverSettings::DENSE).unwrap();
@@ -401,16 +388,8 @@ mod tests {
     /// bound.
     #[test]
     fn the_checked_lower_bound_holds_and_is_tight() {
-        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
-        let spec = spec.validate().unwrap();
-        let polytope = Polytope::from_spec(&spec);
-        let minimize = ControllerProblem {
-            polytope: &polytope,
-            decay_rate: spec.decay_rate,
-            sigma_squared: SigmaSquared::Minimize,
-            initial_error: spec.input_limit.initial_error,
-            ellipsoid_box: None,
-        };
+        let (spec, polytope) = paper();
+        let minimize = smallest_sigma(&spec, &polytope, spec.decay_rate);
         for encoding in [Encoding::SymmetricRelaxation, Encoding::Full] {
             let (problem, _) = minimize.build(encoding).unwrap();
             let feasible = problem.solve(SolverSettings::DENSE);
