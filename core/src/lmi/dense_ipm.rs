@@ -181,7 +181,9 @@ fn sym<const N: usize>(a: &SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
 /// `L^-1` of `A = L L'`: `alpha <= -1 / lambda_min(L^-1 dA L^-T)`.
 fn longest<const N: usize>(l_inv: &SMatrix<f64, N, N>, d: &SMatrix<f64, N, N>) -> f64 {
     let lmin = smallest_eigenvalue(&(l_inv * d * l_inv.transpose()));
-    if lmin < 0.0 {
+    if lmin == f64::NEG_INFINITY {
+        0.0
+    } else if lmin < 0.0 {
         (-STEP_FRACTION / lmin).min(1.0)
     } else {
         1.0
@@ -445,6 +447,11 @@ fn step(
 /// (most of the LMIs; the trigonometric solution of the characteristic cubic), else by nalgebra's
 /// symmetric QR. Only step lengths depend on it, and they keep 5% clear of the boundary.
 fn smallest_eigenvalue<const N: usize>(a: &SMatrix<f64, N, N>) -> f64 {
+    // nalgebra's symmetric QR has no iteration limit and never converges on a NaN: a direction
+    // that is not finite gets no step at all (the run then ends on short steps).
+    if !a.iter().all(|v| v.is_finite()) {
+        return f64::NEG_INFINITY;
+    }
     let s = |r: usize, c: usize| 0.5 * (a[(r, c)] + a[(c, r)]);
     match N {
         1 => a[(0, 0)],
@@ -504,5 +511,9 @@ mod tests {
         check::<3>(&mut rng);
         check::<4>(&mut rng);
         check::<5>(&mut rng);
+        // Not finite: no step (nalgebra's QR would never return).
+        let mut nan = SMatrix::<f64, 4, 4>::identity();
+        nan[(1, 2)] = f64::NAN;
+        assert_eq!(smallest_eigenvalue(&nan), f64::NEG_INFINITY);
     }
 }

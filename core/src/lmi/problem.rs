@@ -266,6 +266,10 @@ impl LmiProblem {
             }
         }
         let y = gram.cholesky()?.solve(&residual);
+        // nalgebra's symmetric QR below never returns on a NaN.
+        if !y.iter().chain(z).all(|v| v.is_finite()) {
+            return None;
+        }
         let mut bound = 0.0;
         for (zk, c, vars, f) in &blocks {
             let mut corrected = zk.clone();
