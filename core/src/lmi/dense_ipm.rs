@@ -132,10 +132,7 @@ impl<const N: usize> Lmis<N> {
     }
 
     fn push(&mut self, index: usize, matrix: &AffineMatrix, start: f64) {
-        let mut vars: Vec<usize> =
-            (0..N * N).flat_map(|k| matrix.get(k % N, k / N).terms.iter().map(|&(v, _)| v)).collect();
-        vars.sort_unstable();
-        vars.dedup();
+        let vars = matrix.variables();
         let mut f = vec![SMatrix::<f64, N, N>::zeros(); vars.len()];
         for r in 0..N {
             for c in 0..N {

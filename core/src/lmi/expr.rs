@@ -92,6 +92,14 @@ impl AffineMatrix {
         Self::from_fn(n, n, |r, c| if r == c { e.clone() } else { AffineExpr::default() })
     }
 
+    /// The variables any entry involves, sorted, each once.
+    pub(crate) fn variables(&self) -> Vec<Var> {
+        let mut vars: Vec<Var> = self.data.iter().flat_map(|e| e.terms.iter().map(|t| t.0)).collect();
+        vars.sort_unstable();
+        vars.dedup();
+        vars
+    }
+
     pub(crate) fn rows(&self) -> usize {
         self.rows
     }

@@ -140,8 +140,8 @@ impl LmiProblem {
         self.objective.push((var, coeff));
     }
 
-    /// Solves with the dense interior-point method first where the settings allow it, and with
-    /// Clarabel where they do not or where the dense method does not converge.
+    /// Solves with the method the settings name (falling back from one to the other is the
+    /// searches' choice, not this layer's).
     pub(crate) fn solve(&self, settings: SolverSettings) -> LmiSolution {
         match settings.method {
             Method::Dense => self.solve_dense(settings),
@@ -243,10 +243,7 @@ impl LmiProblem {
                 }
             }
             let coefficient = |v: Var| DMatrix::from_fn(n, n, |r, c| con.matrix.get(r, c).coefficient(v));
-            let mut vars: Vec<Var> =
-                (0..n * n).flat_map(|k| con.matrix.get(k % n, k / n).terms.iter().map(|t| t.0)).collect();
-            vars.sort_unstable();
-            vars.dedup();
+            let vars = con.matrix.variables();
             let f: Vec<DMatrix<f64>> = vars.iter().map(|&v| coefficient(v)).collect();
             let c = DMatrix::from_fn(n, n, |r, col| con.matrix.get(r, col).constant);
             blocks.push((zk, c, vars, f));

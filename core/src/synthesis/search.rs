@@ -150,8 +150,7 @@ fn refutes(optimum: &ControllerCandidate, requested: f64) -> bool {
 /// sigma^2 where the dense method finds no certified point of the symmetric restriction: the
 /// symmetric relaxation's first, then the full problem's. Either refutes the request (a checked
 /// lower bound on its smallest sigma^2 above it, or no solution at all); the full problem's, when
-/// it was solved, is also where
-/// the nearest feasible settings start, so it is returned for them. Clarabel is not asked about
+/// it was solved, is also where the nearest feasible settings start, so it is returned for them. Clarabel is not asked about
 /// the restriction: its "infeasible" would prove nothing, and a feasible request the dense method
 /// misses still gets its table from the full problem's search below.
 pub(crate) fn certified_controller_or_smallest_sigma(
