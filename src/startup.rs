@@ -181,6 +181,7 @@ pub async fn serve(args: ServeArgs) -> Result<(), StartupError> {
     };
     tracing::info!(kid = %ctx.keys.signing_key().kid, "signing key loaded");
     let metrics = std::sync::Arc::clone(&ctx.metrics);
+    tokio::spawn(crate::telemetry::log_client_errors_periodically(Arc::clone(&metrics)));
     tokio::spawn(reload_on_hangup(Arc::clone(&ctx.tokens), certificate.clone()));
     let app = app(ctx);
     let tls = match &certificate {

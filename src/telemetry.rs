@@ -4,19 +4,33 @@
 use crate::configuration::LogFormat;
 use std::collections::BTreeMap;
 use std::fmt::Write;
+use std::io::IsTerminal;
 use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tracing_subscriber::EnvFilter;
 
-/// Installs the global subscriber (`RUST_LOG` overrides the default `info`); logs go to stderr.
+/// How often the count of refused requests (4xx) is logged; each one is logged at debug only.
+pub const CLIENT_ERROR_PERIOD: Duration = Duration::from_secs(10);
+
+/// Installs the global subscriber (`RUST_LOG` overrides the default `info`); logs go to stderr,
+/// coloured only when stderr is a terminal and `NO_COLOR` is unset or empty: escape codes in a
+/// log file or a journal are noise to every reader but a terminal.
 pub fn init(format: LogFormat) {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(colour(std::io::stderr().is_terminal(), std::env::var_os("NO_COLOR")));
     let _ = match format {
         LogFormat::Compact => builder.compact().try_init(),
         LogFormat::Json => builder.json().try_init(),
     };
+}
+
+/// Colour for a terminal, unless `NO_COLOR` is set to a non-empty value (<https://no-color.org>).
+fn colour(terminal: bool, no_color: Option<std::ffi::OsString>) -> bool {
+    terminal && no_color.is_none_or(|v| v.is_empty())
 }
 
 /// Upper bounds (seconds) of the latency histogram buckets.
@@ -38,6 +52,16 @@ pub struct Metrics {
     syntheses_total: AtomicU64,
     syntheses_rejected: AtomicU64,
     connections: Connections,
+    client_errors: ClientErrors,
+}
+
+/// Refused requests (4xx) since the last summary line: logged as one count per period, not one
+/// line each, since anyone can send them by the thousand a second (a log filling the disk).
+/// 401s are counted apart: repeated ones are someone trying tokens, which an operator should see.
+#[derive(Default)]
+struct ClientErrors {
+    refused: AtomicU64,
+    unauthorized: AtomicU64,
 }
 
 /// Connection counts of the accept loop (`http::connections`).
@@ -62,6 +86,27 @@ impl Metrics {
         }
         h.sum += secs;
         h.count += 1;
+    }
+
+    /// Counts a refused request (a 4xx) for the next [`Metrics::log_client_errors`] line.
+    pub fn client_error(&self, status: u16) {
+        self.client_errors.refused.fetch_add(1, Ordering::Relaxed);
+        if status == 401 {
+            self.client_errors.unauthorized.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Logs the refused requests counted since the last call, if any: at warn when some were
+    /// 401s (someone without a valid token kept trying), else at info. One line per call.
+    pub fn log_client_errors(&self, period: Duration) {
+        let refused = self.client_errors.refused.swap(0, Ordering::Relaxed);
+        let unauthorized = self.client_errors.unauthorized.swap(0, Ordering::Relaxed);
+        let secs = period.as_secs();
+        if unauthorized > 0 {
+            tracing::warn!(refused, unauthorized, "{refused} requests refused (4xx) in the last {secs} s, {unauthorized} of them 401 (no valid token)");
+        } else if refused > 0 {
+            tracing::info!(refused, "{refused} requests refused (4xx) in the last {secs} s");
+        }
     }
 
     /// Counts a synthesis for as long as the guard lives.
@@ -189,6 +234,18 @@ impl Metrics {
     }
 }
 
+/// Logs the count of refused requests every [`CLIENT_ERROR_PERIOD`] (a task for the service's
+/// lifetime): at most one line per period, whatever clients send.
+pub async fn log_client_errors_periodically(metrics: Arc<Metrics>) {
+    let mut ticks = tokio::time::interval(CLIENT_ERROR_PERIOD);
+    ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    ticks.tick().await; // The first tick is at once.
+    loop {
+        ticks.tick().await;
+        metrics.log_client_errors(CLIENT_ERROR_PERIOD);
+    }
+}
+
 fn load(a: &AtomicU64) -> String {
     a.load(Ordering::Relaxed).to_string()
 }
@@ -199,5 +256,18 @@ pub struct InFlight(Arc<Metrics>);
 impl Drop for InFlight {
     fn drop(&mut self) {
         self.0.syntheses_in_flight.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn colour_only_on_a_terminal_and_never_under_no_color() {
+        assert!(colour(true, None));
+        assert!(colour(true, Some("".into())), "an empty NO_COLOR does not count");
+        assert!(!colour(true, Some("1".into())));
+        assert!(!colour(false, None), "a file or a pipe gets no escape codes");
     }
 }

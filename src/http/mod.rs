@@ -161,8 +161,9 @@ pub fn openapi() -> utoipa::openapi::OpenApi {
 }
 
 /// Counts requests by method and route template (never by raw path or an invented method, which
-/// would make the label set unbounded), and logs every error response (4xx at info, 5xx at
-/// error): successes are counted, not logged, since downloads run at tens of thousands a second.
+/// would make the label set unbounded), and logs every 5xx at error. A 4xx is logged at debug and
+/// counted for the periodic summary line (`telemetry::log_client_errors_periodically`): anyone
+/// can send thousands a second, and one line each would fill the disk. Successes are counted only.
 async fn observe(State(ctx): State<ApiContext>, request: Request, next: Next) -> Response {
     let started = Instant::now();
     let method = method_label(request.method());
@@ -175,7 +176,8 @@ async fn observe(State(ctx): State<ApiContext>, request: Request, next: Next) ->
     if status >= 500 {
         tracing::error!(method, route, status, ms, "request failed");
     } else if status >= 400 {
-        tracing::info!(method, route, status, ms, "request refused");
+        ctx.metrics.client_error(status);
+        tracing::debug!(method, route, status, ms, "request refused");
     }
     response
 }
