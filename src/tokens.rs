@@ -3,6 +3,12 @@
 //! The token file holds one `name token` per line (`#` starts a comment line). A file whose
 //! line is a bare token, as the generated `DATA_DIR/api-token` is, names it `default`. Errors
 //! name the line, never the token: a start-up log must not leak one.
+//!
+//! A token is what an `Authorization: Bearer` header can carry (RFC 6750's b64token: letters,
+//! digits, `-._~+/`, then `=` padding only at the end): a token with any other character (a
+//! control character, a non-ASCII letter) would load and then never authenticate, so the file
+//! is refused instead. A UTF-8 byte order mark at the start of the file is dropped: it is an
+//! artefact of the editor that saved the file, not part of the first token.
 
 use crate::signing::{Insecure, KeyError, Permissions};
 use std::fmt;
@@ -32,6 +38,12 @@ pub enum TokenFileError {
     Name { line: usize, name: String },
     #[error("line {line}: the token of `{name}` must be at least {MIN_TOKEN_CHARS} characters")]
     Short { line: usize, name: String },
+    /// A token a Bearer header cannot carry: it would load, then never authenticate.
+    #[error(
+        "line {line}: the token of `{name}` has {found} at character {at}, which an Authorization \
+         Bearer header cannot carry (a token is letters, digits and - . _ ~ + /, then = at the end only)"
+    )]
+    Character { line: usize, name: String, at: usize, found: String },
     #[error("line {line}: the name `{name}` is given twice")]
     DuplicateName { line: usize, name: String },
     /// Two names with one token would make the audit trail name the wrong writer.
@@ -54,9 +66,35 @@ fn valid_name(name: &str) -> bool {
         && name.bytes().all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'@' | b'-'))
 }
 
+/// What some editors put at the start of a UTF-8 file.
+const BYTE_ORDER_MARK: char = '\u{feff}';
+
+/// The first character (1-based position) that puts `token` outside RFC 6750's b64token:
+/// `1*( ALPHA / DIGIT / "-" / "." / "_" / "~" / "+" / "/" ) *"="`.
+fn first_non_bearer_char(token: &str) -> Option<(usize, char)> {
+    let body = token.trim_end_matches('=');
+    let allowed = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '.' | '_' | '~' | '+' | '/');
+    if body.is_empty() {
+        return token.chars().next().map(|c| (1, c));
+    }
+    body.chars().enumerate().find(|(_, c)| !allowed(*c)).map(|(i, c)| (i + 1, c))
+}
+
+/// A refused character, named so that the operator can find it in an editor: control and
+/// non-ASCII characters by code point, since they are invisible or look like others.
+fn describe(c: char) -> String {
+    match c {
+        BYTE_ORDER_MARK => "a byte order mark (U+FEFF)".into(),
+        c if c.is_control() => format!("a control character (U+{:04X})", u32::from(c)),
+        c if !c.is_ascii() => format!("a non-ASCII character (U+{:04X})", u32::from(c)),
+        c => format!("`{c}`"),
+    }
+}
+
 impl Tokens {
     /// Parses a token file's text (see the module doc).
     pub fn parse(text: &str) -> Result<Self, TokenFileError> {
+        let text = text.strip_prefix(BYTE_ORDER_MARK).unwrap_or(text);
         let mut entries: Vec<(String, String)> = Vec::new();
         for (index, raw) in text.lines().enumerate() {
             let line = index + 1;
@@ -86,6 +124,9 @@ impl Tokens {
         let named = || name.to_string();
         if !valid_name(name) {
             return Err(TokenFileError::Name { line, name: named() });
+        }
+        if let Some((at, c)) = first_non_bearer_char(token) {
+            return Err(TokenFileError::Character { line, name: named(), at, found: describe(c) });
         }
         if token.chars().count() < MIN_TOKEN_CHARS {
             return Err(TokenFileError::Short { line, name: named() });
@@ -226,5 +267,35 @@ mod tests {
             assert!(!error.to_string().contains(A) && !error.to_string().contains(B), "{error}");
         }
         assert!(Tokens::parse(&format!("{} {A}", "n".repeat(65))).is_err(), "names are at most 64");
+    }
+
+    #[test]
+    fn a_token_a_bearer_header_cannot_carry_is_refused_naming_line_and_character() {
+        let refused = |text: &str| match Tokens::parse(text) {
+            Err(TokenFileError::Character { line, at, found, .. }) => (line, at, found),
+            other => panic!("{text:?}: {other:?}"),
+        };
+        assert_eq!(
+            refused(&format!("# x\nalice {A}\u{e9}")),
+            (2, 21, "a non-ASCII character (U+00E9)".into())
+        );
+        assert_eq!(refused(&format!("aaaa\u{1}{A}")), (1, 5, "a control character (U+0001)".into()));
+        assert_eq!(refused(&format!("{A}!")), (1, 21, "`!`".into()));
+        assert_eq!(refused(&format!("{A}=a")).1, 21, "= pads the end only");
+        assert_eq!(refused(&format!("alice \u{feff}{A}")).2, "a byte order mark (U+FEFF)");
+        assert_eq!(refused("alice ================").1, 1, "padding alone is no token");
+        let error = Tokens::parse(&format!("alice {A}\u{7f}")).unwrap_err().to_string();
+        assert!(error.contains("line 1") && !error.contains(A), "{error}");
+        // Every character RFC 6750 allows, padding included.
+        let all = "AZaz09-._~+/AZaz09==";
+        assert_eq!(Tokens::parse(&format!("alice {all}")).unwrap().identify(all), Some("alice"));
+    }
+
+    #[test]
+    fn a_byte_order_mark_at_the_start_of_the_file_is_not_part_of_the_token() {
+        let tokens = Tokens::parse(&format!("\u{feff}{A}\n")).unwrap();
+        assert_eq!(tokens.identify(A), Some(DEFAULT_NAME));
+        let tokens = Tokens::parse(&format!("\u{feff}# writers\nalice {A}\n")).unwrap();
+        assert_eq!(tokens.identify(A), Some("alice"));
     }
 }

@@ -83,8 +83,9 @@ fn key_files(data_dir: &Path) -> Vec<PathBuf> {
 
 /// How one `pdc-gains serve` start went.
 enum Start {
-    /// It logged `listening on`; the child is killed when this is dropped.
-    Listening { child: Child, log: String, base: String },
+    /// It logged `listening on`; the child is killed when this is dropped. `later` has the
+    /// lines logged after that.
+    Listening { child: Child, log: String, base: String, later: mpsc::Receiver<String> },
     /// It exited by itself before listening.
     Exited { status: ExitStatus, log: String, after: Duration },
 }
@@ -126,7 +127,7 @@ fn start(data_dir: &Path, extra: &[&str]) -> Start {
                 log.push_str(&line);
                 log.push('\n');
                 if let Some(addr) = crate::common::server::listening_address(&line) {
-                    return Start::Listening { child, log, base: format!("http://{addr}") };
+                    return Start::Listening { child, log, base: format!("http://{addr}"), later: rx };
                 }
             }
             // The pipe closed: the process is exiting.
@@ -306,4 +307,79 @@ fn keys_rotate_refuses_a_key_file_others_may_read() {
     assert!(ok, "{stderr}");
     let jwks: Value = serde_json::from_str(&jwks).unwrap();
     assert_eq!(jwks["keys"].as_array().unwrap().len(), 2);
+}
+
+/// Writes a token file (mode 0600) and returns the flag pair that names it.
+fn token_file(path: &Path, text: &str) -> [String; 2] {
+    std::fs::write(path, text).unwrap();
+    chmod(path, 0o600);
+    ["--api-token-file".to_string(), path.display().to_string()]
+}
+
+/// The status of a write with this token: 401 when it does not authenticate, 422 when it does
+/// (the body `{}` is no specification, so nothing is synthesized).
+fn write_status(base: &str, token: &str) -> u16 {
+    let client = reqwest::blocking::Client::builder().timeout(Duration::from_secs(10)).build().unwrap();
+    let response = client
+        .post(format!("{base}/v1/gain-tables"))
+        .bearer_auth(token)
+        .header("content-type", "application/json")
+        .body("{}")
+        .send()
+        .unwrap();
+    response.status().as_u16()
+}
+
+const TOKEN: &str = "0123456789abcdef0123456789abcdef";
+
+#[test]
+fn a_token_file_saved_with_a_byte_order_mark_authenticates_its_token() {
+    let dir = tempfile::tempdir().unwrap();
+    let flags = token_file(&dir.path().join("token"), &format!("\u{feff}{TOKEN}\r\n"));
+    let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
+    let started = start(&dir.path().join("data"), &flags);
+    let Start::Listening { base, .. } = &started else { panic!("the start is not refused") };
+    assert_eq!(write_status(base, TOKEN), 422, "the token after the BOM authenticates");
+}
+
+#[test]
+fn a_token_file_with_a_token_no_bearer_header_can_carry_refuses_the_start_naming_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("token");
+    for (text, found) in [
+        (format!("# writers\nalice {TOKEN}\u{e9}\n"), "a non-ASCII character (U+00E9)"),
+        (format!("# writers\nalice {TOKEN}\u{1}x\n"), "a control character (U+0001)"),
+        (format!("# writers\nalice \u{feff}{TOKEN}\n"), "a byte order mark (U+FEFF)"),
+    ] {
+        let flags = token_file(&path, &text);
+        let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
+        let log = refused(&dir.path().join("data"), &flags);
+        let named = format!("API token file {}: line 2", path.display());
+        assert!(log.contains(&named) && log.contains(found), "names file, line and character:\n{log}");
+        assert!(!log.contains(TOKEN), "the token is not logged:\n{log}");
+    }
+}
+
+#[test]
+fn sighup_keeps_the_tokens_in_force_when_the_new_file_has_a_token_that_cannot_authenticate() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("token");
+    let flags = token_file(&path, &format!("alice {TOKEN}\n"));
+    let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
+    let started = start(&dir.path().join("data"), &flags);
+    let Start::Listening { child, base, later, .. } = &started else { panic!("the start is not refused") };
+    assert_eq!(write_status(base, TOKEN), 422);
+    let new = "abcdefabcdefabcdef\u{e9}";
+    token_file(&path, &format!("# rotated\nalice {TOKEN}\nbob {new}\n"));
+    assert!(Command::new("kill").arg("-HUP").arg(child.id().to_string()).status().unwrap().success());
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let line = loop {
+        let line = later.recv_timeout(deadline.saturating_duration_since(Instant::now()));
+        let line = line.expect("the reload is logged within 10 s");
+        if line.contains("SIGHUP") {
+            break line;
+        }
+    };
+    assert!(line.contains("ERROR") && line.contains("not reloaded") && line.contains("line 3"), "{line}");
+    assert_eq!(write_status(base, TOKEN), 422, "the tokens in force stay");
 }
