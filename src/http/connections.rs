@@ -3,14 +3,16 @@
 //! cap on open connections, and waits for clients forever at shutdown.
 //!
 //! Every connection is bounded: its request head must arrive within the header read timeout
-//! (hyper's timer, which also runs between keep-alive requests), its body within the body read
-//! timeout (408), and a connection with no request in flight on which no byte moves for the idle
-//! timeout is closed (a silent client, a half-sent head, a client that stopped reading its
-//! response). At the cap, the connection that has waited longest for a request head with nothing
+//! (hyper's timer, which also runs between keep-alive requests; on a TLS connection the
+//! handshake counts toward the first head's budget, from the accept, like the head's first bytes
+//! on a plain one), its body within the body read timeout (408), and a connection with no request
+//! in flight on which no byte moves for the idle timeout is closed (a silent client, a silent or
+//! half-done TLS handshake, a half-sent head, a client that stopped reading its response). At the cap, the connection that has waited longest for a request head with nothing
 //! in flight makes room for the new one; when every connection has a request in flight, the new
 //! one gets a 503 problem at once. After the shutdown signal nothing new is accepted, idle
-//! connections close at once, in-flight requests finish, and whatever is left when the shutdown
-//! timeout ends is closed.
+//! connections close at once, in-flight requests finish; a request still unanswered when the
+//! shutdown timeout ends gets a 503 (`shutting-down`, with `Retry-After`), and whatever is left
+//! after that is closed.
 
 use super::error::ApiError;
 use crate::telemetry::Metrics;
@@ -55,6 +57,14 @@ const REFUSAL_LINGER: Duration = Duration::from_secs(1);
 
 /// How long the accept loop waits after an error such as EMFILE before it tries again.
 const ACCEPT_BACKOFF: Duration = Duration::from_millis(20);
+
+/// At the end of the shutdown timeout: how long the requests still in flight have to write their
+/// 503 before every connection left is closed.
+const LAST_ANSWERS: Duration = Duration::from_secs(1);
+
+/// `Retry-After` of the 503 a request gets at the end of the shutdown timeout: a restart (or
+/// another replica taking over) takes seconds.
+const RETRY_AFTER_SHUTDOWN_SECS: u64 = 5;
 
 /// The bounds of every connection, from the `serve` flags.
 #[derive(Debug, Clone)]
@@ -129,6 +139,7 @@ pub async fn serve(
     let limits = Arc::new(limits);
     let registry = Arc::new(Registry::new(limits.max_connections, metrics));
     let (draining_tx, draining) = watch::channel(false);
+    let (out_of_time_tx, out_of_time) = watch::channel(false);
     let refusal = Refusal::new(limits.max_connections);
     tokio::pin!(shutdown);
     let mut accept_errors = ErrorLog::default();
@@ -146,8 +157,13 @@ pub async fn serve(
         match accepted {
             Ok((stream, _)) => match registry.admit() {
                 Some(conn) => {
-                    let task =
-                        Connection { conn, registry: Arc::clone(&registry), limits: Arc::clone(&limits) };
+                    let task = Connection {
+                        conn,
+                        registry: Arc::clone(&registry),
+                        limits: Arc::clone(&limits),
+                        first_head_by: tokio::time::Instant::now() + limits.header_read_timeout,
+                        out_of_time: out_of_time.clone(),
+                    };
                     tokio::spawn(task.run(stream, tls.clone(), router.clone(), draining.clone()));
                 }
                 None if tls.is_some() => drop(stream),
@@ -164,12 +180,18 @@ pub async fn serve(
         }
     }
     drop(listener);
-    drain(&registry, &draining_tx, limits.shutdown_timeout).await;
+    drain(&registry, &draining_tx, &out_of_time_tx, limits.shutdown_timeout).await;
 }
 
-/// After the shutdown signal: idle connections close at once, in-flight requests finish, and
-/// after `timeout` whatever is left is closed.
-async fn drain(registry: &Registry, draining: &watch::Sender<bool>, timeout: Duration) {
+/// After the shutdown signal: idle connections close at once, in-flight requests finish; after
+/// `timeout` the requests not yet answered get a 503 (`out_of_time`), and after that whatever is
+/// left is closed (a response being written to a client that does not read it).
+async fn drain(
+    registry: &Registry,
+    draining: &watch::Sender<bool>,
+    out_of_time: &watch::Sender<bool>,
+    timeout: Duration,
+) {
     let _ = draining.send(true);
     let open = registry.open();
     tracing::info!(
@@ -180,7 +202,13 @@ async fn drain(registry: &Registry, draining: &watch::Sender<bool>, timeout: Dur
     let mut count = registry.count.subscribe();
     if tokio::time::timeout(timeout, count.wait_for(|n| *n == 0)).await.is_err() {
         let left = registry.open();
-        tracing::warn!(left, "shutdown timeout reached; closing the connections still open");
+        tracing::warn!(left, "shutdown timeout reached; answering 503 to the requests in flight");
+        let _ = out_of_time.send(true);
+        let _ = tokio::time::timeout(LAST_ANSWERS, count.wait_for(|n| *n == 0)).await;
+        let left = registry.open();
+        if left > 0 {
+            tracing::warn!(left, "closing the connections still open");
+        }
         registry.evict_all();
         let _ = tokio::time::timeout(Duration::from_secs(1), count.wait_for(|n| *n == 0)).await;
     }
@@ -219,6 +247,8 @@ struct Conn {
     epoch: Instant,
     /// Requests being handled, or whose response is being written.
     busy: AtomicUsize,
+    /// Request heads received so far.
+    requests: AtomicU64,
     /// Bytes of a response handed to hyper but not yet to the kernel: a response whose body
     /// has ended may still be on its way out.
     unflushed: AtomicBool,
@@ -247,6 +277,7 @@ impl Conn {
 
     /// Counts a request as in flight until the guard (moved into its response body) drops.
     fn request_started(self: &Arc<Self>) -> Busy {
+        self.requests.fetch_add(1, Ordering::Relaxed);
         self.busy.fetch_add(1, Ordering::AcqRel);
         Busy(Arc::clone(self))
     }
@@ -327,6 +358,7 @@ impl Registry {
             id: self.next_id.fetch_add(1, Ordering::Relaxed),
             epoch: self.epoch,
             busy: AtomicUsize::new(0),
+            requests: AtomicU64::new(0),
             unflushed: AtomicBool::new(false),
             last_activity: AtomicU64::new(now),
             waiting_since: AtomicU64::new(now),
@@ -393,6 +425,11 @@ struct Connection {
     conn: Arc<Conn>,
     registry: Arc<Registry>,
     limits: Arc<Limits>,
+    /// The accept plus the header read timeout: the TLS handshake and the first request head
+    /// both must be done by then (hyper's own timer would start only after the handshake).
+    first_head_by: tokio::time::Instant,
+    /// Set when the shutdown timeout ends: requests not yet answered get a 503.
+    out_of_time: watch::Receiver<bool>,
 }
 
 impl Drop for Connection {
@@ -415,44 +452,63 @@ impl Connection {
     ) {
         let watched = Watched { stream, conn: Arc::clone(&self.conn) };
         match tls {
-            None => self.serve(watched, router, draining).await,
+            // hyper's header timer starts at the accept: it alone bounds the first head.
+            None => self.serve(watched, router, draining, None).await,
             Some(acceptor) => {
                 if let Some(secured) = self.handshake(acceptor, watched, &mut draining).await {
-                    self.serve(secured, router, draining).await;
+                    self.serve(secured, router, draining, Some(self.first_head_by)).await;
                 }
             }
         }
     }
 
-    /// The TLS handshake, within the header read timeout; None when it fails or times out, or
-    /// when the connection is evicted or the server drains meanwhile.
+    /// The TLS handshake, done by `first_head_by` and closed when silent for the idle timeout
+    /// (a TLS client gets the budget a plain one has); None when it fails or runs out of time,
+    /// or when the connection is evicted or the server drains meanwhile.
     async fn handshake(
         &self,
         acceptor: TlsAcceptor,
         watched: Watched<TcpStream>,
         draining: &mut watch::Receiver<bool>,
     ) -> Option<tokio_rustls::server::TlsStream<Watched<TcpStream>>> {
-        let handshake = tokio::time::timeout(self.limits.header_read_timeout, acceptor.accept(watched));
-        tokio::select! {
-            done = handshake => match done {
-                Ok(Ok(secured)) => Some(secured),
-                Ok(Err(e)) => {
-                    tracing::debug!("TLS handshake failed: {e}");
-                    self.registry.metrics.tls_handshake_failed();
-                    None
+        let handshake = tokio::time::timeout_at(self.first_head_by, acceptor.accept(watched));
+        tokio::pin!(handshake);
+        loop {
+            let idle_left = self.conn.idle_left(self.limits.idle_timeout);
+            tokio::select! {
+                done = &mut handshake => return match done {
+                    Ok(Ok(secured)) => Some(secured),
+                    Ok(Err(e)) => {
+                        tracing::debug!("TLS handshake failed: {e}");
+                        self.registry.metrics.tls_handshake_failed();
+                        None
+                    }
+                    Err(_) => {
+                        self.registry.metrics.tls_handshake_failed();
+                        None
+                    }
+                },
+                () = self.conn.evicted.notified() => return None,
+                _ = draining.wait_for(|d| *d) => return None,
+                () = sleep_or_now(idle_left) => {
+                    if self.conn.idle_left(self.limits.idle_timeout).is_none() {
+                        self.registry.metrics.tls_handshake_failed();
+                        return None;
+                    }
                 }
-                Err(_) => {
-                    self.registry.metrics.tls_handshake_failed();
-                    None
-                }
-            },
-            () = self.conn.evicted.notified() => None,
-            _ = draining.wait_for(|d| *d) => None,
+            }
         }
     }
 
-    async fn serve<S>(&self, io: S, router: Router, mut draining: watch::Receiver<bool>)
-    where
+    /// Serves HTTP/1 on `io` until it ends. `first_head_by`, when given, is when the connection
+    /// closes unless a request head has arrived (hyper's timer bounds every later head).
+    async fn serve<S>(
+        &self,
+        io: S,
+        router: Router,
+        mut draining: watch::Receiver<bool>,
+        first_head_by: Option<tokio::time::Instant>,
+    ) where
         S: AsyncRead + AsyncWrite + Unpin + Send + 'static,
     {
         let io = TokioIo::new(io);
@@ -460,7 +516,9 @@ impl Connection {
             router,
             conn: Arc::clone(&self.conn),
             body_timeout: self.limits.body_read_timeout,
+            out_of_time: self.out_of_time.clone(),
         };
+        let no_head_yet = || self.conn.requests.load(Ordering::Relaxed) == 0;
         let served = http1::Builder::new()
             .timer(TokioTimer::new())
             .header_read_timeout(self.limits.header_read_timeout)
@@ -497,9 +555,31 @@ impl Connection {
                         return;
                     }
                 }
+                () = sleep_until_or_never(first_head_by), if no_head_yet() => {
+                    if no_head_yet() {
+                        return;
+                    }
+                }
             }
         }
     }
+}
+
+async fn sleep_until_or_never(deadline: Option<tokio::time::Instant>) {
+    match deadline {
+        Some(d) => tokio::time::sleep_until(d).await,
+        None => std::future::pending().await,
+    }
+}
+
+/// The 503 of a request cut off by the end of the shutdown timeout; the connection closes after it.
+fn shutting_down() -> axum::response::Response {
+    use axum::response::IntoResponse;
+    let mut response = ApiError::ShuttingDown { retry_after_secs: RETRY_AFTER_SHUTDOWN_SECS }.into_response();
+    response
+        .headers_mut()
+        .insert(hyper::header::CONNECTION, hyper::header::HeaderValue::from_static("close"));
+    response
 }
 
 async fn sleep_or_now(duration: Option<Duration>) {
@@ -509,12 +589,15 @@ async fn sleep_or_now(duration: Option<Duration>) {
 }
 
 /// Hands each request to the router, its body under the body read timeout, and counts it as in
-/// flight until its response has been written.
+/// flight until its response has been written. A request whose response has not begun when the
+/// shutdown timeout ends is answered 503 instead (its handler is dropped), so that its client
+/// learns to retry rather than meeting a torn connection.
 #[derive(Clone)]
 struct RequestService {
     router: Router,
     conn: Arc<Conn>,
     body_timeout: Duration,
+    out_of_time: watch::Receiver<bool>,
 }
 
 impl hyper::service::Service<hyper::Request<Incoming>> for RequestService {
@@ -528,8 +611,13 @@ impl hyper::service::Service<hyper::Request<Incoming>> for RequestService {
         let timeout = self.body_timeout;
         let request = request.map(|body| DeadlineBody { body, deadline, timeout, sleep: None });
         let router = self.router.clone();
+        let mut out_of_time = self.out_of_time.clone();
         Box::pin(async move {
-            let response = router.oneshot(request).await?;
+            let response = tokio::select! {
+                biased;
+                response = router.oneshot(request) => response?,
+                Ok(_) = out_of_time.wait_for(|t| *t) => shutting_down(),
+            };
             Ok(response.map(|body| Tracked { body, _busy: busy }))
         })
     }

@@ -54,6 +54,9 @@ pub enum ApiError {
     /// Every connection the server keeps open has a request in flight.
     #[error("the server has {limit} connections open, each with a request in flight; retry later")]
     TooManyConnections { limit: usize, retry_after_secs: u64 },
+    /// The service is stopping and its shutdown timeout ended before this request was answered.
+    #[error("the service is shutting down and this request did not finish within its shutdown timeout; retry later")]
+    ShuttingDown { retry_after_secs: u64 },
     #[error("internal error")]
     Internal(String),
 }
@@ -119,9 +122,10 @@ impl ApiError {
             Self::Unauthorized => StatusCode::UNAUTHORIZED,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
-            Self::Overloaded { .. } | Self::StoreUnavailable(_) | Self::TooManyConnections { .. } => {
-                StatusCode::SERVICE_UNAVAILABLE
-            }
+            Self::Overloaded { .. }
+            | Self::StoreUnavailable(_)
+            | Self::TooManyConnections { .. }
+            | Self::ShuttingDown { .. } => StatusCode::SERVICE_UNAVAILABLE,
             Self::InsufficientStorage(_) => StatusCode::INSUFFICIENT_STORAGE,
             Self::BodyTimeout { .. } => StatusCode::REQUEST_TIMEOUT,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
@@ -145,6 +149,7 @@ impl ApiError {
             Self::InsufficientStorage(_) => "insufficient-storage",
             Self::BodyTimeout { .. } => "body-timeout",
             Self::TooManyConnections { .. } => "too-many-connections",
+            Self::ShuttingDown { .. } => "shutting-down",
             Self::Internal(_) => "internal",
         }
     }
@@ -200,7 +205,9 @@ impl IntoResponse for ApiError {
             Self::Unauthorized => {
                 headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
             }
-            Self::Overloaded { retry_after_secs } | Self::TooManyConnections { retry_after_secs, .. } => {
+            Self::Overloaded { retry_after_secs }
+            | Self::TooManyConnections { retry_after_secs, .. }
+            | Self::ShuttingDown { retry_after_secs } => {
                 headers.insert(header::RETRY_AFTER, HeaderValue::from(*retry_after_secs));
             }
             _ => {}

@@ -545,3 +545,99 @@ fn the_connection_flags_show_their_defaults() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--idle-timeout"));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_request_still_in_flight_at_the_shutdown_timeout_gets_a_503_not_a_torn_connection() {
+    let mut service = Service::start(&["--shutdown-timeout", "2s"]);
+    // In flight until the deadline: a body that never ends (the body timeout, 30 s, is longer).
+    let mut endless = endless_body(&service.addr, &service.token()).await;
+    sleep(Duration::from_millis(200)).await;
+    let signalled = Instant::now();
+    service.terminate();
+    let reply = timeout(Duration::from_secs(10), read_reply(&mut endless))
+        .await
+        .expect("an answer within 10 s of SIGTERM")
+        .expect("a whole response, not a torn connection");
+    let took = signalled.elapsed();
+    assert_eq!(reply.status, 503, "{reply:?}");
+    assert_eq!(reply.problem()["type"], "urn:pdc-gains:problem:shutting-down");
+    assert_eq!(reply.header("retry-after"), Some("5"), "{reply:?}");
+    assert!(took >= Duration::from_millis(1500), "answered after {took:?}, before the 2 s shutdown timeout");
+    assert!(closed_after(endless, Instant::now(), Duration::from_secs(5)).await.is_some(), "then closed");
+    let status = service.exited_within(Duration::from_secs(10)).await.expect("exits after the 503");
+    assert!(status.success(), "{status:?}");
+}
+
+/// A self-signed certificate for 127.0.0.1 (rcgen) in `dir`: the `serve` flags that name it,
+/// and a client configuration that trusts exactly it.
+fn tls_pair(dir: &std::path::Path) -> (Vec<String>, Arc<rustls::ClientConfig>) {
+    use std::os::unix::fs::PermissionsExt;
+    let made = rcgen::generate_simple_self_signed(vec!["127.0.0.1".to_string()]).unwrap();
+    let (cert, key) = (dir.join("tls.crt"), dir.join("tls.key"));
+    std::fs::write(&cert, made.cert.pem()).unwrap();
+    std::fs::write(&key, made.signing_key.serialize_pem()).unwrap();
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let client = pdc_gains::tls::pinned_client_config(&cert).unwrap();
+    let flags = ["--tls-cert", cert.to_str().unwrap(), "--tls-key", key.to_str().unwrap()];
+    (flags.map(String::from).to_vec(), client)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_tls_connection_closes_at_the_idle_timeout_like_a_plain_one() {
+    let files = tempfile::tempdir().unwrap();
+    let (flags, _) = tls_pair(files.path());
+    let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
+    // The defaults: idle timeout 5 s, header read timeout 10 s.
+    let service = Service::start(&flags);
+    let mut silent = Vec::new();
+    for _ in 0..3 {
+        silent.push((TcpStream::connect(&service.addr).await.unwrap(), Instant::now()));
+    }
+    // And one that sent half a ClientHello's record header, then nothing.
+    let mut half = TcpStream::connect(&service.addr).await.unwrap();
+    half.write_all(&[0x16, 0x03, 0x01]).await.unwrap();
+    silent.push((half, Instant::now()));
+    let times = close_times(watch_all(silent, Duration::from_secs(15))).await;
+    assert_closed_between("silent TLS connections", &times, Duration::from_secs(4), Duration::from_secs(8));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tls_handshake_counts_toward_the_head_budget_from_the_accept() {
+    let files = tempfile::tempdir().unwrap();
+    let (flags, client) = tls_pair(files.path());
+    let mut flags: Vec<&str> = flags.iter().map(String::as_str).collect();
+    // A long idle timeout: only the head budget (4 s) may close it.
+    flags.extend(["--header-read-timeout", "4s", "--idle-timeout", "60s"]);
+    let service = Service::start(&flags);
+    let tcp = TcpStream::connect(&service.addr).await.unwrap();
+    let accepted = Instant::now();
+    sleep(Duration::from_secs(3)).await;
+    let name = rustls::pki_types::ServerName::IpAddress(std::net::Ipv4Addr::LOCALHOST.into());
+    let secured =
+        timeout(Duration::from_secs(5), tokio_rustls::TlsConnector::from(client).connect(name, tcp))
+            .await
+            .expect("the handshake completes")
+            .expect("the handshake succeeds");
+    let handshake_done = accepted.elapsed();
+    let (mut reader, mut writer) = tokio::io::split(secured);
+    writer.write_all(b"GET /healthz HTTP/1.1\r\nHost: t\r\nX-Slow: ").await.unwrap();
+    // A byte every 300 ms: never idle, never a whole head.
+    let closed = loop {
+        if writer.write_all(b"a").await.is_err() || writer.flush().await.is_err() {
+            break accepted.elapsed();
+        }
+        let mut probe = [0u8; 64];
+        if timeout(Duration::from_millis(300), reader.read(&mut probe)).await.is_ok() {
+            break accepted.elapsed();
+        }
+        if accepted.elapsed() > Duration::from_secs(15) {
+            panic!("still open 15 s after the accept (handshake done after {handshake_done:?})");
+        }
+    };
+    assert!(closed >= Duration::from_millis(3500), "closed after {closed:?}, before the 4 s budget");
+    assert!(
+        closed <= Duration::from_millis(5500),
+        "closed {closed:?} after the accept, the handshake done after {handshake_done:?}: the head \
+         budget is 4 s from the accept, handshake included"
+    );
+}
