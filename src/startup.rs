@@ -7,8 +7,10 @@ use crate::store::{PostgresStore, SqliteStore, Store, StoreError};
 use crate::telemetry::Metrics;
 use crate::tls::{Certificate, TlsError, TlsFiles};
 use crate::tokens::{TokenError, TokenFile};
+use std::io::ErrorKind;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, RwLock};
+use std::time::{Duration, Instant};
 use thiserror::Error;
 use tokio::sync::Semaphore;
 
@@ -16,6 +18,12 @@ use tokio::sync::Semaphore;
 pub enum StartupError {
     #[error("data directory {path}: {source}")]
     DataDir { path: PathBuf, source: std::io::Error },
+    /// Another process held the start lock longer than a start takes.
+    #[error(
+        "data directory {dir} is in use by another process: it has held the lock {lock} for {secs} s \
+         (another pdc-gains starting on the same directory; give each service its own --data-dir)"
+    )]
+    DataDirInUse { dir: PathBuf, lock: PathBuf, secs: u64 },
     #[error(transparent)]
     Token(#[from] TokenError),
     #[error(transparent)]
@@ -99,12 +107,63 @@ fn create_data_dir(dir: &Path) -> Result<(), StartupError> {
     std::fs::create_dir_all(dir).map_err(|source| StartupError::DataDir { path: dir.to_path_buf(), source })
 }
 
+/// The lock file that serializes the starts on one data directory.
+pub const START_LOCK: &str = ".start.lock";
+
+/// How long a start waits for another one on the same data directory to finish its start.
+const START_LOCK_PATIENCE: Duration = Duration::from_secs(120);
+
+/// Takes the data directory's start lock (`flock` on [`START_LOCK`], released when the file is
+/// dropped or the process dies), waiting for another start that holds it.
+///
+/// Two first starts at once would otherwise both generate a key and a token and create the
+/// database: each write of one removes the other's half-written file, and the loser exits with
+/// "No such file or directory". Under the lock the second start finds what the first created and
+/// starts with the same key. None on a data directory this process may not write (a read-only
+/// mount): nothing can be created there either, so there is nothing to serialize.
+fn lock_data_dir(dir: &Path) -> Result<Option<std::fs::File>, StartupError> {
+    use std::os::fd::AsRawFd;
+    use std::os::unix::fs::OpenOptionsExt;
+    let lock = dir.join(START_LOCK);
+    let file =
+        match std::fs::OpenOptions::new().write(true).create(true).truncate(false).mode(0o600).open(&lock) {
+            Ok(file) => file,
+            Err(e) if matches!(e.kind(), ErrorKind::ReadOnlyFilesystem | ErrorKind::PermissionDenied) => {
+                return Ok(None)
+            }
+            Err(source) => return Err(StartupError::DataDir { path: lock, source }),
+        };
+    let began = Instant::now();
+    let mut announced = false;
+    loop {
+        // SAFETY: flock only reads the descriptor, which `file` keeps open.
+        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } == 0 {
+            return Ok(Some(file));
+        }
+        let error = std::io::Error::last_os_error();
+        if error.kind() != ErrorKind::WouldBlock {
+            return Err(StartupError::DataDir { path: lock, source: error });
+        }
+        if began.elapsed() > START_LOCK_PATIENCE {
+            let secs = START_LOCK_PATIENCE.as_secs();
+            return Err(StartupError::DataDirInUse { dir: dir.to_path_buf(), lock, secs });
+        }
+        if !announced {
+            tracing::info!(lock = %lock.display(), "another process is starting on this data directory: waiting for it");
+            announced = true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// Builds the shared state from the configuration.
 ///
 /// The store opens first: the kids of its tables decide whether a key may be generated (only
 /// when there is no table) and which key files must be there.
 pub fn context(args: &ServeArgs) -> Result<ApiContext, StartupError> {
     create_data_dir(&args.data_dir)?;
+    // Held until the database, the key and the token exist and are loaded.
+    let _start_lock = lock_data_dir(&args.data_dir)?;
     let policy = Permissions::allowing_insecure(args.allow_insecure_permissions);
     let store: Arc<dyn Store> = match &args.database_url {
         Some(url) => {

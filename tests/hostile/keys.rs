@@ -383,3 +383,44 @@ fn sighup_keeps_the_tokens_in_force_when_the_new_file_has_a_token_that_cannot_au
     assert!(line.contains("ERROR") && line.contains("not reloaded") && line.contains("line 3"), "{line}");
     assert_eq!(write_status(base, TOKEN), 422, "the tokens in force stay");
 }
+
+#[test]
+fn two_first_starts_at_once_on_one_data_dir_share_one_key() {
+    for round in 0..8 {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("data");
+        let starts: Vec<_> = (0..2)
+            .map(|_| {
+                let data = data.clone();
+                std::thread::spawn(move || start(&data, &[]))
+            })
+            .collect();
+        let starts: Vec<Start> = starts.into_iter().map(|s| s.join().unwrap()).collect();
+        let mut kids = Vec::new();
+        for started in &starts {
+            match started {
+                Start::Listening { log, .. } => {
+                    let kid = log.lines().find(|l| l.contains("signing key loaded")).map(|l| {
+                        l.split("kid=")
+                            .nth(1)
+                            .unwrap_or_default()
+                            .split_whitespace()
+                            .next()
+                            .unwrap_or_default()
+                            .to_string()
+                    });
+                    kids.push(kid.unwrap_or_else(|| panic!("round {round}: the kid is logged:\n{log}")));
+                }
+                Start::Exited { log, .. } => {
+                    assert!(!log.contains("No such file or directory"), "round {round}: misleading:\n{log}");
+                    assert!(log.contains("in use by another process"), "round {round}: says why:\n{log}");
+                }
+            }
+        }
+        assert_eq!(key_files(&data), [PathBuf::from("key-0001.pem")], "round {round}: one key");
+        assert_eq!(mode(&data.join("keys/key-0001.pem")), 0o600);
+        assert_eq!(mode(&data.join("api-token")), 0o600);
+        assert!(kids.windows(2).all(|w| w[0] == w[1]), "round {round}: one signing key: {kids:?}");
+        assert!(!kids.is_empty(), "round {round}: at least one start listens");
+    }
+}
