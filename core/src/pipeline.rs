@@ -3,7 +3,6 @@
 //! they add (printing; signing and storing) needs the clock, a key or a disk, so it stays there.
 
 use crate::gain_table::{GainTable, Provenance};
-use crate::given_gains::gains_from_rows;
 use crate::input::InputError;
 use crate::simulation::cases::Case;
 use crate::simulation::{Plan, Simulation, SimulationError, SimulationReport, SimulationRequest};
@@ -90,7 +89,9 @@ pub struct FailedVerification {
 /// or, when it brings none, certified ones synthesized for its specification.
 pub fn simulate(request: &SimulationRequest, effort: Effort) -> Result<Simulation, SimulationError> {
     let plan = Plan::new(request, |spec| match synthesize_on(spec, effort.threads) {
-        Outcome::Certified(s) => Ok(gains_from_rows(&s.controller.gains, Some(&s.observer.gains))?),
+        Outcome::Certified(s) => {
+            Ok(crate::verification::synthesized_gains(&s).map_err(|e| e.within("specification"))?)
+        }
         Outcome::Infeasible(r) => Err(SimulationError::Infeasible(r)),
     })?;
     Ok(plan.run_on(effort.threads))

@@ -67,6 +67,9 @@ pub struct ObserverSpec {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct DelaySpec {
+    /// The measurement delay (s), >= 0. A simulation or verification refuses a tau above 0.25 of
+    /// its simulated horizon (the trajectory's duration; 11.7 s for the paper's reference):
+    /// beyond it no measurement, or too few, reach the controller within the run.
     pub tau: f64,
     #[serde(default)]
     pub predictor_gain: Option<f64>,

@@ -242,6 +242,7 @@ impl TableSpecification {
         let spec = self.check_fields()?;
         let seed_hash = self.hash();
         let simulation = self.simulation.unwrap_or_default();
+        simulation.check()?;
         let bounds = &spec.velocity_bounds;
         let (trajectory, reference) = match (planned, self.trajectory) {
             (Some(t), Some(_)) => given_reference(t, bounds, simulation.slow_down_to_fit)?,
@@ -252,7 +253,9 @@ impl TableSpecification {
             (_, None) => default_reference(bounds)?,
         };
         // Check the settings now, so a bad value is a 4xx before any synthesis runs.
-        Plan::check(&spec, &trajectory, &simulation.simulation(crate::controller::Pose::zeros()))?;
+        // The delay and the work are among them: both are bounded by the horizon planned here.
+        let workload = crate::simulation::Workload::table(simulation.scenarios);
+        Plan::check(&spec, &trajectory, &simulation.simulation(crate::controller::Pose::zeros()), &workload)?;
         let seed = crate::verification::base_seed(&simulation, &seed_hash);
         Ok(ValidTableSpecification { spec, trajectory, reference, simulation, seed })
     }

@@ -48,7 +48,9 @@ fn default_delay_band() -> f64 {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct VerificationSettings {
-    /// Fixed RK4 step (s); inputs are held over a step. Delays are rounded to whole steps.
+    /// Fixed RK4 step (s, default 0.001); inputs are held over a step. Delays are rounded to
+    /// whole steps. The whole verification (scenarios x cases x horizon / step) may take at most
+    /// 2,000,000 integration steps.
     #[serde(default = "crate::simulation::default_step")]
     pub step: f64,
     /// Measurement noise of every scenario but the ideal case (default: a lab camera, 2 mm and
@@ -66,8 +68,11 @@ pub struct VerificationSettings {
     #[serde(default = "crate::simulation::all_cases")]
     pub cases: Vec<Case>,
     /// How many scenarios decide the verdict (1 to 64, default 16): the nominal one (the
-    /// specification's initial error, delay tau) and the rest drawn.
+    /// specification's initial error, delay tau) and the rest drawn. Scenarios x cases x horizon
+    /// / step must not exceed 2,000,000 integration steps (16 x 4 of the paper's 11.7 s reference
+    /// at 1 ms are 0.75 million).
     #[serde(default = "default_scenarios")]
+    #[cfg_attr(feature = "openapi", schema(minimum = 1, maximum = 64))]
     pub scenarios: usize,
     /// The measurements' actual delay is drawn uniformly in tau (1 -/+ delay_band), 0 to 0.9
     /// (default 0.25), and always below 0.9 of the predictor's largest tolerated delay.
@@ -322,6 +327,29 @@ fn draw(spec: &ValidSpec, x: &Matrix3<f64>, settings: &VerificationSettings, see
     (level, list)
 }
 
+/// Synthesized gains as matrices, held to the magnitude limit a table's readers hold them to
+/// (`pdc-gains verify` and the robots refuse larger ones). The request has no gain fields, so a
+/// gain beyond it is blamed on the rate that asked for it: `observer.decay_rate` for the
+/// observer's, `decay_rate` for the controller's.
+pub(crate) fn synthesized_gains(synthesis: &Synthesis) -> Result<crate::given_gains::GainSet, InputError> {
+    let (controller, observer) = (&synthesis.controller.gains, &synthesis.observer.gains);
+    crate::given_gains::gains_from_rows(controller, Some(observer)).map_err(|e| {
+        let (field, gains) = if e.field.starts_with("observer_gains") {
+            ("observer.decay_rate", "observer")
+        } else {
+            ("decay_rate", "controller")
+        };
+        InputError::new(
+            field,
+            format!(
+                "the {gains} gains certified for it are beyond what a table may hold (a gain's {}): \
+                 ask for a smaller {field}",
+                e.reason
+            ),
+        )
+    })
+}
+
 /// Verifies certified gains: every scenario, every requested case, on `threads` threads.
 /// [`crate::make_table`] calls it; it is public for the benchmark of the default scenario set.
 pub fn run_scenarios(
@@ -329,8 +357,7 @@ pub fn run_scenarios(
     synthesis: &Synthesis,
     threads: usize,
 ) -> Result<Verification, InputError> {
-    let (f, k) =
-        crate::given_gains::gains_from_rows(&synthesis.controller.gains, Some(&synthesis.observer.gains))?;
+    let (f, k) = synthesized_gains(synthesis)?;
     let settings = &request.simulation;
     let start = request.trajectory.sample(0.0);
     let start = Pose::new(start.x, start.y, start.theta);

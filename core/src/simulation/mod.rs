@@ -19,8 +19,24 @@ use nalgebra::{Matrix2x3, Matrix3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-/// Most integration steps one case may take (e.g. 2000 s at the default 1 ms).
+/// Most integration steps one case may take (e.g. 2000 s at the default 1 ms): the reference
+/// is held at every step (40 bytes each, so at most 80 MB).
 pub(crate) const MAX_STEPS: usize = 2_000_000;
+/// Most integration steps one request may ask for in all: steps per case x cases x scenarios (a
+/// plain simulation is one scenario). The paper's default verification (16 scenarios x 4 cases
+/// of the 11.7 s reference at 1 ms) takes 0.75 million. The cap bounds what an admitted job
+/// costs, so that the last of the jobs admission lets wait still answers within 5 s (see the
+/// README's Limits).
+pub(crate) const MAX_WORK_STEPS: usize = 2_000_000;
+/// The longest delay tau, as a share of the simulated horizon. The first measurement reaches
+/// the controller at t = tau (in a verification's drawn scenarios at up to tau (1 +
+/// delay_band) <= 1.9 tau, still before the run's second half, its tracking phase), and the
+/// predictor's estimation error decays at best like exp(-t / tau) (the double root -1/tau of
+/// its fastest gain, l tau = 1/e; every stable gain has l tau < pi/2): a quarter leaves at
+/// least three of those time constants of measured feedback. Beyond, the run verifies an open
+/// loop on a perfect model. It also bounds each delay line (tau / step + 1 poses, 24 bytes
+/// each) by a quarter of [`MAX_STEPS`].
+pub(crate) const MAX_DELAY_SHARE: f64 = 0.25;
 /// Most trace points kept per case for the plots.
 pub(crate) const MAX_TRACE_POINTS: usize = 4000;
 /// Most trace points kept per case of a drawn scenario: `report.svg` draws those runs as the
@@ -55,7 +71,9 @@ pub(crate) fn all_cases() -> Vec<Case> {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct SimulationSettings {
-    /// Fixed RK4 step (s); inputs are held over a step. The delay is rounded to whole steps.
+    /// Fixed RK4 step (s, default 0.001); inputs are held over a step. The delay is rounded to
+    /// whole steps. The horizon (the trajectory's duration, after any slow-down) over the step, times
+    /// the cases, may be at most 2,000,000 integration steps.
     #[serde(default = "default_step")]
     pub step: f64,
     #[serde(default = "paper_initial_pose")]
@@ -214,6 +232,77 @@ fn check_settings(s: &SimulationSettings) -> Result<(), InputError> {
     distinct_cases(&s.cases)
 }
 
+/// What a request asks to be simulated beyond its settings: how many scenarios, and where its
+/// specification's fields sit in it (`delay.tau` in a table's request, `specification.delay.tau`
+/// in a simulation's).
+#[derive(Clone, Debug)]
+pub struct Workload {
+    scenarios: usize,
+    specification_at: &'static str,
+}
+
+impl Workload {
+    /// A plain simulation (`POST /v1/simulations`): one scenario, the specification nested.
+    pub fn simulation() -> Self {
+        Self { scenarios: 1, specification_at: "specification" }
+    }
+
+    /// A table's verification of `scenarios` scenarios, the specification at the top level.
+    pub fn table(scenarios: usize) -> Self {
+        Self { scenarios, specification_at: "" }
+    }
+
+    fn specification_field(&self, field: &str) -> String {
+        match self.specification_at {
+            "" => field.to_string(),
+            at => format!("{at}.{field}"),
+        }
+    }
+}
+
+/// A delay that leaves the run measurements to verify (see [`MAX_DELAY_SHARE`]).
+fn check_delay(tau: f64, horizon: f64, workload: &Workload) -> Result<(), InputError> {
+    let most = MAX_DELAY_SHARE * horizon;
+    if tau <= most {
+        return Ok(());
+    }
+    Err(InputError::new(
+        workload.specification_field("delay.tau"),
+        format!(
+            "{tau} s is more than {MAX_DELAY_SHARE} of the {horizon:.3} s simulated horizon (at most \
+             {most:.4} s): no measurement reaches the controller before t = tau (in a verification, \
+             up to tau (1 + delay_band)), and the predictor needs several tau after it, so the run \
+             would verify an open loop; give a longer trajectory"
+        ),
+    ))
+}
+
+/// At most [`MAX_WORK_STEPS`] integration steps in all, naming the setting that brings the
+/// request within it: fewer scenarios when one scenario fits, else the step.
+fn check_work(steps: usize, cases: usize, workload: &Workload) -> Result<(), InputError> {
+    let per_scenario = steps.saturating_mul(cases);
+    let work = per_scenario.saturating_mul(workload.scenarios);
+    if work <= MAX_WORK_STEPS {
+        return Ok(());
+    }
+    let asked = format!(
+        "{} scenario(s) x {cases} case(s) x {steps} steps = {work} integration steps, more than \
+         {MAX_WORK_STEPS}",
+        workload.scenarios
+    );
+    if workload.scenarios > 1 && per_scenario <= MAX_WORK_STEPS {
+        let fit = MAX_WORK_STEPS / per_scenario;
+        return Err(InputError::new(
+            "simulation.scenarios",
+            format!("{asked}: at most {fit} scenario(s) of this horizon fit (or a larger simulation.step)"),
+        ));
+    }
+    Err(InputError::new(
+        "simulation.step",
+        format!("{asked}: take a larger step, fewer simulation.cases or a shorter trajectory"),
+    ))
+}
+
 /// Each case at most once: a repeat would be simulated and drawn again for nothing, so a request
 /// of a few kilobytes could ask for minutes of work and a report of hundreds of megabytes.
 fn distinct_cases(cases: &[Case]) -> Result<(), InputError> {
@@ -249,6 +338,8 @@ impl Plan {
         let spec = request.specification.clone().validate().map_err(|e| e.within("specification"))?;
         check_settings(&request.simulation)?;
         let trajectory = request.trajectory.plan().map_err(|e| e.within("trajectory"))?;
+        // The horizon, the delay and the work are checked before any synthesis or allocation.
+        Self::timing(&spec, trajectory.clone(), &request.simulation, &Workload::simulation())?;
         let polytope = Polytope::from_spec(&spec);
         let (f, k) = match (&request.controller_gains, &request.observer_gains) {
             (Some(f), k) => gains_from_rows(f, k.as_deref())?,
@@ -287,12 +378,11 @@ impl Plan {
         }
         let bounds = [0, 1, 2, 3].map(|i| (polytope.premises[i].lo, polytope.premises[i].hi));
         let controller = PdcController::new(bounds, f, k);
-        let (fit, slow_down, trajectory) = Self::timing(&spec, trajectory, &settings)?;
+        let (fit, slow_down, trajectory) = Self::timing(&spec, trajectory, &settings, &Workload::table(1))?;
         let delay_steps = (spec.delay.tau / settings.step).round() as usize;
         let predictor = analyze(spec.delay.tau, spec.delay.predictor_gain);
         let references = trajectory
-            .samples(settings.step)
-            .iter()
+            .sweep(settings.step)
             .map(|s| Reference { pose: Pose::new(s.x, s.y, s.theta), v: s.v, w: s.w })
             .collect();
         Ok(Self {
@@ -308,22 +398,25 @@ impl Plan {
         })
     }
 
-    /// Checks settings and horizon for a reference without simulating anything: a request can be
-    /// rejected before any synthesis runs.
+    /// Checks settings, horizon, delay and work for a reference without simulating anything: a
+    /// request can be rejected before any synthesis runs.
     pub fn check(
         spec: &ValidSpec,
         trajectory: &Trajectory,
         settings: &SimulationSettings,
+        workload: &Workload,
     ) -> Result<(), InputError> {
         check_settings(settings)?;
-        Self::timing(spec, trajectory.clone(), settings).map(|_| ())
+        Self::timing(spec, trajectory.clone(), settings, workload).map(|_| ())
     }
 
-    /// The fit to the polytope, the slow-down applied, and the horizon check.
+    /// The fit to the polytope, the slow-down applied, and the checks of the horizon: its steps,
+    /// the delay it leaves measurements in, the work in all.
     fn timing(
         spec: &ValidSpec,
         trajectory: Trajectory,
         settings: &SimulationSettings,
+        workload: &Workload,
     ) -> Result<(PolytopeFit, f64, Trajectory), InputError> {
         let fit = fit(&trajectory.bounds(), &spec.velocity_bounds);
         // Slowed relative to any slow-down already applied (a table's reference comes fitted).
@@ -345,6 +438,8 @@ impl Plan {
                 ),
             ));
         }
+        check_delay(spec.delay.tau, trajectory.duration(), workload)?;
+        check_work(steps as usize, settings.cases.len(), workload)?;
         Ok((fit, slow_down, trajectory))
     }
 

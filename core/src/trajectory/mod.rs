@@ -324,17 +324,23 @@ impl Trajectory {
 
     /// Samples every `period` seconds from 0 to the end, headings unwrapped to be continuous.
     pub fn samples(&self, period: f64) -> Vec<Sample> {
+        self.sweep(period).collect()
+    }
+
+    /// [`Self::samples`] one at a time: a simulation turns each into its reference without
+    /// holding every sample as well (at its largest horizon, 2 million steps, 96 MB).
+    pub(crate) fn sweep(&self, period: f64) -> impl ExactSizeIterator<Item = Sample> + '_ {
         let n = (self.duration() / period).ceil() as usize;
-        let mut out: Vec<Sample> = Vec::with_capacity(n + 1);
         let mut cursor = Cursor::default();
-        for k in 0..=n {
+        let mut previous: Option<f64> = None;
+        (0..n + 1).map(move |k| {
             let mut s = self.sample_from((k as f64 * period).min(self.duration()), &mut cursor);
-            if let Some(prev) = out.last() {
-                s.theta = prev.theta + crate::angle::wrap(s.theta - prev.theta);
+            if let Some(theta) = previous {
+                s.theta = theta + crate::angle::wrap(s.theta - theta);
             }
-            out.push(s);
-        }
-        out
+            previous = Some(s.theta);
+            s
+        })
     }
 
     /// The velocity bounds the reference needs, from every node of the profile.

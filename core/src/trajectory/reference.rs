@@ -104,7 +104,18 @@ pub(crate) fn default_reference(
         return Ok((trajectory.clone(), ReferenceChoice::new(ReferenceSource::Paper, &trajectory, None)));
     }
     let request = steady_path(polytope);
-    let trajectory = request.plan().map_err(|e| e.within("velocity_bounds"))?;
+    // The steady path is the service's, not the request's: when it cannot be planned, the bounds
+    // it was scaled to are what the request must change.
+    let trajectory = request.plan().map_err(|e| {
+        InputError::new(
+            "velocity_bounds",
+            format!(
+                "no default reference fits these bounds: the paper's path scaled to them cannot be \
+                 planned ({}); give wider velocity_bounds or a `trajectory`",
+                e.reason
+            ),
+        )
+    })?;
     if !fit(&trajectory.bounds(), polytope).fits {
         let advice = "neither the paper's reference slowed down nor its path at a steady speed fits \
                       these bounds; give a `trajectory` that does";
