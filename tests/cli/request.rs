@@ -118,3 +118,31 @@ fn the_verification_must_cover_the_prescribed_case() {
     let err = TableSpecification::from_json(&req.to_string()).unwrap().check_fields().unwrap_err();
     assert!(err.reason.contains("`ts_observer`"), "{err}");
 }
+
+/// Issue 22, item 11: a refusal names a field the request has. Velocity bounds too small for
+/// any default reference were blamed on `velocity_bounds.max_tangential_acceleration` (a field
+/// of the service's own steady reference); an observer decay rate whose certified gains exceed
+/// what a table may hold, on `observer_gains[0][0][0]` (gains the request never gave).
+#[test]
+fn refusals_name_a_field_the_request_has() {
+    let mut req = read_fixture("paper-feasible/request.json");
+    req["velocity_bounds"]["v_min"] = json!(1e-300);
+    req["velocity_bounds"]["v_max"] = json!(1e-300);
+    let err = TableSpecification::from_json(&req.to_string()).unwrap().validate().unwrap_err();
+    assert_eq!(err.field, "velocity_bounds", "{err}");
+    let mut req = read_fixture("paper-feasible/request.json");
+    req["observer"]["decay_rate"] = json!(1000.0);
+    let (_dir, path) = temp_json(&req);
+    let (code, _, err) = run_cli(&["synth", path.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("observer.decay_rate") && !err.contains("observer_gains"), "{err}");
+    // The simulation route, synthesizing for its specification, names the nested field.
+    let simulation = json!({"specification": req, "trajectory": read_fixture("trajectory/paper-1.73m.json")});
+    let request: pdc_core::SimulationRequest = serde_json::from_value(simulation).unwrap();
+    match pdc_core::simulate(&request, pdc_core::Effort { threads: 1 }) {
+        Err(pdc_core::SimulationError::Invalid(e)) => {
+            assert_eq!(e.field, "specification.observer.decay_rate", "{e}")
+        }
+        other => panic!("not refused: {:?}", other.map(|s| s.report)),
+    }
+}

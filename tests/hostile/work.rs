@@ -16,11 +16,18 @@ fn feasible() -> Value {
 /// A closed reference of `n` segments around a circle of radius 1 m, at 0.2 m/s where segments
 /// join: planning it costs time in proportion to `n`.
 fn circle(n: usize) -> Value {
+    round_trip(n, 1.0, 0.2)
+}
+
+/// A closed reference of `n` segments around a circle of `radius`, at `cruise` m/s where
+/// segments join and 0.02 m/s at both ends.
+fn round_trip(n: usize, radius: f64, cruise: f64) -> Value {
     let waypoint = |k: usize, v: f64| {
         let a = std::f64::consts::TAU * k as f64 / n as f64;
-        json!({"x": a.cos(), "y": a.sin(), "theta": a + std::f64::consts::FRAC_PI_2, "v": v})
+        json!({"x": radius * a.cos(), "y": radius * a.sin(), "theta": a + std::f64::consts::FRAC_PI_2,
+               "v": v})
     };
-    let speed = |k: usize| if k == 0 || k == n { 0.02 } else { 0.2 };
+    let speed = |k: usize| if k == 0 || k == n { 0.02 } else { cruise };
     let segments: Vec<Value> = (0..n)
         .map(|k| json!({"start": waypoint(k, speed(k)), "end": waypoint(k + 1, speed(k + 1))}))
         .collect();
@@ -91,19 +98,44 @@ fn planning_waits_for_admission() {
     let _alone = crate::LOADED.blocking_lock();
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(dir.path(), &["--synthesis-workers", "1", "--synthesis-queue", "4"]);
-    let token = server.token();
-    let url = server.url("/v1/gain-tables");
     let bodies: Vec<String> = (0..120).map(planned_request).collect();
     // One job alone: what each admitted request costs on this machine now.
     let started = Instant::now();
     let alone = server.post("/v1/gain-tables", &planned_request(1000));
     assert_eq!(alone.status().as_u16(), 201);
     let job = started.elapsed();
+    let (answers, health) = burst(&server, &bodies);
+    let slowest = answers.iter().map(|a| a.1).max().unwrap();
+    let created = answers.iter().filter(|a| a.0 == 201).count();
+    let refused = answers.iter().filter(|a| a.0 == 503).count();
+    assert!(answers.iter().all(|a| [201, 200, 503].contains(&a.0)), "{answers:?}");
+    assert!(created >= 1, "at least one table was made: {answers:?}");
+    assert!(refused >= 80, "the queue holds 5, most of the rest are refused: {refused} refused");
+    let slowest_refusal = answers.iter().filter(|a| a.0 == 503).map(|a| a.1).max().unwrap();
+    assert!(slowest_refusal < Duration::from_secs(1), "slowest 503 {slowest_refusal:?}");
+    let bound = (job * 5 + Duration::from_secs(2)).max(Duration::from_secs(5));
+    assert!(slowest < bound, "slowest answer {slowest:?}, one job {job:?}");
+    let (median, p99) = median_and_p99(health.clone());
+    eprintln!(
+        "120 planned POSTs: {created} created, {refused} refused, slowest answer {slowest:?} \
+         (one job {job:?}), slowest 503 {slowest_refusal:?}; \
+         /healthz median {median:?}, p99 {p99:?} over {} probes",
+        health.len()
+    );
+    assert!(health.len() >= 20, "{} probes", health.len());
+    assert!(p99 < Duration::from_millis(50), "healthz p99 {p99:?} over {} probes", health.len());
+}
+
+/// Posts every body at once (authorized), probing `/healthz` every 10 ms meanwhile: each
+/// answer's status and time, and each probe's time.
+fn burst(server: &Server, bodies: &[String]) -> (Vec<(u16, Duration)>, Vec<Duration>) {
+    let token = server.token();
+    let url = server.url("/v1/gain-tables");
     let stop = std::sync::atomic::AtomicBool::new(false);
     // One client (one runtime thread) for all: 120 clients would be 120 more threads competing
     // with the service for the two cores.
     let client = reqwest::blocking::Client::builder().timeout(Duration::from_secs(30)).build().unwrap();
-    let (answers, health) = std::thread::scope(|s| {
+    std::thread::scope(|s| {
         let probe = s.spawn(|| {
             let client =
                 reqwest::blocking::Client::builder().timeout(Duration::from_secs(10)).build().unwrap();
@@ -136,28 +168,50 @@ fn planning_waits_for_admission() {
         let answers: Vec<(u16, Duration)> = posts.into_iter().map(|p| p.join().unwrap()).collect();
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
         (answers, probe.join().unwrap())
-    });
+    })
+}
+
+/// The median and the 99th percentile (nearest rank) of `times`.
+fn median_and_p99(mut times: Vec<Duration>) -> (Duration, Duration) {
+    times.sort();
+    (times[times.len() / 2], times[(times.len() * 99 / 100).min(times.len() - 1)])
+}
+
+/// Issue 22, item 13: 120 simultaneous POSTs of a 64-segment reference lasting about 630 s
+/// (radius 2 m at 0.02 m/s; velocity bounds from it, `slow_down_to_fit`). Its default
+/// verification, 16 scenarios x 4 cases x 630,000 steps, is twenty times the work cap (even one
+/// scenario exceeds it): refused (422 naming `simulation.step`) once the trajectory is planned, before any synthesis, so
+/// every one of the 120 is answered within the 5 s of the first round, and `/healthz` keeps a
+/// p99 under 50 ms. Before, the 5 admitted jobs ran 2.7 s or more each, one after the other.
+#[test]
+fn a_verification_beyond_the_work_cap_is_refused_before_synthesis() {
+    let _alone = crate::LOADED.blocking_lock();
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &["--synthesis-workers", "1", "--synthesis-queue", "4"]);
+    let long = |variant: usize| {
+        let mut body: Value = serde_json::from_str(&planned_request(variant)).unwrap();
+        body["trajectory"] = round_trip(64, 2.0, 0.02);
+        // Gentle enough that the speed stays near 0.02 m/s between the joins.
+        body["trajectory"]["max_tangential_acceleration"] = json!(1e-4);
+        body["simulation"] = json!({"slow_down_to_fit": true});
+        body.to_string()
+    };
+    let p = problem(server.post("/v1/gain-tables", &long(1000)), 422);
+    assert_eq!(p["field"], "simulation.step", "{p}");
+    assert!(p["detail"].as_str().unwrap().contains("integration steps, more than"), "{p}");
+    let bodies: Vec<String> = (0..120).map(long).collect();
+    let (answers, health) = burst(&server, &bodies);
     let slowest = answers.iter().map(|a| a.1).max().unwrap();
-    let created = answers.iter().filter(|a| a.0 == 201).count();
-    let refused = answers.iter().filter(|a| a.0 == 503).count();
-    assert!(answers.iter().all(|a| [201, 200, 503].contains(&a.0)), "{answers:?}");
-    assert!(created >= 1, "at least one table was made: {answers:?}");
-    assert!(refused >= 80, "the queue holds 5, most of the rest are refused: {refused} refused");
-    let slowest_refusal = answers.iter().filter(|a| a.0 == 503).map(|a| a.1).max().unwrap();
-    assert!(slowest_refusal < Duration::from_secs(1), "slowest 503 {slowest_refusal:?}");
-    let bound = (job * 5 + Duration::from_secs(2)).max(Duration::from_secs(5));
-    assert!(slowest < bound, "slowest answer {slowest:?}, one job {job:?}");
-    let mut health = health;
-    health.sort();
-    let p99 = health[(health.len() * 99 / 100).min(health.len() - 1)];
-    let median = health[health.len() / 2];
+    let (median, p99) = median_and_p99(health.clone());
     eprintln!(
-        "120 planned POSTs: {created} created, {refused} refused, slowest answer {slowest:?} \
-         (one job {job:?}), slowest 503 {slowest_refusal:?}; \
+        "120 POSTs of a 630 s reference: {} refused with 422, {} with 503, slowest answer {slowest:?}; \
          /healthz median {median:?}, p99 {p99:?} over {} probes",
+        answers.iter().filter(|a| a.0 == 422).count(),
+        answers.iter().filter(|a| a.0 == 503).count(),
         health.len()
     );
-    assert!(health.len() >= 20, "{} probes", health.len());
+    assert!(answers.iter().all(|a| [201, 200, 422, 503].contains(&a.0)), "{answers:?}");
+    assert!(slowest < Duration::from_secs(5), "slowest answer {slowest:?}: {answers:?}");
     assert!(p99 < Duration::from_millis(50), "healthz p99 {p99:?} over {} probes", health.len());
 }
 
