@@ -12,6 +12,7 @@ pub static LOADED: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 mod connections;
 mod keys;
+mod limits;
 mod logs;
 mod storage;
 mod work;
