@@ -4,6 +4,7 @@
 //! Exit codes: 0 feasible / holds, 1 infeasible / fails, 2 bad input (reason on stderr).
 
 use clap::{Parser, Subcommand};
+use pdc_core::offline_verify::{self, PinnedKey, SignedInput};
 use pdc_core::TableSpecification;
 use pdc_core::TrajectoryRequest;
 use pdc_core::{certify_given_gains, CertificationRequest};
@@ -73,7 +74,11 @@ pub enum Command {
         #[arg(long)]
         allow_expired: bool,
     },
-    /// Export a table (the compact JWS or the GET document) as a ROS 2 parameter file or C header.
+    /// Export a signed table (the compact JWS or the GET document) as a ROS 2 parameter file or C
+    /// header. The numbers are the JWS payload's, never a document's unsigned `table`: a document
+    /// whose `table` or `id` differs from its payload is refused (exit 1). With --jwks or --key
+    /// the table is first verified as `verify` does it, and refused (exit 1) unless it passes;
+    /// without, the signature is not checked (a warning says so).
     Export {
         table: PathBuf,
         /// ros2, c-header or json (the table itself).
@@ -82,6 +87,15 @@ pub enum Command {
         /// ROS 2 node name.
         #[arg(long, default_value = pdc_core::export::DEFAULT_NODE)]
         node: String,
+        /// Verify against this pinned JWKS first.
+        #[arg(long, conflicts_with = "key")]
+        jwks: Option<PathBuf>,
+        /// Verify against this pinned SPKI PEM public key first.
+        #[arg(long)]
+        key: Option<PathBuf>,
+        /// With --jwks/--key: export a table past its `not_after`.
+        #[arg(long)]
+        allow_expired: bool,
     },
     /// The design frontier of a specification: the largest decay rate Lemma 1 allows, the
     /// smallest certified sigma^2 (Lemma 1 + 2) at a grid of decay rates up to it, and the
@@ -177,9 +191,15 @@ pub fn run(cli: Cli) -> ExitCode {
         }
         Command::Healthcheck { addr, tls_cert } => healthcheck(addr, tls_cert.as_deref()),
         Command::Verify { table, jwks, key, allow_expired } => {
-            verify_table(&table, jwks.as_deref(), key.as_deref(), allow_expired)
+            match pinned_keys(jwks.as_deref(), key.as_deref()) {
+                Ok(None) => bad_input(InputError::new("--jwks", "give --jwks JWKS.json or --key KEY.pem")),
+                Ok(Some(keys)) => verify_table(&table, &keys, allow_expired),
+                Err(e) => bad_input(e),
+            }
         }
-        Command::Export { table, format, node } => export_table(&table, &format, &node),
+        Command::Export { table, format, node, jwks, key, allow_expired } => {
+            export_table(&table, &format, &node, pinned_keys(jwks.as_deref(), key.as_deref()), allow_expired)
+        }
         Command::Frontier { request, points, svg } => frontier(&request, points, svg.as_deref()),
     }
 }
@@ -325,32 +345,34 @@ fn keys(command: KeysCommand) -> ExitCode {
     }
 }
 
-fn verify_table(table: &Path, jwks: Option<&Path>, key: Option<&Path>, allow_expired: bool) -> ExitCode {
-    let keys = match (jwks, key) {
-        (Some(path), _) => read_text(path).and_then(|t| {
-            pdc_core::offline_verify::keys_from_jwks(&t)
-                .map_err(|e| InputError::new(path.display().to_string(), e))
-        }),
-        (None, Some(path)) => read_text(path).and_then(|t| {
-            pdc_core::offline_verify::key_from_pem(&t)
-                .map(|k| vec![k])
-                .map_err(|e| InputError::new(path.display().to_string(), e))
-        }),
-        (None, None) => Err(InputError::new("--jwks", "give --jwks JWKS.json or --key KEY.pem")),
-    };
-    let keys = match keys {
-        Ok(k) => k,
+/// The pinned keys of `--jwks` or `--key`; `None` when neither is given.
+fn pinned_keys(jwks: Option<&Path>, key: Option<&Path>) -> Result<Option<Vec<PinnedKey>>, InputError> {
+    let named = |path: &Path, e: String| InputError::new(path.display().to_string(), e);
+    match (jwks, key) {
+        (Some(path), _) => {
+            read_text(path).and_then(|t| offline_verify::keys_from_jwks(&t).map_err(|e| named(path, e)))
+        }
+        (None, Some(path)) => read_text(path)
+            .and_then(|t| offline_verify::key_from_pem(&t).map(|k| vec![k]).map_err(|e| named(path, e))),
+        (None, None) => return Ok(None),
+    }
+    .map(Some)
+}
+
+/// The compact JWS or the GET document in `path`, parsed, not verified.
+fn read_signed(path: &Path) -> Result<SignedInput, InputError> {
+    read_text(path)
+        .and_then(|t| SignedInput::parse(&t).map_err(|e| InputError::new(path.display().to_string(), e)))
+}
+
+/// `verify`: the report on stdout; exit 0 only when every check holds (a document's unsigned
+/// copies agreeing with its payload included).
+fn verify_table(table: &Path, keys: &[PinnedKey], allow_expired: bool) -> ExitCode {
+    let input = match read_signed(table) {
+        Ok(i) => i,
         Err(e) => return bad_input(e),
     };
-    let jws = match read_text(table).and_then(|t| {
-        pdc_core::offline_verify::jws_from_input(&t)
-            .map_err(|e| InputError::new(table.display().to_string(), e))
-    }) {
-        Ok(j) => j,
-        Err(e) => return bad_input(e),
-    };
-    let report =
-        pdc_core::offline_verify::verify(&jws, &keys, time::OffsetDateTime::now_utc(), allow_expired);
+    let report = offline_verify::verify_input(&input, keys, time::OffsetDateTime::now_utc(), allow_expired);
     print_json(&report);
     if report.accepted {
         ExitCode::SUCCESS
@@ -360,26 +382,49 @@ fn verify_table(table: &Path, jwks: Option<&Path>, key: Option<&Path>, allow_exp
     }
 }
 
-/// The table inside a compact JWS or a GET document, parsed without verifying (use `verify`).
-fn read_table(path: &Path) -> Result<pdc_core::GainTable, InputError> {
-    let name = || path.display().to_string();
-    let text = read_text(path)?;
-    let value: serde_json::Value = if text.trim_start().starts_with('{') {
-        let doc: serde_json::Value = from_json(&text)?;
-        doc.get("table").cloned().unwrap_or(doc)
-    } else {
-        use base64::Engine;
-        let payload =
-            text.trim().split('.').nth(1).ok_or_else(|| InputError::new(name(), "not a compact JWS"))?;
-        let bytes = base64::engine::general_purpose::URL_SAFE_NO_PAD
-            .decode(payload)
-            .map_err(|e| InputError::new(name(), format!("the JWS payload is not base64url: {e}")))?;
-        serde_json::from_slice(&bytes).map_err(|e| InputError::new(name(), e.to_string()))?
-    };
-    serde_json::from_value(value).map_err(|e| InputError::new(name(), format!("not a gain table: {e}")))
+/// The table `export` renders: the JWS payload's, verified first when keys are given; `Err` is
+/// the exit code, the reason already on stderr.
+fn signed_table(
+    path: &Path,
+    keys: Result<Option<Vec<PinnedKey>>, InputError>,
+    allow_expired: bool,
+) -> Result<pdc_core::GainTable, ExitCode> {
+    let keys = keys.map_err(bad_input)?;
+    let input = read_signed(path).map_err(bad_input)?;
+    match &keys {
+        Some(keys) => {
+            let report =
+                offline_verify::verify_input(&input, keys, time::OffsetDateTime::now_utc(), allow_expired);
+            if !report.accepted {
+                eprintln!("rejected: {}", report.reasons.join("; "));
+                return Err(ExitCode::from(1));
+            }
+        }
+        None => {
+            if let Some(mismatch) = input.mismatch() {
+                eprintln!("rejected: document: {mismatch}; only the JWS payload is exported");
+                return Err(ExitCode::from(1));
+            }
+        }
+    }
+    let table =
+        input.payload_table().map_err(|e| bad_input(InputError::new(path.display().to_string(), e)))?;
+    if keys.is_none() {
+        eprintln!(
+            "warning: the signature was not checked (no --jwks or --key): these are the JWS payload's numbers, \
+             verify them before use"
+        );
+    }
+    Ok(table)
 }
 
-fn export_table(path: &Path, format: &str, node: &str) -> ExitCode {
+fn export_table(
+    path: &Path,
+    format: &str,
+    node: &str,
+    keys: Result<Option<Vec<PinnedKey>>, InputError>,
+    allow_expired: bool,
+) -> ExitCode {
     use pdc_core::export::{c_header, ros2_params, validate_node_name, Format};
     let format = match Format::parse(format) {
         Ok(f) => f,
@@ -388,9 +433,9 @@ fn export_table(path: &Path, format: &str, node: &str) -> ExitCode {
     if let Err(e) = validate_node_name(node) {
         return bad_input(InputError::new("--node", e));
     }
-    let table = match read_table(path) {
+    let table = match signed_table(path, keys, allow_expired) {
         Ok(t) => t,
-        Err(e) => return bad_input(e),
+        Err(code) => return code,
     };
     match format {
         Format::Json => print_json(&table),

@@ -73,16 +73,139 @@ pub fn key_from_pem(text: &str) -> Result<PinnedKey, String> {
 }
 
 /// Accepts the compact JWS itself, or the `GET /v1/gain-tables/{id}` document `{"id","table","jws"}`.
+/// Only the JWS: whether the document's unsigned copies agree is [`SignedInput::mismatch`].
 pub fn jws_from_input(text: &str) -> Result<String, String> {
-    let t = text.trim();
-    if t.starts_with('{') {
-        let doc: serde_json::Value = serde_json::from_str(t).map_err(|e| format!("not JSON: {e}"))?;
-        return doc["jws"]
-            .as_str()
-            .map(str::to_string)
-            .ok_or_else(|| "the document has no \"jws\" string".into());
+    SignedInput::parse(text).map(|input| input.jws)
+}
+
+/// A signed table as a robot reads it: the compact JWS, or the `GET /v1/gain-tables/{id}` document
+/// `{"id", "table", "jws"}`, whose `id` and `table` are unsigned copies of the JWS payload. Only
+/// the payload is ever used; a document whose copies differ from it has been edited (its `table`
+/// is what a reader would see first, beside a signature that still verifies) and is refused.
+#[derive(Clone, Debug)]
+pub struct SignedInput {
+    pub jws: String,
+    /// The document's `id` and `table` members, when the input is a document.
+    unsigned: Option<(Option<serde_json::Value>, Option<serde_json::Value>)>,
+}
+
+impl SignedInput {
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let t = text.trim();
+        if !t.starts_with('{') {
+            return Ok(Self { jws: t.to_string(), unsigned: None });
+        }
+        let mut doc: serde_json::Value = serde_json::from_str(t).map_err(|e| format!("not JSON: {e}"))?;
+        let Some(jws) = doc.get("jws").and_then(serde_json::Value::as_str).map(str::to_string) else {
+            return Err("the document has no \"jws\" string: only a signed table is read (the compact \
+                        JWS or the GET /v1/gain-tables/{id} document)"
+                .into());
+        };
+        let unsigned = Some((
+            doc.get_mut("id").map(serde_json::Value::take),
+            doc.get_mut("table").map(serde_json::Value::take),
+        ));
+        Ok(Self { jws, unsigned })
     }
-    Ok(t.to_string())
+
+    /// The JWS payload, decoded but not verified.
+    pub fn payload(&self) -> Result<serde_json::Value, String> {
+        let payload = self.jws.split('.').nth(1).filter(|_| self.jws.split('.').count() == 3);
+        let payload = payload.ok_or("not a compact JWS (3 dot-separated parts)")?;
+        let bytes =
+            URL_SAFE_NO_PAD.decode(payload).map_err(|e| format!("the JWS payload is not base64url: {e}"))?;
+        serde_json::from_slice(&bytes).map_err(|e| format!("the JWS payload is not JSON: {e}"))
+    }
+
+    /// The JWS payload as a gain table, decoded but not verified (see [`verify_input`]).
+    pub fn payload_table(&self) -> Result<GainTable, String> {
+        serde_json::from_value(self.payload()?)
+            .map_err(|e| format!("the JWS payload is not a gain table: {e}"))
+    }
+
+    /// Where the document's unsigned `id` or `table` differs from the JWS payload; `None` for a
+    /// compact JWS, a document that agrees, or a payload that does not decode (the signature
+    /// check refuses that one).
+    pub fn mismatch(&self) -> Option<String> {
+        let (id, table) = self.unsigned.as_ref()?;
+        let signed = self.payload().ok()?;
+        let mut places = Vec::new();
+        if let Some(table) = table {
+            differences(table, &signed, "table".to_string(), &mut places);
+        }
+        if let Some(id) = id.as_ref().filter(|id| Some(*id) != signed.get("id")) {
+            places.push(format!(
+                "id ({id} unsigned, {} signed)",
+                signed.get("id").unwrap_or(&serde_json::Value::Null)
+            ));
+        }
+        let (first, more) = places.split_first()?;
+        let more = match more.len() {
+            0 => String::new(),
+            n => format!(
+                " and {n} more ({})",
+                more.iter().take(3).map(|p| p.split(' ').next().unwrap_or(p)).collect::<Vec<_>>().join(", ")
+            ),
+        };
+        Some(format!(
+            "the document's unsigned copy differs from its signed JWS payload at {first}{more}: edited"
+        ))
+    }
+
+    /// The `document` check of a document input: its copies are the payload's.
+    fn document_check(&self) -> Option<Check> {
+        self.unsigned.as_ref()?;
+        Some(match self.mismatch() {
+            Some(detail) => Check { name: "document", holds: false, detail },
+            None => Check {
+                name: "document",
+                holds: true,
+                detail: "the document's id and table are the JWS payload's".into(),
+            },
+        })
+    }
+}
+
+/// The places (JSON paths, with both values) where `unsigned` differs from `signed`; numbers
+/// compare as the doubles a reader takes from them.
+fn differences(
+    unsigned: &serde_json::Value,
+    signed: &serde_json::Value,
+    path: String,
+    places: &mut Vec<String>,
+) {
+    use serde_json::Value;
+    match (unsigned, signed) {
+        (Value::Object(a), Value::Object(b)) => {
+            let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+            for key in keys {
+                let (x, y) = (a.get(key).unwrap_or(&Value::Null), b.get(key).unwrap_or(&Value::Null));
+                if a.contains_key(key) != b.contains_key(key) {
+                    places.push(format!("{path}.{key} ({x} unsigned, {y} signed)"));
+                } else {
+                    differences(x, y, format!("{path}.{key}"), places);
+                }
+            }
+        }
+        (Value::Array(a), Value::Array(b)) if a.len() == b.len() => {
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                differences(x, y, format!("{path}[{i}]"), places);
+            }
+        }
+        (Value::Number(a), Value::Number(b)) if a.as_f64() == b.as_f64() => {}
+        (a, b) if a == b => {}
+        (a, b) => {
+            let short = |v: &Value| {
+                let s = v.to_string();
+                if s.chars().count() > 60 {
+                    format!("{}...", s.chars().take(60).collect::<String>())
+                } else {
+                    s
+                }
+            };
+            places.push(format!("{path} ({} unsigned, {} signed)", short(a), short(b)));
+        }
+    }
 }
 
 /// One check: whether it holds, and why (or why not).
@@ -121,7 +244,28 @@ fn rfc3339(t: OffsetDateTime) -> String {
 /// Verifies `jws` against `keys` at time `now`; `allow_expired` accepts a table past `not_after`
 /// (the check is still reported).
 pub fn verify(jws: &str, keys: &[PinnedKey], now: OffsetDateTime, allow_expired: bool) -> VerifyReport {
-    let mut checks = Checks(Vec::new());
+    verify_after(Vec::new(), jws, keys, now, allow_expired)
+}
+
+/// [`verify`] of a compact JWS or a GET document; a document also needs its unsigned `id` and
+/// `table` to be the JWS payload's (the `document` check, first).
+pub fn verify_input(
+    input: &SignedInput,
+    keys: &[PinnedKey],
+    now: OffsetDateTime,
+    allow_expired: bool,
+) -> VerifyReport {
+    verify_after(input.document_check().into_iter().collect(), &input.jws, keys, now, allow_expired)
+}
+
+fn verify_after(
+    first: Vec<Check>,
+    jws: &str,
+    keys: &[PinnedKey],
+    now: OffsetDateTime,
+    allow_expired: bool,
+) -> VerifyReport {
+    let mut checks = Checks(first);
     let mut report = VerifyReport {
         accepted: false,
         table_id: None,
@@ -500,6 +644,45 @@ mod tests {
         assert_eq!(failed(&r), ["expiry"]);
         assert!(r.reasons[0].contains("expired at 2030-01-01T00:00:00Z"));
         assert!(verify(&jws, &keys, at("2030-01-01T00:00:01Z"), true).accepted);
+    }
+
+    /// A GET document is verified only when its unsigned `id` and `table` are the JWS payload's
+    /// (numbers as doubles, so a re-serialized document still agrees); one edited gain beside an
+    /// intact signature fails the `document` check, which names the place and both values.
+    #[test]
+    fn a_document_whose_unsigned_table_differs_from_its_jws_fails() {
+        let (jws, key) = signed(table_json(), "EdDSA", 1);
+        let table: serde_json::Value = serde_json::from_str(table_json()).unwrap();
+        let doc = |table: &serde_json::Value| {
+            serde_json::json!({"id": table["id"], "table": table, "jws": jws}).to_string()
+        };
+        let keys = [key];
+        let compact = SignedInput::parse(&jws).unwrap();
+        assert_eq!(compact.mismatch(), None);
+        let r = verify_input(&compact, &keys, at(NOW), false);
+        assert!(r.accepted && r.checks.iter().all(|c| c.name != "document"), "{r:?}");
+        let intact = SignedInput::parse(&doc(&table)).unwrap();
+        assert_eq!(intact.mismatch(), None);
+        let r = verify_input(&intact, &keys, at(NOW), false);
+        assert!(r.accepted && r.checks[0].name == "document" && r.checks[0].holds, "{r:?}");
+        let mut edited = table.clone();
+        let signed_gain = edited["controller"]["gains"][0][0][0].clone();
+        edited["controller"]["gains"][0][0][0] = serde_json::json!(123.456);
+        edited["predictor"]["gain"] = serde_json::json!(99.0);
+        let input = SignedInput::parse(&doc(&edited)).unwrap();
+        let detail = input.mismatch().expect("a mismatch");
+        assert!(
+            detail.contains(&format!(
+                "table.controller.gains[0][0][0] (123.456 unsigned, {signed_gain} signed)"
+            )) && detail.contains("and 1 more (table.predictor.gain)"),
+            "{detail}"
+        );
+        let r = verify_input(&input, &keys, at(NOW), false);
+        assert_eq!(failed(&r), ["document"], "{r:?}");
+        assert_eq!(input.payload_table().unwrap().controller.gains[0][0][0], signed_gain.as_f64().unwrap());
+        let other_id = serde_json::json!({"id": "0", "table": table, "jws": jws}).to_string();
+        assert!(SignedInput::parse(&other_id).unwrap().mismatch().unwrap().contains("at id (\"0\" unsigned"));
+        assert!(SignedInput::parse(&table.to_string()).unwrap_err().contains("no \"jws\""));
     }
 
     /// The Python reference client on `jws` with the pinned `key`: (exit code, its JSON answer).

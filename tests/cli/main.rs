@@ -10,4 +10,5 @@ mod lmi_only;
 mod paper_case;
 mod readme;
 mod request;
+mod signed_documents;
 mod simulation;
