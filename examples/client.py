@@ -6,23 +6,35 @@ At start-up a robot fetches its profile's table as a compact JWS
 shipped with the robot (pinned keys, looked up by the header's kid; the service's JWKS is never
 trusted at run time), proves the certificate again from the table's own numbers in exact rational
 arithmetic (every LMI of Lemmas 1-3 with its margin), refuses an expired table, and only then
-evaluates the PDC law. Only PyPI packages: requests and cryptography.
+evaluates the PDC law. Only PyPI packages: requests and cryptography. POSIX only: the deadline
+is a SIGALRM timer (the attempt runs in the main thread).
 
 Usage:
-  client.py --base URL --profile NAME --jwks JWKS.json [--cache FILE] [--allow-expired] CASES
+  client.py --base URL --profile NAME --jwks JWKS.json [--cache FILE] [--token-file FILE]
+            [--deadline SECONDS] [--allow-expired] CASES
   client.py --table TABLE.jws --jwks JWKS.json [--allow-expired] CASES
 CASES is either --v-r V --w-r W --e EX EY ETHETA, or --cases FILE (a JSON list of
 {"v_r": .., "w_r": .., "e": [ex, ey, etheta]}).
 
+One fetch is one attempt with a total deadline (--deadline, default 30 s, at most 35 s: connect,
+TLS, head and body together, however slowly the bytes come) and a size cap (4 MiB: the answer is
+read in 64 KiB chunks and abandoned past the cap, so it never holds more). --token-file FILE sends
+the token in it (one line, as DATA_DIR/api-token) as `Authorization: Bearer`, for a service run
+with --require-token-for-reads.
+
 With --cache FILE a robot starts without the service: a table fetched and verified replaces the
-cache (written atomically, and only after it verifies); when the service is unreachable or
-answers 5xx, the cached table is verified again (signature, certificate, expiry) and used. A table
-the service serves that does not verify is refused, cache or not: that is not an outage. A 4xx
-(an unknown profile) is the service's answer, not an outage: no fallback either.
+cache (written atomically, and only after it verifies). The cached table is verified again
+(signature, certificate, expiry) and used when the attempt fails for a reason that says nothing
+about the table: the service is unreachable, misses the deadline, sends more than the cap, or
+answers 5xx, 408 (a proxy's timeout), 429 (rate limited) or 401 (no token, or one the service no
+longer takes: the cache is still checked in full, so it is never less safe than an outage; the
+warning names the 401). A table the service serves that does not verify is refused, cache or not:
+that is not an outage. Any other answer (404 an unknown profile, a 3xx, which is not followed)
+is the service's answer, not an outage: no fallback either.
 
 Prints JSON {"table_id", "kid", "source": "service" | "cache" | "file", "u": [v, w]} (a list of
-them for --cases) and exits 0; a rejected table prints {"accepted": false, "reason": ...} and
-exits 1; bad usage exits 2.
+them for --cases) and exits 0; a rejected table (a malformed JWS, header, kid or payload
+included) prints {"accepted": false, "reason": ...} and exits 1; bad usage exits 2.
 
 The memberships and the law are exactly those of core/src/controller.rs:
   premises n = (w_r, v_r*sinc(e_theta), e_y, e_x), grades g_p = clamp((n_p - lo_p)/(hi_p - lo_p), 0, 1),
@@ -31,10 +43,13 @@ The memberships and the law are exactly those of core/src/controller.rs:
 """
 import argparse
 import base64
+import calendar
 import datetime
 import json
 import math
 import os
+import re
+import signal
 import sys
 from fractions import Fraction
 
@@ -45,6 +60,12 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 RULES = 16
 MARGIN = Fraction(1, 1000000)  # the certificate's margin, exactly (core/src/certificate/exact.rs)
 MU_MIN_ROUNDING = Fraction(1, 2 ** 40)  # mu_min is lowered by this relative amount before proving
+DEFAULT_DEADLINE_S = 30  # one fetch attempt, all of it; a robot's start-up must not wait longer
+MAX_DEADLINE_S = 35
+# The largest answer read: a table is well under 1 MiB (the service takes 1 MiB requests, and a
+# table is its specification plus fixed-size gains and metrics, base64url in the JWS).
+MAX_ANSWER_BYTES = 4 * 1024 * 1024
+CHUNK_BYTES = 64 * 1024
 
 
 class Rejected(Exception):
@@ -75,26 +96,54 @@ def verify_signature(token, keys):
         raise Rejected(f"format: a compact JWS has 3 parts, this has {len(parts)}")
     try:
         header = json.loads(b64url_decode(parts[0]))
-    except ValueError as e:
+    except (ValueError, RecursionError) as e:
         raise Rejected(f"format: the header is not base64url JSON ({e})")
-    if header.get("alg") not in ("EdDSA", "Ed25519"):
-        raise Rejected(f"algorithm: {header.get('alg')!r} (accepted: EdDSA, Ed25519)")
+    if not isinstance(header, dict):
+        raise Rejected(f"format: the header is a JSON {type(header).__name__}, not an object")
+    alg = header.get("alg")
+    if not isinstance(alg, str) or alg not in ("EdDSA", "Ed25519"):
+        raise Rejected(f"algorithm: {alg!r} (accepted: EdDSA, Ed25519)")
     kid = header.get("kid")
+    if not isinstance(kid, str):
+        raise Rejected(f"key: the header's kid is {kid!r}, not a string")
     if kid not in keys:
         raise Rejected(f"key: signed by an unknown key {kid} (pinned: {', '.join(keys)})")
     try:
         keys[kid].verify(b64url_decode(parts[2]), f"{parts[0]}.{parts[1]}".encode())
+        payload = b64url_decode(parts[1])
     except (InvalidSignature, ValueError):
         raise Rejected("signature: the Ed25519 signature does not verify: altered or forged")
-    return kid, b64url_decode(parts[1])
+    return kid, payload
 
 
 # --- expiry ----------------------------------------------------------------------------------
 
+RFC3339 = re.compile(r"(\d{4})-(\d{2})-(\d{2}).(\d{2}):(\d{2}):(\d{2})(?:\.(\d+))?"
+                     r"(?:[Zz]|([+-])(\d{2}):(\d{2}))", re.ASCII | re.DOTALL)
+
+
 def parse_rfc3339(text):
-    t = datetime.datetime.fromisoformat(text.replace("Z", "+00:00").replace("z", "+00:00"))
-    if t.tzinfo is None:
-        raise ValueError("no UTC offset")
+    """An RFC 3339 date-time as the service and `pdc-gains verify` read it (the `time` crate):
+    fractions past microseconds are dropped, and a leap second (`23:59:60`, which RFC 3339 allows
+    at the end of a UTC month) is the instant just before the next second, 23:59:59.999999."""
+    m = RFC3339.fullmatch(text)
+    if not m:
+        raise ValueError("expected YYYY-MM-DDTHH:MM:SS[.fraction](Z|+HH:MM|-HH:MM)")
+    year, month, day, hour, minute, second = (int(g) for g in m.group(1, 2, 3, 4, 5, 6))
+    micro = int((m.group(7) or "0")[:6].ljust(6, "0"))
+    sign, off_h, off_m = m.group(8, 9, 10)
+    if off_h is not None and (int(off_h) > 23 or int(off_m) > 59):
+        raise ValueError("the UTC offset is out of range")
+    offset = datetime.timedelta(hours=int(off_h or 0), minutes=int(off_m or 0)) * (-1 if sign == "-" else 1)
+    zone = datetime.timezone(offset)
+    if second != 60:
+        return datetime.datetime(year, month, day, hour, minute, second, micro, tzinfo=zone)
+    try:
+        t = datetime.datetime(year, month, day, hour, minute, 59, 999999, tzinfo=zone).astimezone(datetime.timezone.utc)
+    except OverflowError as e:
+        raise ValueError(f"out of range ({e})")
+    if t.day != calendar.monthrange(t.year, t.month)[1] or (t.hour, t.minute) != (23, 59):
+        raise ValueError("second 60 (a leap second) is only the last second of a UTC month")
     return t
 
 
@@ -102,6 +151,8 @@ def check_expiry(table, allow_expired, now=None):
     not_after = table.get("not_after")
     if not_after is None:
         return
+    if not isinstance(not_after, str):
+        raise Rejected(f"expiry: not_after {not_after!r} is not a string")
     now = now or datetime.datetime.now(datetime.timezone.utc)
     try:
         limit = parse_rfc3339(not_after)
@@ -291,9 +342,14 @@ def verified_table(token, keys, allow_expired):
     kid, payload = verify_signature(token, keys)
     try:
         table = json.loads(payload)
-    except ValueError as e:
+    except (ValueError, RecursionError) as e:
         raise Rejected(f"payload: not JSON ({e})")
-    check_certificate(table)
+    if not isinstance(table, dict) or not isinstance(table.get("id"), str):
+        raise Rejected("payload: not a gain table (a JSON object with a string id)")
+    try:
+        check_certificate(table)
+    except (KeyError, TypeError, IndexError, AttributeError, ValueError) as e:
+        raise Rejected(f"payload: not a gain table ({e.__class__.__name__}: {e})")
     check_expiry(table, allow_expired)
     return kid, table
 
@@ -329,11 +385,50 @@ def command(table, v_r, w_r, e):
 # --- start-up --------------------------------------------------------------------------------
 
 def read_token(path):
+    """The compact JWS of a file holding it, or the GET document {"id", "table", "jws"}. Only the
+    JWS is used; a document whose unsigned `table` (or `id`) differs from the JWS payload has
+    been edited, and is refused."""
     with open(path) as fh:
         token = fh.read().strip()
-    if token.startswith("{"):
-        token = json.loads(token)["jws"]
-    return token
+    if not token.startswith("{"):
+        return token
+    try:
+        doc = json.loads(token)
+    except (ValueError, RecursionError) as e:
+        raise Rejected(f"format: {path} is not a JSON document ({e})")
+    if not isinstance(doc, dict) or not isinstance(doc.get("jws"), str):
+        raise Rejected(f"format: the document {path} has no \"jws\" string")
+    check_unsigned_copies(doc)
+    return doc["jws"]
+
+
+def check_unsigned_copies(doc):
+    """The document's `table` and `id` must be the JWS payload's, so that nobody reads edited
+    numbers beside a valid signature (the signature itself is checked afterwards)."""
+    parts = doc["jws"].strip().split(".")
+    try:
+        signed = json.loads(b64url_decode(parts[1])) if len(parts) == 3 else None
+    except (ValueError, RecursionError):
+        signed = None
+    if not isinstance(signed, dict):
+        return  # verify_signature refuses it
+    if "table" in doc and doc["table"] != signed:
+        raise Rejected(f"document: the unsigned table differs from the signed JWS payload at "
+                       f"{first_difference(doc['table'], signed)}: edited")
+    if "id" in doc and doc["id"] != signed.get("id"):
+        raise Rejected(f"document: the id {doc['id']!r} is not the signed table's {signed.get('id')!r}: edited")
+
+
+def first_difference(unsigned, signed, path="table"):
+    if isinstance(unsigned, dict) and isinstance(signed, dict):
+        for key in sorted(set(unsigned) | set(signed)):
+            if unsigned.get(key, ...) != signed.get(key, ...):
+                return first_difference(unsigned.get(key), signed.get(key), f"{path}.{key}")
+    if isinstance(unsigned, list) and isinstance(signed, list) and len(unsigned) == len(signed):
+        for i, (a, b) in enumerate(zip(unsigned, signed)):
+            if a != b:
+                return first_difference(a, b, f"{path}[{i}]")
+    return f"{path} ({json.dumps(unsigned)[:80]} unsigned, {json.dumps(signed)[:80]} signed)"
 
 
 def write_cache(path, token):
@@ -346,52 +441,145 @@ def write_cache(path, token):
     os.replace(tmp, path)
 
 
-def start_up(args, keys):
+def start_up(args, keys, token):
     """The table to run, its kid and where it came from."""
     if not args.base:
         return verified_table(read_token(args.table), keys, args.allow_expired) + ("file",)
     try:
-        token = fetch(args.base, args.profile, args.ca_file)
+        jws = fetch(args.base, args.profile, args.ca_file, token, args.deadline)
     except Unavailable as e:
         if not args.cache:
             raise Rejected(f"the service is {e}, and there is no --cache")
         try:
-            token = read_token(args.cache)
+            jws = read_token(args.cache)
         except OSError as read_error:
             raise Rejected(f"the service is {e}, and the cache cannot be read: {read_error}")
         try:
-            kid, table = verified_table(token, keys, args.allow_expired)
+            kid, table = verified_table(jws, keys, args.allow_expired)
         except Rejected as bad:
             raise Rejected(f"the service is {e}, and the cached table is refused: {bad}")
         print(f"warning: the service is {e}: running the cached table {table.get('id')}", file=sys.stderr)
         return kid, table, "cache"
-    kid, table = verified_table(token, keys, args.allow_expired)
+    kid, table = verified_table(jws, keys, args.allow_expired)
     if args.cache:
         try:
-            write_cache(args.cache, token)
+            write_cache(args.cache, jws)
         except OSError as e:  # the verified table still runs; the next start may lack a cache
             print(f"warning: cannot write the cache {args.cache}: {e}", file=sys.stderr)
     return kid, table, "service"
 
 
 class Unavailable(Exception):
-    """The service cannot be reached or fails (5xx): a cached table may stand in."""
+    """The attempt failed for a reason that says nothing about the table: a cached table may
+    stand in."""
 
 
-def fetch(base, profile, ca_file=None):
-    # An https:// service is checked against the system's CAs, or against the lab's CA file.
+class DeadlineExceeded(BaseException):
+    """The attempt's deadline passed. A BaseException, like KeyboardInterrupt, so that no
+    library's `except Exception` swallows it on its way out of a blocking read."""
+
+
+class attempt_deadline:
+    """A hard deadline on everything inside: a SIGALRM timer whose handler raises, which ends a
+    blocking connect, handshake or read however slowly the bytes arrive (a per-read timeout
+    does not: a byte every 2 s keeps it waiting forever). Main thread only."""
+
+    def __init__(self, seconds):
+        self.seconds = seconds
+
+    def __enter__(self):
+        def expire(signum, frame):
+            raise DeadlineExceeded()
+        self.previous = signal.signal(signal.SIGALRM, expire)
+        signal.setitimer(signal.ITIMER_REAL, self.seconds)
+
+    def __exit__(self, *exc):
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, self.previous)
+        return False
+
+
+# Answers after which a cached table may run, and why: 5xx the service fails; 408 a proxy's
+# timeout; 429 rate limited; 401 no token, or one the service no longer takes (the cached table is
+# verified in full either way, so running it is never less safe than an outage).
+FALLBACK_STATUSES = {401: "refuses the token", 408: "timed out", 429: "rate-limited"}
+
+
+def fetch(base, profile, ca_file=None, token=None, deadline=DEFAULT_DEADLINE_S):
+    """One attempt: the profile's compact JWS, or Unavailable / Rejected."""
+    headers = {"Accept": "application/jose", "Accept-Encoding": "identity"}
+    if token is not None:
+        headers["Authorization"] = f"Bearer {token}"
+    url = f"{base.rstrip('/')}/v1/profiles/{profile}/gain-table"
     try:
-        r = requests.get(f"{base.rstrip('/')}/v1/profiles/{profile}/gain-table",
-                         headers={"Accept": "application/jose"}, timeout=30,
-                         verify=ca_file if ca_file else True)
+        with attempt_deadline(deadline), requests.Session() as session:
+            # An https:// service is checked against the system's CAs, or against the lab's CA file.
+            with session.get(url, headers=headers, timeout=deadline, stream=True, allow_redirects=False,
+                             verify=ca_file if ca_file else True) as r:
+                check_status(r, token)
+                return read_capped(r, MAX_ANSWER_BYTES).decode("ascii")
+    except DeadlineExceeded:
+        raise Unavailable(f"too slow: no whole answer within the {deadline:g} s deadline")
     except requests.RequestException as e:
         raise Unavailable(f"unreachable ({e.__class__.__name__}: {e})")
-    if r.status_code >= 500:
-        raise Unavailable(f"answered {r.status_code}")
-    r.raise_for_status()
+    except UnicodeDecodeError:
+        raise Rejected("format: the answer is not a compact JWS (not ASCII)")
+
+
+def check_status(r, token):
+    status = r.status_code
+    if status >= 500:
+        raise Unavailable(f"answered {status}")
+    if status in FALLBACK_STATUSES:
+        hint = " (no --token-file given)" if status == 401 and token is None else ""
+        raise Unavailable(f"answered {status}: it {FALLBACK_STATUSES[status]}{hint}")
+    if status != 200:
+        where = f" to {r.headers.get('Location')} (not followed)" if 300 <= status < 400 else ""
+        raise Rejected(f"the service answered {status}{where}")
     if not r.headers.get("Content-Type", "").startswith("application/jose"):
         raise Rejected(f"format: expected application/jose, got {r.headers.get('Content-Type')}")
-    return r.text
+    if r.headers.get("Content-Encoding", "identity").lower() != "identity":
+        raise Rejected(f"format: a {r.headers['Content-Encoding']} answer, identity was asked for")
+
+
+def read_capped(r, cap):
+    """The body, read in chunks and abandoned once past `cap` bytes: memory stays within the cap."""
+    length = r.headers.get("Content-Length", "")
+    if length.isdigit() and int(length) > cap:
+        raise Unavailable(f"sending {length} bytes, above the {cap} byte cap")
+    body = bytearray()
+    for chunk in r.raw.stream(CHUNK_BYTES, decode_content=False):
+        body += chunk
+        if len(body) > cap:
+            raise Unavailable(f"sending more than the {cap} byte cap: abandoned")
+    return bytes(body)
+
+
+def read_bearer_token(path):
+    """The one token in `path` (DATA_DIR/api-token's form); errors never show it."""
+    with open(path, encoding="utf-8-sig") as fh:
+        token = fh.read().strip()
+    if not token or any(not ("!" <= c <= "~") for c in token):
+        raise ValueError("it must hold one token of visible ASCII characters, nothing else")
+    return token
+
+
+def deadline_seconds(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds")
+    if not 0 < value <= MAX_DEADLINE_S:
+        raise argparse.ArgumentTypeError(f"{text} s: the deadline is above 0 and at most {MAX_DEADLINE_S} s")
+    return value
+
+
+def run_cases(args, table):
+    if not args.cases:
+        return command(table, args.v_r, args.w_r, args.e)
+    with open(args.cases) as fh:
+        cases = json.load(fh)
+    return [command(table, c["v_r"], c["w_r"], c["e"]) for c in cases]
 
 
 def main(argv):
@@ -404,7 +592,14 @@ def main(argv):
                                       "(default: the system's)")
     ap.add_argument("--jwks", required=True, help="the pinned JWKS file shipped with the robot")
     ap.add_argument("--cache", help="the last verified table (with --base): written after each "
-                                    "verified fetch, run when the service is unreachable or fails")
+                                    "verified fetch, run when the service is unreachable, too slow, "
+                                    "too large, or answers 5xx, 408, 429 or 401")
+    ap.add_argument("--token-file", help="a file with one bearer token, sent with the fetch (for a "
+                                         "service run with --require-token-for-reads)")
+    ap.add_argument("--deadline", type=deadline_seconds, default=DEFAULT_DEADLINE_S, metavar="SECONDS",
+                    help=f"total time of one fetch attempt: connect, TLS, head and body (default "
+                         f"{DEFAULT_DEADLINE_S} s, at most {MAX_DEADLINE_S} s); answers above "
+                         f"{MAX_ANSWER_BYTES // (1024 * 1024)} MiB are abandoned")
     ap.add_argument("--allow-expired", action="store_true")
     ap.add_argument("--v-r", type=float)
     ap.add_argument("--w-r", type=float)
@@ -415,16 +610,23 @@ def main(argv):
         ap.error("--base needs --profile")
     if args.cache and not args.base:
         ap.error("--cache goes with --base")
+    if args.token_file and not args.base:
+        ap.error("--token-file goes with --base")
     if args.cases is None and (args.v_r is None or args.w_r is None or args.e is None):
         ap.error("give --v-r, --w-r and --e, or --cases")
     try:
         keys = load_jwks(args.jwks)
-    except (OSError, ValueError, KeyError, TypeError) as e:
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         print(f"error: --jwks {args.jwks}: {e}", file=sys.stderr)
         return 2
     try:
-        kid, table, source = start_up(args, keys)
-    except (requests.RequestException, OSError, ValueError, KeyError) as e:
+        token = read_bearer_token(args.token_file) if args.token_file else None
+    except (OSError, ValueError) as e:
+        print(f"error: --token-file {args.token_file}: {e}", file=sys.stderr)
+        return 2
+    try:
+        kid, table, source = start_up(args, keys, token)
+    except (requests.RequestException, OSError, ValueError) as e:
         print(json.dumps({"accepted": False, "reason": f"input: cannot get or read the table: {e}"}))
         print(f"rejected: cannot get or read the table: {e}", file=sys.stderr)
         return 1
@@ -432,14 +634,12 @@ def main(argv):
         print(json.dumps({"accepted": False, "reason": str(e)}))
         print(f"rejected: {e}", file=sys.stderr)
         return 1
-    out = {"accepted": True, "table_id": table["id"], "kid": kid, "source": source}
-    if args.cases:
-        with open(args.cases) as fh:
-            cases = json.load(fh)
-        out["u"] = [command(table, c["v_r"], c["w_r"], c["e"]) for c in cases]
-    else:
-        out["u"] = command(table, args.v_r, args.w_r, args.e)
-    print(json.dumps(out))
+    try:
+        u = run_cases(args, table)
+    except (OSError, ValueError, KeyError, TypeError, IndexError) as e:
+        print(f"error: --cases {args.cases}: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({"accepted": True, "table_id": table["id"], "kid": kid, "source": source, "u": u}))
     return 0
 
 

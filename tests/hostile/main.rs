@@ -10,6 +10,7 @@ mod common;
 /// not the service's.
 pub static LOADED: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
+mod client;
 mod connections;
 mod keys;
 mod storage;
