@@ -559,3 +559,55 @@ fn a_robot_starts_from_its_verified_cache_when_the_service_is_down() {
     assert_eq!(code, 1);
     assert!(out["reason"].as_str().unwrap().contains("the cache cannot be read"), "{out}");
 }
+
+/// A leap second: RFC 3339 allows `23:59:60` as the last second of a UTC month, and the service
+/// signs the `not_after` as given. `pdc-gains verify` reads it with the `time` crate, as the
+/// instant just before the next second (23:59:59.999999999); the client reads it the same way
+/// (to the microsecond): both accept a future one and both refuse a past one as expired. A
+/// `:60` anywhere else is refused by the service and the client alike.
+#[test]
+fn a_leap_second_not_after_is_read_alike_by_verify_and_the_client() {
+    let dir = tempfile::tempdir().unwrap();
+    let work = tempfile::tempdir().unwrap();
+    let w = work.path();
+    let server = Server::start(dir.path(), &[]);
+    let jwks = write(w, "jwks.json", &server.get("/.well-known/jwks.json").text().unwrap());
+    let pin = ["--jwks", jwks.to_str().unwrap()];
+    let point = ["--v-r", "0.3", "--w-r", "0.1", "--e", "0.01", "-0.02", "0.3"];
+    for (not_after, valid) in [("2099-12-31T23:59:60Z", true), ("2016-12-31T23:59:60Z", false)] {
+        let created = create(&server, &request(not_after));
+        assert_eq!(created["table"]["not_after"], not_after, "stored as given");
+        let file = write(w, "leap.jws", created["jws"].as_str().unwrap());
+        let (code, report, stderr) = verify(&file, &pin, &[]);
+        if valid {
+            assert_eq!(code, 0, "{report} {stderr}");
+        } else {
+            assert_rejected((code, report, stderr), "expired at 2016-12-31T23:59:60Z");
+        }
+        if python() {
+            let mut args = vec!["--table", file.to_str().unwrap(), "--jwks", jwks.to_str().unwrap()];
+            args.extend_from_slice(&point);
+            if valid {
+                let (code, out, stderr) = client(&args);
+                assert_eq!(code, 0, "{out} {stderr}");
+            } else {
+                assert_client_rejects(&args, "expiry: expired at 2016-12-31T23:59:60Z");
+            }
+        }
+    }
+    for not_leap in ["2030-06-15T12:00:60Z", "2030-06-30T23:59:60+02:00"] {
+        let bad = problem(server.post("/v1/gain-tables", &request(not_leap)), 422);
+        assert_eq!(bad["field"], "not_after", "{not_leap}");
+    }
+    if python() {
+        let check = "import sys; sys.path.insert(0, sys.argv[1]); import client\n\
+            for text in ('2016-12-31T23:59:60Z', '2017-01-01T00:59:60+01:00', '2016-12-31T23:59:60.5z'):\n    \
+                assert client.parse_rfc3339(text).isoformat() == '2016-12-31T23:59:59.999999+00:00', text\n\
+            for text in ('2030-06-15T12:00:60Z', '2030-06-30T23:59:60+02:00', '2030-06-30T23:59:61Z'):\n    \
+                try:\n        client.parse_rfc3339(text)\n    except ValueError:\n        continue\n    \
+                raise AssertionError(text)\n";
+        let examples = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
+        let out = Command::new("python3").args(["-c", check]).arg(examples).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+}
