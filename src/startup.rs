@@ -147,6 +147,7 @@ pub fn context(args: &ServeArgs) -> Result<ApiContext, StartupError> {
         infeasible: Arc::new(RwLock::new(Default::default())),
         planned: Default::default(),
         tables_in_flight: Default::default(),
+        reports: Default::default(),
     })
 }
 

@@ -41,6 +41,9 @@ pub enum ApiError {
     VerificationFailed { case: &'static str, at: f64, report: Box<SimulationReport> },
     #[error("too many syntheses are running or queued; retry later")]
     Overloaded { retry_after_secs: u64 },
+    /// Every place for reading and recoding a report not cached yet is taken.
+    #[error("too many reports are being prepared; retry later")]
+    ReportsBusy { retry_after_secs: u64 },
     /// The database cannot acknowledge writes (gone, replaced, read-only, corrupt, locked):
     /// nothing was stored. The detail is logged, not sent.
     #[error("the database cannot serve this request now (see /readyz); no write was acknowledged")]
@@ -119,9 +122,10 @@ impl ApiError {
             Self::Unauthorized => StatusCode::UNAUTHORIZED,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
-            Self::Overloaded { .. } | Self::StoreUnavailable(_) | Self::TooManyConnections { .. } => {
-                StatusCode::SERVICE_UNAVAILABLE
-            }
+            Self::Overloaded { .. }
+            | Self::ReportsBusy { .. }
+            | Self::StoreUnavailable(_)
+            | Self::TooManyConnections { .. } => StatusCode::SERVICE_UNAVAILABLE,
             Self::InsufficientStorage(_) => StatusCode::INSUFFICIENT_STORAGE,
             Self::BodyTimeout { .. } => StatusCode::REQUEST_TIMEOUT,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
@@ -140,7 +144,7 @@ impl ApiError {
             Self::MethodNotAllowed => "method-not-allowed",
             Self::Infeasible(_) => "infeasible",
             Self::VerificationFailed { .. } => "verification-failed",
-            Self::Overloaded { .. } => "overloaded",
+            Self::Overloaded { .. } | Self::ReportsBusy { .. } => "overloaded",
             Self::StoreUnavailable(_) => "store-unavailable",
             Self::InsufficientStorage(_) => "insufficient-storage",
             Self::BodyTimeout { .. } => "body-timeout",
@@ -200,7 +204,9 @@ impl IntoResponse for ApiError {
             Self::Unauthorized => {
                 headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
             }
-            Self::Overloaded { retry_after_secs } | Self::TooManyConnections { retry_after_secs, .. } => {
+            Self::Overloaded { retry_after_secs }
+            | Self::ReportsBusy { retry_after_secs }
+            | Self::TooManyConnections { retry_after_secs, .. } => {
                 headers.insert(header::RETRY_AFTER, HeaderValue::from(*retry_after_secs));
             }
             _ => {}

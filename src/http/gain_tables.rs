@@ -3,12 +3,13 @@
 use super::auth::Writer;
 use super::error::{ApiError, Problem};
 use super::extract::{wants_jose, Body, ParseBody, Path, Query};
+use super::reports::{self, Coding, Known};
 use super::single_flight::{Lead, Role};
 use super::solver_threads::{admit, Admission, SOLVER_THREADS};
 use super::{ApiContext, CachedTable};
 use crate::store::{StoredTable, Svg, Written};
 use axum::extract::State;
-use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode};
 use axum::response::{IntoResponse, Response};
 use pdc_core::InputError;
 use pdc_core::UnplannedSpecification;
@@ -54,14 +55,19 @@ impl CachedTable {
         Ok(Self { document: document.into(), jws: t.jws.clone().into_bytes().into() })
     }
 
-    /// JSON document, or the bare JWS under `Accept: application/jose`.
+    /// JSON document, or the bare JWS under `Accept: application/jose`; `Vary: Accept` says so
+    /// to caches (one URL, two representations).
     pub fn respond(&self, status: StatusCode, headers: &HeaderMap) -> Response {
         let (content_type, body) = if wants_jose(headers) {
             ("application/jose", self.jws.clone())
         } else {
             ("application/json", self.document.clone())
         };
-        (status, [(header::CONTENT_TYPE, HeaderValue::from_static(content_type))], body).into_response()
+        let headers = [
+            (header::CONTENT_TYPE, HeaderValue::from_static(content_type)),
+            (header::VARY, HeaderValue::from_static("Accept")),
+        ];
+        (status, headers, body).into_response()
     }
 }
 
@@ -494,9 +500,10 @@ pub async fn list_tables(
     Ok(axum::Json(TablePage { items, next }))
 }
 
-/// The table's SVG report, once one has been rendered for it. Stored zstd-compressed: sent as
-/// it is to clients that accept zstd, gzip-compressed for those that accept gzip, plain for the
-/// others. A table's report never changes, so it may be cached for good.
+/// The table's SVG report, once one has been rendered for it. Sent zstd-compressed to clients
+/// that accept zstd, gzip-compressed to those that accept gzip, plain to the others; each
+/// encoding is made once and cached (see [`super::reports`]). A table's report never changes,
+/// so it may be cached for good, and a revalidation or a HEAD is answered without encoding.
 #[utoipa::path(
     get, path = "/v1/gain-tables/{id}/report.svg", tag = "gain-tables",
     params(("id" = String, Path, description = "Table id")),
@@ -506,83 +513,100 @@ pub async fn list_tables(
         (status = 304, description = "Not modified (If-None-Match)"),
         (status = 401, description = "Token required for reads", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "Unknown table, or no report yet", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "The database is unavailable", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Too many reports not cached yet are being prepared (see Retry-After), or the database is unavailable", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn get_report(
     State(ctx): State<ApiContext>,
+    method: Method,
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    let unknown = || ApiError::NotFound(format!("no gain table {id}"));
     if !is_table_id(&id) {
-        return Err(unknown());
+        return Err(ApiError::NotFound(format!("no gain table {id}")));
     }
-    let (zstd, gzip) = (accepts(&headers, "zstd"), accepts(&headers, "gzip"));
-    let key = id.clone();
-    let (encoding, body) = ctx
-        .with_store(move |s| {
-            let Some(report) = s.report(&key)? else { return Ok(None) };
-            // Recoded on the blocking pool: a few milliseconds per report.
-            Ok(Some(report.map(|svg| match svg {
-                Svg::Zstd(bytes) if zstd => Ok((Some("zstd"), bytes)),
-                other if gzip => other.gzip().map(|b| (Some("gzip"), b)),
-                other => other.plain().map(|b| (None, b)),
-            })))
-        })
-        .await?
-        .ok_or_else(unknown)?
-        .ok_or_else(|| ApiError::NotFound(format!("no report yet for gain table {id}")))?
-        .map_err(|e| ApiError::Internal(format!("the stored report of {id} does not decompress: {e}")))?;
-    // One strong validator per representation (RFC 9110, section 8.8.3).
-    let etag = format!("\"{id}{}\"", encoding.map(|e| format!("-{e}")).unwrap_or_default());
-    let mut response = if if_none_match(&headers, &etag) {
-        StatusCode::NOT_MODIFIED.into_response()
-    } else {
-        let mut response =
-            ([(header::CONTENT_TYPE, HeaderValue::from_static("image/svg+xml"))], body).into_response();
-        if let Some(encoding) = encoding {
-            response.headers_mut().insert(header::CONTENT_ENCODING, HeaderValue::from_static(encoding));
+    let coding = Coding::negotiate(&headers);
+    let etag = reports::etag(&id, coding);
+    // Before any work: the tag follows from the id and the coding.
+    let revalidation = if_none_match(&headers, &etag);
+    if revalidation == Some(Precondition::Tag) {
+        return Ok(report_headers(StatusCode::NOT_MODIFIED.into_response(), &etag, None));
+    }
+    let response = if method == Method::HEAD {
+        match ctx.reports.known(&ctx, &id, coding).await? {
+            Known::Cached(length) => {
+                let mut response = StatusCode::OK.into_response();
+                response.headers_mut().insert(header::CONTENT_LENGTH, HeaderValue::from(length));
+                response
+            }
+            // Its length is not known without encoding it: none is sent (RFC 9110, 8.6).
+            Known::Stored => axum::body::Body::new(UnknownLength).into_response(),
         }
-        response
+    } else {
+        ctx.reports.get(&ctx, &id, coding).await?.into_response()
     };
+    if revalidation == Some(Precondition::Any) {
+        return Ok(report_headers(StatusCode::NOT_MODIFIED.into_response(), &etag, None));
+    }
+    Ok(report_headers(response, &etag, Some(coding)))
+}
+
+/// The headers of a report answer: its validator and caching (a 304 has no body, so no type or
+/// coding).
+fn report_headers(mut response: Response, etag: &str, coding: Option<Coding>) -> Response {
     let h = response.headers_mut();
-    h.insert(header::ETAG, HeaderValue::from_str(&etag).expect("ids are ASCII"));
+    if let Some(coding) = coding {
+        h.insert(header::CONTENT_TYPE, HeaderValue::from_static("image/svg+xml"));
+        if let Some(encoding) = coding.content_encoding() {
+            h.insert(header::CONTENT_ENCODING, HeaderValue::from_static(encoding));
+        }
+    }
+    h.insert(header::ETAG, HeaderValue::from_str(etag).expect("ids are ASCII"));
     h.insert(header::VARY, HeaderValue::from_static("Accept-Encoding"));
     h.insert(header::CACHE_CONTROL, HeaderValue::from_static("public, max-age=31536000, immutable"));
-    Ok(response)
+    response
 }
 
-/// Whether `Accept-Encoding` lists `coding` (or `*`) with a non-zero quality (RFC 9110, 12.5.3).
-fn accepts(headers: &HeaderMap, coding: &str) -> bool {
-    headers
-        .get_all(header::ACCEPT_ENCODING)
-        .iter()
-        .filter_map(|v| v.to_str().ok())
-        .flat_map(|v| v.split(','))
-        .any(|item| {
-            let mut parts = item.split(';');
-            let name = parts.next().unwrap_or("").trim();
-            let q = parts
-                .filter_map(|p| p.trim().strip_prefix("q=").or_else(|| p.trim().strip_prefix("Q=")))
-                .find_map(|q| q.trim().parse::<f32>().ok())
-                .unwrap_or(1.0);
-            let alias = coding == "gzip" && name.eq_ignore_ascii_case("x-gzip");
-            q > 0.0 && (name.eq_ignore_ascii_case(coding) || name == "*" || alias)
-        })
+/// An empty body of unannounced length, so that no `Content-Length: 0` is derived from it.
+struct UnknownLength;
+
+impl http_body::Body for UnknownLength {
+    type Data = bytes::Bytes;
+    type Error = std::convert::Infallible;
+
+    fn poll_frame(
+        self: std::pin::Pin<&mut Self>,
+        _: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Option<Result<http_body::Frame<Self::Data>, Self::Error>>> {
+        std::task::Poll::Ready(None)
+    }
 }
 
-/// Whether `If-None-Match` names this entity tag (weak comparison, as for GET) or is `*`.
-fn if_none_match(headers: &HeaderMap, etag: &str) -> bool {
-    headers
+/// What an `If-None-Match` matched.
+#[derive(Debug, PartialEq, Eq)]
+enum Precondition {
+    /// This entity tag (weak comparison, as for GET): known to match before any lookup.
+    Tag,
+    /// `*`: matches once the report is known to exist.
+    Any,
+}
+
+/// Whether `If-None-Match` names this entity tag, or is `*`.
+fn if_none_match(headers: &HeaderMap, etag: &str) -> Option<Precondition> {
+    let tags: Vec<&str> = headers
         .get_all(header::IF_NONE_MATCH)
         .iter()
         .filter_map(|v| v.to_str().ok())
         .flat_map(|v| v.split(','))
-        .any(|tag| {
-            let tag = tag.trim();
-            tag == "*" || tag.strip_prefix("W/").unwrap_or(tag) == etag
-        })
+        .map(str::trim)
+        .collect();
+    if tags.iter().any(|tag| tag.strip_prefix("W/").unwrap_or(tag) == etag) {
+        Some(Precondition::Tag)
+    } else if tags.contains(&"*") {
+        Some(Precondition::Any)
+    } else {
+        None
+    }
 }
 
 #[cfg(test)]
@@ -596,22 +620,12 @@ mod report_header_tests {
     }
 
     #[test]
-    fn a_coding_is_used_only_when_accepted() {
-        let gzip = |v: &'static str| accepts(&with(header::ACCEPT_ENCODING, v), "gzip");
-        assert!(gzip("gzip, deflate, br"));
-        assert!(gzip("br;q=1.0, GZIP;q=0.5"));
-        assert!(gzip("*"));
-        assert!(!gzip("gzip;q=0, br"));
-        assert!(!gzip("identity"));
-        assert!(!accepts(&HeaderMap::new(), "gzip"));
-        assert!(accepts(&with(header::ACCEPT_ENCODING, "gzip, zstd"), "zstd"));
-        assert!(!accepts(&with(header::ACCEPT_ENCODING, "gzip"), "zstd"));
-    }
-
-    #[test]
     fn if_none_match_compares_the_tag() {
-        assert!(if_none_match(&with(header::IF_NONE_MATCH, "\"a\", \"b-gzip\""), "\"b-gzip\""));
-        assert!(if_none_match(&with(header::IF_NONE_MATCH, "W/\"b\""), "\"b\""));
-        assert!(!if_none_match(&with(header::IF_NONE_MATCH, "\"b\""), "\"b-gzip\""));
+        let tag = |v: &'static str, etag: &str| if_none_match(&with(header::IF_NONE_MATCH, v), etag);
+        assert_eq!(tag("\"a\", \"b-gzip\"", "\"b-gzip\""), Some(Precondition::Tag));
+        assert_eq!(tag("W/\"b\"", "\"b\""), Some(Precondition::Tag));
+        assert_eq!(tag("\"b\"", "\"b-gzip\""), None);
+        assert_eq!(tag("*", "\"b\""), Some(Precondition::Any));
+        assert_eq!(if_none_match(&HeaderMap::new(), "\"b\""), None);
     }
 }

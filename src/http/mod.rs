@@ -12,6 +12,7 @@ pub mod gain_tables;
 pub mod keys;
 pub mod operations;
 pub mod profiles;
+pub mod reports;
 pub mod simulations;
 pub mod single_flight;
 pub mod solver_threads;
@@ -85,6 +86,8 @@ pub struct ApiContext {
     pub planned: Arc<RwLock<HashMap<String, String>>>,
     /// `POST /v1/gain-tables` jobs in flight, by the hash of the request as received.
     pub tables_in_flight: Arc<SingleFlight<Result<gain_tables::MadeTable, ApiError>>>,
+    /// `report.svg` in each coding, encoded once (see [`reports`]).
+    pub reports: Arc<reports::Reports>,
 }
 
 impl ApiContext {

@@ -75,7 +75,7 @@ where
 /// Syntheses are not starved for good (the class keeps a small share, and the admission queue
 /// answers 503 before work piles up), but on a machine busy with other work they crawl, hence
 /// `Low`. Where `SCHED_IDLE` is not available, `Idle` falls back to nice 19.
-fn lower_priority(priority: SolverPriority) {
+pub(crate) fn lower_priority(priority: SolverPriority) {
     match priority {
         SolverPriority::Normal => {}
         SolverPriority::Low => set_nice(10),

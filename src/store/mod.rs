@@ -38,8 +38,8 @@ use thiserror::Error;
 pub trait Store: Send + Sync {
     /// Ready to serve reads and acknowledge writes (`/readyz`).
     fn readiness(&self) -> Result<(), StoreError>;
-    /// A cheap check that a write could be acknowledged now (before a synthesis); the write
-    /// itself checks again.
+    /// A cheap check that a write could be acknowledged now (before a synthesis: SQLite also
+    /// checks the free disk space); the write itself checks again.
     fn check_writable(&self) -> Result<(), StoreError>;
     /// Inserts unless the id exists (the first writer wins; nothing is replaced). `Created`
     /// appends a [`AuditAction::TableCreated`] event by `actor` in the same transaction.
@@ -182,6 +182,15 @@ impl Svg {
         match self {
             Self::Plain(bytes) => Ok(bytes.clone()),
             Self::Zstd(bytes) => zstd::stream::decode_all(&bytes[..]),
+        }
+    }
+
+    /// The SVG zstd-compressed: as stored, or (a plain report an old version wrote) compressed
+    /// at the fast migration level.
+    pub fn zstd(&self) -> std::io::Result<Vec<u8>> {
+        match self {
+            Self::Zstd(bytes) => Ok(bytes.clone()),
+            Self::Plain(bytes) => zstd::bulk::compress(bytes, MIGRATION_ZSTD_LEVEL),
         }
     }
 

@@ -12,5 +12,6 @@ pub static LOADED: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 mod connections;
 mod keys;
+mod reports;
 mod storage;
 mod work;
