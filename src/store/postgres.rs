@@ -365,6 +365,8 @@ impl Store for PostgresStore {
         self.check_writes()
     }
 
+    /// No free-space check, unlike SQLite: the database's disk is on another machine, not
+    /// visible here. A full disk there fails the write (SQLSTATE 53100, 507) after the synthesis.
     fn check_writable(&self) -> Result<(), StoreError> {
         self.check_writes()
     }

@@ -97,6 +97,10 @@ pub struct SqliteStore {
     readers: Readers,
     /// A connection of its own for `/readyz`, so that readiness never queues behind reads.
     probe: Mutex<Connection>,
+    /// A connection of its own for `report.svg`: anonymous report clients never take a read
+    /// connection from table and profile reads (robots). The HTTP layer bounds how many report
+    /// reads wait for it.
+    report_reader: Mutex<Connection>,
     /// Declared last, so dropped last: the last connection to close checkpoints the WAL into
     /// the database file, and only this one may write.
     writer: Mutex<Connection>,
@@ -205,6 +209,7 @@ impl SqliteStore {
             rescued: AtomicBool::new(false),
             readers: Readers { idle: Mutex::new(readers), returned: Condvar::new() },
             probe: Mutex::new(read_only()?),
+            report_reader: Mutex::new(read_only()?),
             writer: Mutex::new(writer),
         })
     }
@@ -329,9 +334,23 @@ impl SqliteStore {
     }
 
     /// A cheap check that a write could be acknowledged now (no solver work for a write that
-    /// would be refused anyway). The write itself checks again before it commits.
+    /// would be refused anyway): the file as for `/readyz`, and [`MIN_FREE_BYTES`] free on its
+    /// file system. The write itself checks again before it commits (and a disk that fills
+    /// meanwhile fails it with SQLITE_FULL, rolled back).
     pub fn check_writable(&self) -> Result<(), StoreError> {
-        self.check_file()
+        self.check_file()?;
+        match free_bytes(&self.path) {
+            Ok(free) if free < MIN_FREE_BYTES => {
+                tracing::warn!(path = %self.path.display(), free, "too little free disk space for a table: refused before its synthesis");
+                Err(StoreError::Full { path: self.path.clone() })
+            }
+            Ok(_) => Ok(()),
+            // Nothing known: the write will tell.
+            Err(e) => {
+                tracing::warn!(path = %self.path.display(), error = %e, "the free disk space cannot be read");
+                Ok(())
+            }
+        }
     }
 
     /// Runs `f` in an immediate transaction (the write lock taken at BEGIN, so whatever `f` reads
@@ -397,7 +416,8 @@ impl SqliteStore {
     /// The report of table `id`: `None` when there is no such table, `Some(None)` when it has
     /// no report.
     pub fn report(&self, id: &str) -> Result<Option<Option<Svg>>, StoreError> {
-        self.read(|c| {
+        let c = self.report_reader.lock().unwrap_or_else(|e| e.into_inner());
+        let read = || {
             c.prepare_cached("SELECT report_svg FROM gain_tables WHERE id = ?1")?
                 .query_row([id], |r| {
                     Ok(match r.get_ref(0)? {
@@ -407,7 +427,8 @@ impl SqliteStore {
                     })
                 })
                 .optional()
-        })
+        };
+        read().map_err(|e| self.classify(e))
     }
 
     /// Up to `limit` summaries with ids after `after`, in id order (keyset paging).
@@ -667,6 +688,29 @@ fn wal_path(path: &Path) -> PathBuf {
     let mut name = path.as_os_str().to_owned();
     name.push("-wal");
     PathBuf::from(name)
+}
+
+/// Free space below which no synthesis is started (1 MiB): a table with its report and audit
+/// event takes at most 128 KiB in the file (tests/hostile/storage.rs checks it), written once
+/// to the WAL and once to the file at the checkpoint, with the b-tree pages they touch; the
+/// rest is headroom for the WAL. Less than this and the write would most likely fail after
+/// the whole synthesis (0.75-0.92 s each on a 3 MiB tmpfs before this check, issue 22).
+const MIN_FREE_BYTES: u64 = 1024 * 1024;
+
+/// The bytes an unprivileged writer may still use on the file system holding `path`
+/// (`statvfs`: available blocks times the fragment size).
+fn free_bytes(path: &Path) -> std::io::Result<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(path.as_os_str().as_bytes())
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+    // SAFETY: an all-zero statvfs is a valid value of this plain C struct.
+    let mut stats: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a valid NUL-terminated string and `stats` a valid statvfs, both outliving
+    // the call, which only writes `stats`.
+    if unsafe { libc::statvfs(c.as_ptr(), &mut stats) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok((stats.f_bavail as u64).saturating_mul(stats.f_frsize as u64))
 }
 
 /// `access(W_OK)`: what the kernel says of writing the file now (a read-only mount, or a mode

@@ -4,8 +4,9 @@
 //! later one; slow report readers hold nothing.
 //!
 //! The server runs as `nobody` when the tests run as root (else a read-only mode would not stop
-//! it); the full-disk test mounts a small tmpfs and is skipped, saying so, where mounting is not
-//! permitted.
+//! it), from a copy of the binary that `nobody` can reach wherever the checkout is (see
+//! [`ServerBinary`]); the full-disk test mounts a small tmpfs and is skipped, saying so, where
+//! mounting is not permitted.
 
 use crate::common::fixture;
 use reqwest::blocking::{Client, Response};
@@ -15,7 +16,7 @@ use std::os::unix::fs::PermissionsExt;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::{mpsc, Arc, Barrier};
+use std::sync::{mpsc, Arc, Barrier, Mutex, Weak};
 use std::time::{Duration, Instant};
 
 const DB: &str = "gain-tables.sqlite";
@@ -58,17 +59,56 @@ fn chmod(path: &Path, mode: u32) {
     std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode)).unwrap();
 }
 
+/// The binary as `nobody` can run it. Cargo's copy may sit in a checkout `nobody` cannot
+/// enter (a clone in `mktemp -d`, or in root's home: mode 0700), so under root the server runs
+/// from a link (or, across file systems, a copy) in a directory of its own under the system's
+/// temporary directory, mode 0755. Shared by the services running at once; removed with the
+/// last of them.
+struct ServerBinary {
+    path: PathBuf,
+    _dir: Option<tempfile::TempDir>,
+}
+
+impl ServerBinary {
+    fn get() -> Arc<ServerBinary> {
+        static SHARED: Mutex<Weak<ServerBinary>> = Mutex::new(Weak::new());
+        let mut shared = SHARED.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(binary) = shared.upgrade() {
+            return binary;
+        }
+        let binary = Arc::new(Self::reachable());
+        *shared = Arc::downgrade(&binary);
+        binary
+    }
+
+    fn reachable() -> ServerBinary {
+        let built = PathBuf::from(env!("CARGO_BIN_EXE_pdc-gains"));
+        if !is_root() {
+            return ServerBinary { path: built, _dir: None };
+        }
+        let dir = tempfile::Builder::new().prefix("pdc-gains-bin").tempdir().unwrap();
+        chmod(dir.path(), 0o755);
+        let path = dir.path().join("pdc-gains");
+        if std::fs::hard_link(&built, &path).is_err() {
+            std::fs::copy(&built, &path).unwrap();
+        }
+        chmod(&path, 0o755);
+        ServerBinary { path, _dir: Some(dir) }
+    }
+}
+
 /// `pdc-gains serve` on 127.0.0.1:0, as `nobody` under root. Its log is kept for assertions.
 struct Service {
     child: Child,
+    _binary: Arc<ServerBinary>,
     base: String,
     dir: PathBuf,
     client: Client,
     log: std::sync::Mutex<mpsc::Receiver<String>>,
 }
 
-fn command(dir: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_pdc-gains"));
+fn command(binary: &ServerBinary, dir: &Path) -> Command {
+    let mut c = Command::new(&binary.path);
     c.args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
         .arg(dir)
         .env("NO_COLOR", "1")
@@ -77,13 +117,16 @@ fn command(dir: &Path) -> Command {
         .stderr(Stdio::piped());
     if is_root() {
         c.uid(NOBODY).gid(NOBODY);
+        // A working directory `nobody` can enter (the test's may be in the private checkout).
+        c.current_dir("/");
     }
     c
 }
 
 impl Service {
     fn start(dir: &Path) -> Service {
-        let mut child = command(dir).spawn().expect("the binary starts");
+        let binary = ServerBinary::get();
+        let mut child = command(&binary, dir).spawn().expect("the binary starts");
         let (tx, log) = mpsc::channel();
         let stderr = child.stderr.take().unwrap();
         std::thread::spawn(move || {
@@ -99,7 +142,14 @@ impl Service {
             }
         };
         let client = Client::builder().timeout(Duration::from_secs(120)).build().unwrap();
-        Service { child, base: format!("http://{addr}"), dir: dir.to_path_buf(), client, log: log.into() }
+        Service {
+            child,
+            _binary: binary,
+            base: format!("http://{addr}"),
+            dir: dir.to_path_buf(),
+            client,
+            log: log.into(),
+        }
     }
 
     fn url(&self, path: &str) -> String {
@@ -166,7 +216,8 @@ impl Drop for Service {
 
 /// A start that must fail: its exit status and log, within 60 s.
 fn refused_start(dir: &Path) -> (ExitStatus, String) {
-    let mut child = command(dir).spawn().unwrap();
+    let binary = ServerBinary::get();
+    let mut child = command(&binary, dir).spawn().unwrap();
     let deadline = Instant::now() + Duration::from_secs(60);
     let status = loop {
         if let Some(status) = child.try_wait().unwrap() {
@@ -307,6 +358,14 @@ fn fill(path: &Path) {
     let _ = f.sync_all();
 }
 
+/// `pdc_syntheses_total` from `/metrics`: syntheses admitted since the start.
+fn syntheses(service: &Service) -> u64 {
+    let metrics = service.get("/metrics").text().unwrap();
+    metrics.lines().find_map(|l| l.strip_prefix("pdc_syntheses_total ")).unwrap().trim().parse().unwrap()
+}
+
+/// The 507 comes before any synthesis (issue 22: on a 3 MiB tmpfs each refused POST first
+/// synthesized for 0.75-0.92 s): no synthesis is admitted for a table that could not be stored.
 #[test]
 fn a_full_disk_answers_507_and_stores_nothing_of_the_refused_write() {
     let Some(tmpfs) = Tmpfs::mount("8m") else {
@@ -321,7 +380,9 @@ fn a_full_disk_answers_507_and_stores_nothing_of_the_refused_write() {
     let filler = tmpfs.0.path().join("filler");
     fill(&filler);
     problem(service.put_profile("fleet", &kept), 507, "insufficient-storage");
+    let before = syntheses(&service);
     problem(service.post_table(1), 507, "insufficient-storage");
+    assert_eq!(syntheses(&service), before, "the 507 came before a synthesis");
     assert_eq!(service.ids(), std::slice::from_ref(&kept), "nothing of the refused table");
     assert_eq!(service.get("/v1/profiles/fleet/gain-table").status().as_u16(), 404);
     std::fs::remove_file(&filler).unwrap();
