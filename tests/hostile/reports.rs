@@ -209,10 +209,10 @@ fn robots_stay_prompt_beside(
     );
     assert!(answered >= CROWD as u64, "the crowd was served: {answered} answers");
     assert_eq!(tally.other.load(Ordering::Relaxed), 0, "only 200, 304 or 503");
-    assert!(fetches.len() >= 20 && ready.len() >= 20, "{} fetches, {} probes", fetches.len(), ready.len());
     assert!(loaded <= idle * within, "profile fetch median {loaded:?} loaded, {idle:?} idle");
     assert!(ready_p95 < Duration::from_millis(100), "/readyz p95 {ready_p95:?}");
     assert!(slowest_ready < Duration::from_secs(1), "slowest /readyz {slowest_ready:?}");
+    assert!(fetches.len() >= 20 && ready.len() >= 20, "{} fetches, {} probes", fetches.len(), ready.len());
     tally
 }
 
