@@ -15,5 +15,6 @@ mod connections;
 mod keys;
 mod limits;
 mod logs;
+mod reports;
 mod storage;
 mod work;
