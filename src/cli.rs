@@ -314,6 +314,15 @@ fn keys(command: KeysCommand) -> ExitCode {
     crate::telemetry::init(crate::configuration::LogFormat::Compact);
     match command {
         KeysCommand::Rotate { data_dir, allow_insecure_permissions } => {
+            // A rotation beside a start on the same data directory would race its key writes.
+            let locked = if data_dir.is_dir() { crate::startup::lock_data_dir(&data_dir) } else { Ok(None) };
+            let _start_lock = match locked {
+                Ok(lock) => lock,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
             match rotate(&data_dir, Permissions::allowing_insecure(allow_insecure_permissions)) {
                 Ok(kid) => {
                     println!("{kid}");

@@ -113,16 +113,17 @@ pub const START_LOCK: &str = ".start.lock";
 /// How long a start waits for another one on the same data directory to finish its start.
 const START_LOCK_PATIENCE: Duration = Duration::from_secs(120);
 
-/// Takes the data directory's start lock (`flock` on [`START_LOCK`], released when the file is
-/// dropped or the process dies), waiting for another start that holds it.
+/// Takes the data directory's start lock (an exclusive `flock` on [`START_LOCK`] through
+/// `File::try_lock`, released when the file is dropped or the process dies), waiting for another
+/// start (or `keys rotate`) that holds it.
 ///
 /// Two first starts at once would otherwise both generate a key and a token and create the
 /// database: each write of one removes the other's half-written file, and the loser exits with
 /// "No such file or directory". Under the lock the second start finds what the first created and
 /// starts with the same key. None on a data directory this process may not write (a read-only
 /// mount): nothing can be created there either, so there is nothing to serialize.
-fn lock_data_dir(dir: &Path) -> Result<Option<std::fs::File>, StartupError> {
-    use std::os::fd::AsRawFd;
+pub(crate) fn lock_data_dir(dir: &Path) -> Result<Option<std::fs::File>, StartupError> {
+    use std::fs::TryLockError;
     use std::os::unix::fs::OpenOptionsExt;
     let lock = dir.join(START_LOCK);
     let file =
@@ -136,13 +137,10 @@ fn lock_data_dir(dir: &Path) -> Result<Option<std::fs::File>, StartupError> {
     let began = Instant::now();
     let mut announced = false;
     loop {
-        // SAFETY: flock only reads the descriptor, which `file` keeps open.
-        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } == 0 {
-            return Ok(Some(file));
-        }
-        let error = std::io::Error::last_os_error();
-        if error.kind() != ErrorKind::WouldBlock {
-            return Err(StartupError::DataDir { path: lock, source: error });
+        match file.try_lock() {
+            Ok(()) => return Ok(Some(file)),
+            Err(TryLockError::WouldBlock) => {}
+            Err(TryLockError::Error(source)) => return Err(StartupError::DataDir { path: lock, source }),
         }
         if began.elapsed() > START_LOCK_PATIENCE {
             let secs = START_LOCK_PATIENCE.as_secs();

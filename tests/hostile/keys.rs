@@ -424,3 +424,38 @@ fn two_first_starts_at_once_on_one_data_dir_share_one_key() {
         assert!(!kids.is_empty(), "round {round}: at least one start listens");
     }
 }
+
+#[test]
+fn rotations_and_a_first_start_at_once_take_turns() {
+    for round in 0..8 {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("data");
+        std::fs::create_dir(&data).unwrap();
+        let starting = {
+            let data = data.clone();
+            std::thread::spawn(move || start(&data, &[]))
+        };
+        let rotations: Vec<_> = (0..4)
+            .map(|_| {
+                let data = data.clone();
+                std::thread::spawn(move || keys_cli(&["rotate"], &data))
+            })
+            .collect();
+        for rotation in rotations {
+            let (rotated, _kid, stderr) = rotation.join().unwrap();
+            assert!(rotated, "round {round}: every rotation succeeds:\n{stderr}");
+        }
+        match &starting.join().unwrap() {
+            Start::Listening { log, .. } => assert!(!log.contains("No such file"), "round {round}:\n{log}"),
+            Start::Exited { log, .. } => panic!("round {round}: the start exited:\n{log}"),
+        }
+        // Four rotations, and the start's own key when it went first: numbered from 1 without
+        // a gap, each private.
+        let files = key_files(&data);
+        assert!(files.len() == 4 || files.len() == 5, "round {round}: {files:?}");
+        let expected: Vec<PathBuf> =
+            (1..=files.len()).map(|n| PathBuf::from(format!("key-{n:04}.pem"))).collect();
+        assert_eq!(files, expected, "round {round}");
+        assert!(files.iter().all(|f| mode(&data.join("keys").join(f)) == 0o600), "round {round}");
+    }
+}
