@@ -80,14 +80,16 @@ fn first_non_bearer_char(token: &str) -> Option<(usize, char)> {
     body.chars().enumerate().find(|(_, c)| !allowed(*c)).map(|(i, c)| (i + 1, c))
 }
 
-/// A refused character, named so that the operator can find it in an editor: control and
-/// non-ASCII characters by code point, since they are invisible or look like others.
+/// A refused character, named so that the operator can find it in an editor, by its code point
+/// only: control and non-ASCII characters are invisible or look like others, and a printable one
+/// shown as itself would be a character of the token in the log.
 fn describe(c: char) -> String {
+    let code = u32::from(c);
     match c {
         BYTE_ORDER_MARK => "a byte order mark (U+FEFF)".into(),
-        c if c.is_control() => format!("a control character (U+{:04X})", u32::from(c)),
-        c if !c.is_ascii() => format!("a non-ASCII character (U+{:04X})", u32::from(c)),
-        c => format!("`{c}`"),
+        c if c.is_control() => format!("a control character (U+{code:04X})"),
+        c if !c.is_ascii() => format!("a non-ASCII character (U+{code:04X})"),
+        _ => format!("a character a bearer token cannot hold (U+{code:04X})"),
     }
 }
 
@@ -280,7 +282,10 @@ mod tests {
             (2, 21, "a non-ASCII character (U+00E9)".into())
         );
         assert_eq!(refused(&format!("aaaa\u{1}{A}")), (1, 5, "a control character (U+0001)".into()));
-        assert_eq!(refused(&format!("{A}!")), (1, 21, "`!`".into()));
+        assert_eq!(
+            refused(&format!("{A}!")),
+            (1, 21, "a character a bearer token cannot hold (U+0021)".into())
+        );
         assert_eq!(refused(&format!("{A}=a")).1, 21, "= pads the end only");
         assert_eq!(refused(&format!("alice \u{feff}{A}")).2, "a byte order mark (U+FEFF)");
         assert_eq!(refused("alice ================").1, 1, "padding alone is no token");

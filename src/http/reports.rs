@@ -88,21 +88,25 @@ pub fn etag(id: &str, coding: Coding) -> String {
 
 /// Whether `Accept-Encoding` lists `coding` (or `*`) with a non-zero quality (RFC 9110, 12.5.3).
 fn accepts(headers: &HeaderMap, coding: &str) -> bool {
-    headers
-        .get_all(header::ACCEPT_ENCODING)
-        .iter()
-        .filter_map(|v| v.to_str().ok())
-        .flat_map(|v| v.split(','))
-        .any(|item| {
-            let mut parts = item.split(';');
-            let name = parts.next().unwrap_or("").trim();
-            let q = parts
-                .filter_map(|p| p.trim().strip_prefix("q=").or_else(|| p.trim().strip_prefix("Q=")))
-                .find_map(|q| q.trim().parse::<f32>().ok())
-                .unwrap_or(1.0);
-            let alias = coding == "gzip" && name.eq_ignore_ascii_case("x-gzip");
-            q > 0.0 && (name.eq_ignore_ascii_case(coding) || name == "*" || alias)
-        })
+    // The coding's own weight (the highest when named twice) wins over `*`'s (RFC 9110 12.5.3):
+    // `zstd;q=0, *` refuses zstd.
+    let (mut named, mut any) = (None::<f32>, None::<f32>);
+    let items = headers.get_all(header::ACCEPT_ENCODING).iter().filter_map(|v| v.to_str().ok());
+    for item in items.flat_map(|v| v.split(',')) {
+        let mut parts = item.split(';');
+        let name = parts.next().unwrap_or("").trim();
+        let q = parts
+            .filter_map(|p| p.trim().strip_prefix("q=").or_else(|| p.trim().strip_prefix("Q=")))
+            .find_map(|q| q.trim().parse::<f32>().ok())
+            .unwrap_or(1.0);
+        let alias = coding == "gzip" && name.eq_ignore_ascii_case("x-gzip");
+        if name.eq_ignore_ascii_case(coding) || alias {
+            named = Some(named.map_or(q, |n| n.max(q)));
+        } else if name == "*" {
+            any = Some(any.map_or(q, |a| a.max(q)));
+        }
+    }
+    named.or(any).is_some_and(|q| q > 0.0)
 }
 
 /// Weighs a cached encoding by its bytes (plus its key and bookkeeping, roughly).
@@ -248,6 +252,9 @@ mod tests {
         assert!(!accepts(&HeaderMap::new(), "gzip"));
         assert!(accepts(&with("gzip, zstd"), "zstd"));
         assert!(!accepts(&with("gzip"), "zstd"));
+        assert!(!accepts(&with("zstd;q=0, *"), "zstd"), "a coding refused by name stays refused");
+        assert!(accepts(&with("zstd;q=0, *"), "gzip"));
+        assert!(!accepts(&with("*;q=0"), "gzip"));
     }
 
     #[test]

@@ -209,7 +209,10 @@ fn robots_stay_prompt_beside(
     );
     assert!(answered >= CROWD as u64, "the crowd was served: {answered} answers");
     assert_eq!(tally.other.load(Ordering::Relaxed), 0, "only 200, 304 or 503");
-    assert!(loaded <= idle * within, "profile fetch median {loaded:?} loaded, {idle:?} idle");
+    // `within` times the idle median, which is under a millisecond: on a 2-core CI machine that
+    // also runs the other suites' processes, 10 ms is the floor (the old code took 1.9 s).
+    let bound = (idle * within).max(Duration::from_millis(10));
+    assert!(loaded <= bound, "profile fetch median {loaded:?} loaded, {idle:?} idle (bound {bound:?})");
     assert!(ready_p95 < Duration::from_millis(100), "/readyz p95 {ready_p95:?}");
     assert!(slowest_ready < Duration::from_secs(1), "slowest /readyz {slowest_ready:?}");
     assert!(fetches.len() >= 20 && ready.len() >= 20, "{} fetches, {} probes", fetches.len(), ready.len());
