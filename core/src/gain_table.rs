@@ -95,6 +95,14 @@ pub struct Membership {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct GainTable {
     pub id: String,
+    /// `covered` when the proof covers the requested initial error, `start_not_covered` when the
+    /// LMIs are proven but the run from it is simulated only (`guarantee.claim` says which).
+    /// Absent from tables made before the guarantee existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub verdict: Option<crate::certificate::guarantee::Coverage>,
+    /// What the certificate proves, for which initial errors, and what is only simulated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guarantee: Option<crate::certificate::guarantee::Guarantee>,
     pub rule_order: String,
     pub membership: Membership,
     /// PDC gains F_i (16 of 2x3, row-major, rule order) and X.
@@ -129,6 +137,8 @@ impl GainTable {
     ) -> Self {
         Self {
             id: table_id(&provenance.specification_hash),
+            verdict: Some(synthesis.verdict),
+            guarantee: Some(synthesis.guarantee.clone()),
             rule_order: synthesis.polytope.rule_order.clone(),
             membership: Membership {
                 definition: synthesis.polytope.membership.clone(),

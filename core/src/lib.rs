@@ -38,6 +38,7 @@ mod verification;
 /// give the same verdicts, so a remembered infeasible answer is reused only by such a build.
 pub const SOURCE_ID: &str = env!("PDC_CORE_SOURCE_ID");
 
+pub use certificate::guarantee::{CoverableFraction, Coverage, DelayStanding, Guarantee, GuaranteeProof};
 pub use gain_table::{is_table_id, table_id, GainTable, Provenance, SolverInfo};
 pub use given_gains::{certify_given_gains, CertificationRequest};
 pub use input::{deserialize, from_json, InputError};

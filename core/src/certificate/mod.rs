@@ -6,6 +6,7 @@
 //! that positive is good (`-lambda_max` for a `< 0` condition, `lambda_min` for a `> 0` one).
 
 pub(crate) mod exact;
+pub(crate) mod guarantee;
 
 use crate::matrix::sym_eigenvalues;
 use crate::polytope::{Polytope, RULES};

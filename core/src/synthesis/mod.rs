@@ -8,6 +8,7 @@ pub(crate) mod pdc;
 pub(crate) mod search;
 
 use crate::certificate::exact::{prove_exact, ExactCertificate, ExactClaim};
+use crate::certificate::guarantee::{self, Coverage, Guarantee, GuaranteeClaim};
 use crate::certificate::{ControllerCertificate, ObserverCertificate};
 use crate::lmi;
 use crate::matrix::{to_rows, Rows};
@@ -70,6 +71,10 @@ pub struct Certificate {
 /// A certified synthesis.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Synthesis {
+    /// Whether the proof covers the requested initial error (`guarantee.verdict`).
+    pub verdict: Coverage,
+    /// What the certificate proves, for which initial errors, and what is only simulated.
+    pub guarantee: Guarantee,
     pub polytope: PolytopeReport,
     pub controller: ControllerGains,
     pub observer: ObserverGains,
@@ -165,7 +170,10 @@ pub fn synthesize_on(spec: &ValidSpec, threads: usize) -> Outcome {
             if !exact.holds {
                 return Outcome::Infeasible(Box::new(not_proven(&exact, runs)));
             }
+            let guarantee = guarantee_of(spec, &controller);
             Outcome::Certified(Box::new(Synthesis {
+                verdict: guarantee.verdict,
+                guarantee,
                 polytope,
                 controller,
                 observer,
@@ -184,6 +192,20 @@ pub fn synthesize_on(spec: &ValidSpec, threads: usize) -> Outcome {
             Outcome::Infeasible(Box::new(explain(spec, &problem, searches, runs)))
         }
     }
+}
+
+/// The guarantee of certified gains for `spec`, stated from the numbers a table publishes.
+pub(crate) fn guarantee_of(spec: &ValidSpec, controller: &ControllerGains) -> Guarantee {
+    let predictor = crate::predictor::analyze(spec.delay.tau, spec.delay.predictor_gain);
+    let claim = GuaranteeClaim {
+        lyapunov_x: &controller.lyapunov_x,
+        error_box: spec.error_box.bounds(),
+        initial_error: spec.input_limit.initial_error,
+        sigma_squared: spec.input_limit.sigma_squared,
+        decay_rate: spec.decay_rate,
+        predictor: &predictor,
+    };
+    guarantee::state(&claim, spec.delay.tau)
 }
 
 /// The f64 certificate held but the exact proof of the published numbers did not: no gains are
