@@ -271,16 +271,12 @@ fn prove(n: &Exact, g: &Guarantee, decay_rate: f64) -> Vec<String> {
     let axis = ["e_x", "e_y", "e_theta"];
     match rational(g.covered_level) {
         Some(c) if !c.is_negative() => {
-            for k in 0..3 {
-                record(
-                    c.clone() * &n.diagonal[k] <= n.bounds_squared[k],
-                    format!("covered_level: its ellipsoid leaves the error box along {}", axis[k]),
-                );
-            }
-            for k in 0..3 {
-                let ok = rational(g.half_axes[k])
+            for (k, name) in axis.iter().enumerate() {
+                let inside = c.clone() * &n.diagonal[k] <= n.bounds_squared[k];
+                record(inside, format!("covered_level: its ellipsoid leaves the error box along {name}"));
+                let within = rational(g.half_axes[k])
                     .is_some_and(|h| !h.is_negative() && &h * &h * &n.inverse_diagonal[k] <= c);
-                record(ok, format!("half_axes[{k}]: {} reaches beyond the covered ellipsoid", axis[k]));
+                record(within, format!("half_axes[{k}]: {name} reaches beyond the covered ellipsoid"));
             }
             let bound2 = &n.sigma_squared * &c;
             let ok = rational(g.input_bound).is_some_and(|s| !s.is_negative() && &s * &s >= bound2);
