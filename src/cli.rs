@@ -4,7 +4,7 @@
 //! Exit codes: 0 feasible / holds, 1 infeasible / fails, 2 bad input (reason on stderr).
 
 use clap::{Parser, Subcommand};
-use pdc_core::offline_verify::{self, PinnedKey, SignedInput};
+use pdc_core::offline_verify::{self, PinnedKey, Policy, SignedInput};
 use pdc_core::TableSpecification;
 use pdc_core::TrajectoryRequest;
 use pdc_core::{certify_given_gains, CertificationRequest};
@@ -73,6 +73,10 @@ pub enum Command {
         /// Accept a table past its `not_after` (still reported).
         #[arg(long)]
         allow_expired: bool,
+        /// Refuse (exit 1) a table whose proof does not cover its requested initial error
+        /// (verdict `start_not_covered`), as a robot that needs a proven start does.
+        #[arg(long)]
+        require_covered: bool,
     },
     /// Export a signed table (the compact JWS or the GET document) as a ROS 2 parameter file or C
     /// header. The numbers are the JWS payload's, never a document's unsigned `table`: a document
@@ -96,6 +100,10 @@ pub enum Command {
         /// With --jwks/--key: export a table past its `not_after`.
         #[arg(long)]
         allow_expired: bool,
+        /// With --jwks/--key: refuse (exit 1) a table whose proof does not cover its requested
+        /// initial error.
+        #[arg(long)]
+        require_covered: bool,
     },
     /// The design frontier of a specification: the largest decay rate Lemma 1 allows, the
     /// smallest certified sigma^2 (Lemma 1 + 2) at a grid of decay rates up to it, and the
@@ -190,15 +198,17 @@ pub fn run(cli: Cli) -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Healthcheck { addr, tls_cert } => healthcheck(addr, tls_cert.as_deref()),
-        Command::Verify { table, jwks, key, allow_expired } => {
+        Command::Verify { table, jwks, key, allow_expired, require_covered } => {
+            let policy = Policy { allow_expired, require_covered };
             match pinned_keys(jwks.as_deref(), key.as_deref()) {
                 Ok(None) => bad_input(InputError::new("--jwks", "give --jwks JWKS.json or --key KEY.pem")),
-                Ok(Some(keys)) => verify_table(&table, &keys, allow_expired),
+                Ok(Some(keys)) => verify_table(&table, &keys, policy),
                 Err(e) => bad_input(e),
             }
         }
-        Command::Export { table, format, node, jwks, key, allow_expired } => {
-            export_table(&table, &format, &node, pinned_keys(jwks.as_deref(), key.as_deref()), allow_expired)
+        Command::Export { table, format, node, jwks, key, allow_expired, require_covered } => {
+            let keys = pinned_keys(jwks.as_deref(), key.as_deref());
+            export_table(&table, &format, &node, keys, Policy { allow_expired, require_covered })
         }
         Command::Frontier { request, points, svg } => frontier(&request, points, svg.as_deref()),
     }
@@ -259,6 +269,7 @@ fn synth(path: &Path) -> ExitCode {
         },
         Err(Refusal::Invalid(e)) => return bad_input(e.clone()),
     };
+    print_claim(&report.outcome);
     print_json(&report);
     ExitCode::from(if made.is_ok() { 0 } else { 1 })
 }
@@ -277,8 +288,21 @@ fn synth_lmi_only(path: &Path) -> ExitCode {
         Outcome::Certified(s) => (OutcomeRef::Certified(s), 0),
         Outcome::Infeasible(i) => (OutcomeRef::Infeasible(i), 1),
     };
+    print_claim(&outcome);
     print_json(&SynthReport { outcome, verification: None, verification_failed: None });
     ExitCode::from(code)
+}
+
+/// The human line, on stderr before the JSON: the verdict and what is proven and simulated.
+fn print_claim(outcome: &OutcomeRef) {
+    if let OutcomeRef::Certified(s) = outcome {
+        eprintln!("{}: {}", verdict_name(s.verdict), s.guarantee.claim);
+    }
+}
+
+/// The verdict as its JSON name.
+fn verdict_name(verdict: pdc_core::Coverage) -> String {
+    serde_json::to_value(verdict).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
 }
 
 /// What `synth` prints: the synthesis outcome (`status`, gains and certificate, or the
@@ -376,12 +400,15 @@ fn read_signed(path: &Path) -> Result<SignedInput, InputError> {
 
 /// `verify`: the report on stdout; exit 0 only when every check holds (a document's unsigned
 /// copies agreeing with its payload included).
-fn verify_table(table: &Path, keys: &[PinnedKey], allow_expired: bool) -> ExitCode {
+fn verify_table(table: &Path, keys: &[PinnedKey], policy: Policy) -> ExitCode {
     let input = match read_signed(table) {
         Ok(i) => i,
         Err(e) => return bad_input(e),
     };
-    let report = offline_verify::verify_input(&input, keys, time::OffsetDateTime::now_utc(), allow_expired);
+    let report = offline_verify::verify_input(&input, keys, time::OffsetDateTime::now_utc(), policy);
+    if let (Some(verdict), Some(claim)) = (report.verdict, &report.claim) {
+        eprintln!("{}: {claim}", verdict_name(verdict));
+    }
     print_json(&report);
     if report.accepted {
         ExitCode::SUCCESS
@@ -396,14 +423,19 @@ fn verify_table(table: &Path, keys: &[PinnedKey], allow_expired: bool) -> ExitCo
 fn signed_table(
     path: &Path,
     keys: Result<Option<Vec<PinnedKey>>, InputError>,
-    allow_expired: bool,
+    policy: Policy,
 ) -> Result<pdc_core::GainTable, ExitCode> {
     let keys = keys.map_err(bad_input)?;
+    if policy.require_covered && keys.is_none() {
+        return Err(bad_input(InputError::new(
+            "--require-covered",
+            "needs --jwks or --key (coverage is re-proven by the verification)",
+        )));
+    }
     let input = read_signed(path).map_err(bad_input)?;
     match &keys {
         Some(keys) => {
-            let report =
-                offline_verify::verify_input(&input, keys, time::OffsetDateTime::now_utc(), allow_expired);
+            let report = offline_verify::verify_input(&input, keys, time::OffsetDateTime::now_utc(), policy);
             if !report.accepted {
                 eprintln!("rejected: {}", report.reasons.join("; "));
                 return Err(ExitCode::from(1));
@@ -432,7 +464,7 @@ fn export_table(
     format: &str,
     node: &str,
     keys: Result<Option<Vec<PinnedKey>>, InputError>,
-    allow_expired: bool,
+    policy: Policy,
 ) -> ExitCode {
     use pdc_core::export::{c_header, ros2_params, validate_node_name, Format};
     let format = match Format::parse(format) {
@@ -442,7 +474,7 @@ fn export_table(
     if let Err(e) = validate_node_name(node) {
         return bad_input(InputError::new("--node", e));
     }
-    let table = match signed_table(path, keys, allow_expired) {
+    let table = match signed_table(path, keys, policy) {
         Ok(t) => t,
         Err(code) => return code,
     };

@@ -2,6 +2,7 @@
 //! every condition is an LMI in the Lyapunov matrix alone, so X (or P) is solved for and the result
 //! is re-checked by the same independent certificate as a synthesis.
 
+use crate::certificate::guarantee::{self, Coverage, Guarantee, GuaranteeClaim};
 use crate::certificate::{
     self, certify_controller, certify_observer, max_real_part, ControllerCertificate, ControllerClaim,
     ObserverCertificate,
@@ -114,6 +115,8 @@ pub struct Lemma2Report {
     /// |F_i e(0)| rule by rule.
     pub input_norm_at_initial_error: Vec<f64>,
     pub certificate: Option<ControllerCertificate>,
+    /// The X that `certificate` and `guarantee` are about (the one minimising sigma^2).
+    pub lyapunov_x: Option<Rows>,
 }
 
 /// Lemma 3 for the given observer gains.
@@ -130,6 +133,12 @@ pub struct Lemma3Report {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CertificationReport {
     pub holds: bool,
+    /// `guarantee.verdict`; `null` when Lemma 1 + 2 do not hold (nothing is proven).
+    pub verdict: Option<Coverage>,
+    /// What Lemma 1 + 2 with `lemma2.lyapunov_x` prove, for which initial errors (`null` when
+    /// they do not hold). Stated for that X, which minimises sigma^2, not for the X that would
+    /// cover the most; the LMIs are re-checked in f64 (no exact proof of given gains).
+    pub guarantee: Option<Guarantee>,
     pub lemma1: Lemma1Report,
     pub lemma2: Lemma2Report,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -254,7 +263,10 @@ pub fn certify_given_gains(request: &ValidCertification) -> CertificationReport 
         necessarily_violating_rules,
         input_norm_at_initial_error,
         certificate,
+        lyapunov_x: joint.as_ref().map(|(x, _)| to_rows(x)),
     };
+    let guarantee =
+        lemma2.holds.then(|| given_guarantee(spec, lemma2.lyapunov_x.as_ref().expect("a joint X")));
 
     let lemma3 = request.observer_gains.as_ref().map(|k| {
         let alpha = spec.observer.decay_rate;
@@ -274,5 +286,27 @@ pub fn certify_given_gains(request: &ValidCertification) -> CertificationReport 
         }
     });
     let holds = lemma1.holds && lemma2.holds && lemma3.as_ref().is_none_or(|l| l.holds);
-    CertificationReport { holds, lemma1, lemma2, lemma3 }
+    CertificationReport {
+        holds,
+        verdict: guarantee.as_ref().map(|g| g.verdict),
+        guarantee,
+        lemma1,
+        lemma2,
+        lemma3,
+    }
+}
+
+/// The guarantee of given gains with the X that certified them.
+fn given_guarantee(spec: &ValidSpec, x: &Rows) -> Guarantee {
+    let predictor = crate::predictor::analyze(spec.delay.tau, spec.delay.predictor_gain);
+    let claim = GuaranteeClaim {
+        lyapunov_x: x,
+        error_box: spec.error_box.bounds(),
+        initial_error: spec.input_limit.initial_error,
+        sigma_squared: spec.input_limit.sigma_squared,
+        decay_rate: spec.decay_rate,
+        predictor: &predictor,
+        lmis_proven_by: guarantee::CHECKED_IN_F64,
+    };
+    guarantee::state(&claim, spec.delay.tau)
 }

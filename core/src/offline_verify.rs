@@ -6,10 +6,14 @@
 //! matrices: the polytope is rebuilt from `table.specification`, and Lemma 1 + 2 (F_i, X) and
 //! Lemma 3 (K_i, P) are evaluated again by [`crate::certificate`], in f64 and, from the table's
 //! own numbers read as exact rationals, by the exact proof (`exact_certificate`), which a table
-//! nudged below a margin by less than f64 noise fails. Finally `not_after` is compared with `now`.
+//! nudged below a margin by less than f64 noise fails. The guarantee (what the proof covers) is
+//! stated again from the same numbers and the table's published one re-proven (`guarantee`); a
+//! robot that needs a proven start also requires its initial error covered (`coverage`, with
+//! [`Policy::require_covered`]). Finally `not_after` is compared with `now`.
 //! The table is accepted only when every check holds.
 
 use crate::certificate::exact::{prove_exact, ExactClaim};
+use crate::certificate::guarantee::{self, Coverage, GuaranteeClaim};
 use crate::certificate::{certify_controller, certify_observer, ControllerClaim};
 use crate::gain_table::{table_id, GainTable};
 use crate::given_gains::gains_from_rows;
@@ -216,6 +220,16 @@ pub struct Check {
     pub detail: String,
 }
 
+/// What a robot requires of a table beyond its signature and certificate.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Policy {
+    /// Accept a table past its `not_after` (the expiry check is still reported).
+    pub allow_expired: bool,
+    /// Refuse a table whose proof does not cover its requested initial error (the `coverage`
+    /// check, recomputed from the table's numbers, not read from its verdict).
+    pub require_covered: bool,
+}
+
 /// What the verifier found. `accepted` only when every check holds.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct VerifyReport {
@@ -223,6 +237,11 @@ pub struct VerifyReport {
     pub table_id: Option<String>,
     pub kid: Option<String>,
     pub not_after: Option<String>,
+    /// The guarantee recomputed from the table's numbers: `covered` or `start_not_covered`
+    /// (`null` when the table could not be read that far).
+    pub verdict: Option<Coverage>,
+    /// The recomputed guarantee's claim, in one sentence.
+    pub claim: Option<String>,
     pub checks: Vec<Check>,
     /// The failed checks' details, the first being the reason the table is refused.
     pub reasons: Vec<String>,
@@ -241,10 +260,9 @@ fn rfc3339(t: OffsetDateTime) -> String {
     t.format(&time::format_description::well_known::Rfc3339).unwrap_or_default()
 }
 
-/// Verifies `jws` against `keys` at time `now`; `allow_expired` accepts a table past `not_after`
-/// (the check is still reported).
-pub fn verify(jws: &str, keys: &[PinnedKey], now: OffsetDateTime, allow_expired: bool) -> VerifyReport {
-    verify_after(Vec::new(), jws, keys, now, allow_expired)
+/// Verifies `jws` against `keys` at time `now`, with what the robot requires in `policy`.
+pub fn verify(jws: &str, keys: &[PinnedKey], now: OffsetDateTime, policy: Policy) -> VerifyReport {
+    verify_after(Vec::new(), jws, keys, now, policy)
 }
 
 /// [`verify`] of a compact JWS or a GET document; a document also needs its unsigned `id` and
@@ -253,9 +271,9 @@ pub fn verify_input(
     input: &SignedInput,
     keys: &[PinnedKey],
     now: OffsetDateTime,
-    allow_expired: bool,
+    policy: Policy,
 ) -> VerifyReport {
-    verify_after(input.document_check().into_iter().collect(), &input.jws, keys, now, allow_expired)
+    verify_after(input.document_check().into_iter().collect(), &input.jws, keys, now, policy)
 }
 
 fn verify_after(
@@ -263,7 +281,7 @@ fn verify_after(
     jws: &str,
     keys: &[PinnedKey],
     now: OffsetDateTime,
-    allow_expired: bool,
+    policy: Policy,
 ) -> VerifyReport {
     let mut checks = Checks(first);
     let mut report = VerifyReport {
@@ -271,10 +289,12 @@ fn verify_after(
         table_id: None,
         kid: None,
         not_after: None,
+        verdict: None,
+        claim: None,
         checks: Vec::new(),
         reasons: Vec::new(),
     };
-    run(jws, keys, now, allow_expired, &mut checks, &mut report);
+    run(jws, keys, now, policy, &mut checks, &mut report);
     report.reasons =
         checks.0.iter().filter(|c| !c.holds).map(|c| format!("{}: {}", c.name, c.detail)).collect();
     report.accepted = !checks.0.is_empty() && checks.0.iter().all(|c| c.holds);
@@ -286,7 +306,7 @@ fn run(
     jws: &str,
     keys: &[PinnedKey],
     now: OffsetDateTime,
-    allow_expired: bool,
+    policy: Policy,
     checks: &mut Checks,
     report: &mut VerifyReport,
 ) {
@@ -360,8 +380,8 @@ fn run(
     report.not_after = table.not_after.clone();
     checks.add("payload", true, "a gain table");
     check_identity(&table, checks);
-    check_certificate(&table, checks);
-    check_expiry(&table, now, allow_expired, checks);
+    check_certificate(&table, policy, checks, report);
+    check_expiry(&table, now, policy.allow_expired, checks);
 }
 
 /// The id, the specification hash and the signer's key id agree with the contents.
@@ -388,7 +408,7 @@ fn check_identity(table: &GainTable, checks: &mut Checks) {
 }
 
 /// Lemma 1 + 2 and Lemma 3 re-checked from the table's matrices on the rebuilt polytope.
-fn check_certificate(table: &GainTable, checks: &mut Checks) {
+fn check_certificate(table: &GainTable, policy: Policy, checks: &mut Checks, report: &mut VerifyReport) {
     let spec = match table.specification.specification.clone().validate() {
         Ok(s) => s,
         Err(e) => {
@@ -474,6 +494,7 @@ fn check_certificate(table: &GainTable, checks: &mut Checks) {
         },
     );
     check_exact(table, &spec, checks);
+    check_guarantee(table, &spec, policy, checks, report);
     let claimed = table.certificate.holds;
     checks.add(
         "claimed_certificate",
@@ -508,6 +529,69 @@ fn check_exact(table: &GainTable, spec: &crate::specification::ValidSpec, checks
         )
     };
     checks.add("exact_certificate", exact.holds, detail);
+}
+
+/// The guarantee stated again from the table's numbers, the published one re-proven against
+/// them, and, when the robot requires it, the requested initial error covered.
+fn check_guarantee(
+    table: &GainTable,
+    spec: &crate::specification::ValidSpec,
+    policy: Policy,
+    checks: &mut Checks,
+    report: &mut VerifyReport,
+) {
+    let recomputed = crate::synthesis::guarantee_of(spec, &table.controller);
+    let predictor = crate::predictor::analyze(spec.delay.tau, spec.delay.predictor_gain);
+    let claim = GuaranteeClaim {
+        lyapunov_x: &table.controller.lyapunov_x,
+        error_box: spec.error_box.bounds(),
+        initial_error: spec.input_limit.initial_error,
+        sigma_squared: spec.input_limit.sigma_squared,
+        decay_rate: spec.decay_rate,
+        predictor: &predictor,
+        lmis_proven_by: guarantee::PROVEN_EXACTLY,
+    };
+    let (holds, detail) = match &table.guarantee {
+        None => (
+            recomputed.proof.holds,
+            "the table predates the guarantee: stated from its numbers only".to_string(),
+        ),
+        Some(published) => {
+            let mut failed = guarantee::check_published(published, &claim);
+            if table.verdict != Some(published.verdict) {
+                failed.push(format!(
+                    "verdict {:?} is not the guarantee's {:?}",
+                    table.verdict, published.verdict
+                ));
+            }
+            if failed.is_empty() {
+                (
+                    true,
+                    format!(
+                        "re-proven exactly: covered level {}, initial error level {}, input bound {}",
+                        published.covered_level, published.initial_error_level, published.input_bound
+                    ),
+                )
+            } else {
+                (false, format!("the published guarantee does not hold: {}", failed.join("; ")))
+            }
+        }
+    };
+    checks.add("guarantee", holds && recomputed.proof.holds, detail);
+    if policy.require_covered {
+        let covered = recomputed.initial_error_covered;
+        checks.add(
+            "coverage",
+            covered,
+            if covered {
+                format!("the proof covers the requested initial error (level {} <= {})", recomputed.initial_error_level, recomputed.covered_level)
+            } else {
+                format!("the proof does not cover the requested initial error: its level {} exceeds the covered level {} (its run is simulated only)", recomputed.initial_error_level, recomputed.covered_level)
+            },
+        );
+    }
+    report.verdict = Some(recomputed.verdict);
+    report.claim = Some(recomputed.claim);
 }
 
 fn check_expiry(table: &GainTable, now: OffsetDateTime, allow_expired: bool, checks: &mut Checks) {
@@ -584,7 +668,7 @@ mod tests {
     fn a_fresh_table_is_accepted_with_either_algorithm_name() {
         for alg in ["EdDSA", "Ed25519"] {
             let (jws, key) = signed(table_json(), alg, 1);
-            let r = verify(&jws, &[key], at(NOW), false);
+            let r = verify(&jws, &[key], at(NOW), Policy::default());
             assert!(r.accepted, "{r:?}");
             assert_eq!(r.not_after.as_deref(), Some("2030-01-01T00:00:00Z"));
         }
@@ -594,23 +678,26 @@ mod tests {
     fn unknown_keys_bad_algorithms_and_altered_bytes_are_rejected() {
         let (jws, key) = signed(table_json(), "EdDSA", 1);
         let (_, other) = signed(table_json(), "EdDSA", 2);
-        let r = verify(&jws, std::slice::from_ref(&other), at(NOW), false);
+        let r = verify(&jws, std::slice::from_ref(&other), at(NOW), Policy::default());
         assert_eq!(failed(&r), ["key"]);
         assert!(r.reasons[0].contains("unknown key"));
         // A pinned kid with a different key behind it: the signature fails.
         let impostor = PinnedKey { kid: key.kid.clone(), key: other.key };
-        assert_eq!(failed(&verify(&jws, &[impostor], at(NOW), false)), ["signature"]);
+        assert_eq!(failed(&verify(&jws, &[impostor], at(NOW), Policy::default())), ["signature"]);
         let (none, _) = signed(table_json(), "none", 1);
-        assert_eq!(failed(&verify(&none, std::slice::from_ref(&key), at(NOW), false)), ["algorithm"]);
+        assert_eq!(
+            failed(&verify(&none, std::slice::from_ref(&key), at(NOW), Policy::default())),
+            ["algorithm"]
+        );
         for part in [1, 2] {
             let mut parts: Vec<String> = jws.split('.').map(str::to_string).collect();
             let mut bytes = URL_SAFE_NO_PAD.decode(&parts[part]).unwrap();
             bytes[7] ^= 0x20;
             parts[part] = URL_SAFE_NO_PAD.encode(bytes);
-            let r = verify(&parts.join("."), std::slice::from_ref(&key), at(NOW), false);
+            let r = verify(&parts.join("."), std::slice::from_ref(&key), at(NOW), Policy::default());
             assert_eq!(failed(&r), ["signature"], "part {part}");
         }
-        assert_eq!(failed(&verify("a.b", &[key], at(NOW), false)), ["format"]);
+        assert_eq!(failed(&verify("a.b", &[key], at(NOW), Policy::default())), ["format"]);
     }
 
     #[test]
@@ -619,7 +706,7 @@ mod tests {
         t["controller"]["gains"][4][1][1] = serde_json::json!(40.0);
         t["observer"]["gains"][0][0][0] = serde_json::json!(-5.0);
         let (jws, key) = signed(&t.to_string(), "EdDSA", 1);
-        let r = verify(&jws, &[key], at(NOW), false);
+        let r = verify(&jws, &[key], at(NOW), Policy::default());
         assert_eq!(
             failed(&r),
             ["controller_certificate", "observer_certificate", "exact_certificate"],
@@ -632,18 +719,29 @@ mod tests {
         let mut t: serde_json::Value = serde_json::from_str(table_json()).unwrap();
         t["not_after"] = serde_json::json!("2100-01-01T00:00:00Z");
         let (jws, key) = signed(&t.to_string(), "EdDSA", 1);
-        assert_eq!(failed(&verify(&jws, &[key], at(NOW), false)), ["identity"]);
+        assert_eq!(failed(&verify(&jws, &[key], at(NOW), Policy::default())), ["identity"]);
     }
 
     #[test]
     fn expiry_is_checked_against_now() {
         let (jws, key) = signed(table_json(), "EdDSA", 1);
         let keys = [key];
-        assert!(verify(&jws, &keys, at("2030-01-01T00:00:00Z"), false).accepted, "valid up to not_after");
-        let r = verify(&jws, &keys, at("2030-01-01T00:00:01Z"), false);
+        assert!(
+            verify(&jws, &keys, at("2030-01-01T00:00:00Z"), Policy::default()).accepted,
+            "valid up to not_after"
+        );
+        let r = verify(&jws, &keys, at("2030-01-01T00:00:01Z"), Policy::default());
         assert_eq!(failed(&r), ["expiry"]);
         assert!(r.reasons[0].contains("expired at 2030-01-01T00:00:00Z"));
-        assert!(verify(&jws, &keys, at("2030-01-01T00:00:01Z"), true).accepted);
+        assert!(
+            verify(
+                &jws,
+                &keys,
+                at("2030-01-01T00:00:01Z"),
+                Policy { allow_expired: true, ..Policy::default() }
+            )
+            .accepted
+        );
     }
 
     /// A GET document is verified only when its unsigned `id` and `table` are the JWS payload's
@@ -659,11 +757,11 @@ mod tests {
         let keys = [key];
         let compact = SignedInput::parse(&jws).unwrap();
         assert_eq!(compact.mismatch(), None);
-        let r = verify_input(&compact, &keys, at(NOW), false);
+        let r = verify_input(&compact, &keys, at(NOW), Policy::default());
         assert!(r.accepted && r.checks.iter().all(|c| c.name != "document"), "{r:?}");
         let intact = SignedInput::parse(&doc(&table)).unwrap();
         assert_eq!(intact.mismatch(), None);
-        let r = verify_input(&intact, &keys, at(NOW), false);
+        let r = verify_input(&intact, &keys, at(NOW), Policy::default());
         assert!(r.accepted && r.checks[0].name == "document" && r.checks[0].holds, "{r:?}");
         let mut edited = table.clone();
         let signed_gain = edited["controller"]["gains"][0][0][0].clone();
@@ -677,7 +775,7 @@ mod tests {
             )) && detail.contains("and 1 more (table.predictor.gain)"),
             "{detail}"
         );
-        let r = verify_input(&input, &keys, at(NOW), false);
+        let r = verify_input(&input, &keys, at(NOW), Policy::default());
         assert_eq!(failed(&r), ["document"], "{r:?}");
         assert_eq!(input.payload_table().unwrap().controller.gains[0][0][0], signed_gain.as_f64().unwrap());
         let other_id = serde_json::json!({"id": "0", "table": table, "jws": jws}).to_string();
@@ -737,7 +835,7 @@ mod tests {
             signed(&serde_json::to_string(&t).unwrap(), "EdDSA", 1)
         };
         let (jws, key) = signed_with(nudged.fails_at);
-        let r = verify(&jws, std::slice::from_ref(&key), at(NOW), false);
+        let r = verify(&jws, std::slice::from_ref(&key), at(NOW), Policy::default());
         let f = failed(&r);
         assert!(f.contains(&"exact_certificate"), "{r:?}");
         assert!(
@@ -748,7 +846,7 @@ mod tests {
         let exact = r.checks.iter().find(|c| c.name == "exact_certificate").unwrap();
         assert!(exact.detail.contains(&nudged.target), "{}", exact.detail);
         let (good, good_key) = signed_with(nudged.holds_at);
-        let g = verify(&good, std::slice::from_ref(&good_key), at(NOW), false);
+        let g = verify(&good, std::slice::from_ref(&good_key), at(NOW), Policy::default());
         assert!(g.checks.iter().any(|c| c.name == "exact_certificate" && c.holds), "{g:?}");
         // The Python client: "lemma3 diagonal Y_5,5" is its "Lemma 3 fails at Y_5,5".
         let words: Vec<&str> = nudged.target.split(' ').collect();

@@ -5,6 +5,7 @@
 mod common;
 
 mod frontier;
+mod guarantee;
 mod independent_certificate;
 mod lmi_only;
 mod paper_case;

@@ -77,6 +77,9 @@ pub struct GuaranteeProof {
     /// are proven by `certificate.exact`).
     pub holds: bool,
     pub method: String,
+    /// What proves the LMIs the guarantee rests on: the exact certificate for a synthesis and a
+    /// table, the f64 certificate for given gains.
+    pub lmis_proven_by: String,
     /// What does not hold, e.g. `covered_level: 0.2 X_11 > b_1^2` (empty when `holds`).
     pub failed: Vec<String>,
 }
@@ -120,9 +123,18 @@ pub(crate) struct GuaranteeClaim<'a> {
     pub sigma_squared: f64,
     pub decay_rate: f64,
     pub predictor: &'a PredictorAnalysis,
+    /// What proves the LMIs the guarantee rests on (X > 0, Lemma 1, Lemma 2), for its method.
+    pub lmis_proven_by: &'static str,
 }
 
-const METHOD: &str = "the published X, error box, e(0) and sigma^2 read as exact dyadic rationals; c* = min_k b_k^2 / X_kk, e(0)' X^-1 e(0) by the adjugate, half-axes sqrt(c / (X^-1)_kk) and the input bound sigma sqrt(c) each rounded to the f64 on the safe side and that side proven exactly; the LMIs they rest on (X > 0, Lemma 1, Lemma 2) proven by certificate.exact";
+/// A synthesis's and a table's LMIs are proven exactly.
+pub(crate) const PROVEN_EXACTLY: &str = "certificate.exact (exact rational arithmetic)";
+/// Given gains' LMIs are re-checked in f64 only.
+pub(crate) const CHECKED_IN_F64: &str = "the f64 certificate (symmetric eigenvalues, margin 1e-6)";
+
+fn method(lmis_proven_by: &str) -> String {
+    format!("the published X, error box, e(0) and sigma^2 read as exact dyadic rationals; c* = min_k b_k^2 / X_kk, e(0)' X^-1 e(0) by the adjugate, half-axes sqrt(c / (X^-1)_kk) and the input bound sigma sqrt(c) each rounded to the f64 on the safe side and that side proven exactly; the LMIs they rest on (X > 0, Lemma 1, Lemma 2) by {lmis_proven_by}")
+}
 
 /// The exact numbers of a claim.
 struct Exact {
@@ -349,11 +361,16 @@ fn claim_text(g: &Guarantee, tau: f64) -> String {
     } else {
         "the loop with the observer and noise is simulated, not proven".into()
     };
-    format!("Proven in exact arithmetic for state feedback on the true error while the reference stays within the velocity bounds: {region}; {start}. Not proven: {delay}.")
+    let by = if g.proof.lmis_proven_by == PROVEN_EXACTLY {
+        "in exact arithmetic"
+    } else {
+        "with the LMIs checked in f64"
+    };
+    format!("Proven {by} for state feedback on the true error while the reference stays within the velocity bounds: {region}; {start}. Not proven: {delay}.")
 }
 
-/// States and proves the guarantee of the published numbers. `fraction` is the coverable
-/// fraction when the caller computed one (only for a start not covered).
+/// States and proves the guarantee of the published numbers (the coverable fraction is set
+/// afterwards, by [`with_fraction`], when the start is not covered).
 pub(crate) fn state(claim: &GuaranteeClaim, tau: f64) -> Guarantee {
     let mut g = Guarantee {
         verdict: Coverage::StartNotCovered,
@@ -366,7 +383,12 @@ pub(crate) fn state(claim: &GuaranteeClaim, tau: f64) -> Guarantee {
         decay_rate: claim.decay_rate,
         coverable_fraction: None,
         delay: delay_standing(claim.predictor),
-        proof: GuaranteeProof { holds: false, method: METHOD.into(), failed: Vec::new() },
+        proof: GuaranteeProof {
+            holds: false,
+            method: method(claim.lmis_proven_by),
+            lmis_proven_by: claim.lmis_proven_by.into(),
+            failed: Vec::new(),
+        },
     };
     match exact(claim) {
         Ok(n) => {
@@ -401,5 +423,142 @@ pub(crate) fn check_published(published: &Guarantee, claim: &GuaranteeClaim) -> 
     match exact(claim) {
         Ok(n) => prove(&n, published, claim.decay_rate),
         Err(e) => vec![e],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::input::from_json;
+    use crate::matrix::from_rows;
+    use crate::specification::Specification;
+    use crate::synthesis::{synthesize, Outcome, Synthesis};
+    use nalgebra::{Matrix2x3, Matrix3, Vector3};
+
+    const PAPER: &str = include_str!("../../../fixtures/paper-feasible/request.json");
+
+    fn synthesis(scale: f64) -> (crate::specification::ValidSpec, Synthesis) {
+        let mut spec: Specification = from_json(PAPER).unwrap();
+        spec.input_limit.initial_error = spec.input_limit.initial_error.map(|e| e * scale);
+        let spec = spec.validate().unwrap();
+        match synthesize(&spec) {
+            Outcome::Certified(s) => (spec, *s),
+            Outcome::Infeasible(i) => panic!("the paper's feasible request is certified: {i:?}"),
+        }
+    }
+
+    fn claim<'a>(
+        spec: &crate::specification::ValidSpec,
+        x: &'a Rows,
+        predictor: &'a PredictorAnalysis,
+    ) -> GuaranteeClaim<'a> {
+        GuaranteeClaim {
+            lyapunov_x: x,
+            error_box: spec.error_box.bounds(),
+            initial_error: spec.input_limit.initial_error,
+            sigma_squared: spec.input_limit.sigma_squared,
+            decay_rate: spec.decay_rate,
+            predictor,
+            lmis_proven_by: PROVEN_EXACTLY,
+        }
+    }
+
+    /// The figures, recomputed in f64 with nalgebra's inverse (not the adjugate): c* =
+    /// min b_k^2 / X_kk = 0.105 and V(e0) = 0.9996 within 1% (the issue's own rounding), and the
+    /// published numbers within 1e-12 relative of the f64 values (a few roundings of 3x3 f64
+    /// arithmetic on well-conditioned X are far below that).
+    #[test]
+    fn the_paper_table_covers_a_level_of_0_105_and_not_its_start() {
+        let (spec, s) = synthesis(1.0);
+        let g = &s.guarantee;
+        assert!(g.proof.holds, "{:?}", g.proof.failed);
+        let x: Matrix3<f64> = from_rows("x", &s.controller.lyapunov_x).unwrap();
+        let inv = x.try_inverse().unwrap();
+        let b = spec.error_box.bounds();
+        let c = (0..3).map(|k| b[k] * b[k] / x[(k, k)]).fold(f64::INFINITY, f64::min);
+        let e0 = Vector3::from(spec.input_limit.initial_error);
+        let level = (e0.transpose() * inv * e0)[0];
+        assert!((c / 0.105 - 1.0).abs() < 0.01, "c* = {c}");
+        assert!((level / 0.9996 - 1.0).abs() < 0.01, "level = {level}");
+        assert!(
+            (g.covered_level / c - 1.0).abs() < 1e-12 && (g.initial_error_level / level - 1.0).abs() < 1e-12
+        );
+        assert!(!g.initial_error_covered && g.verdict == Coverage::StartNotCovered && s.verdict == g.verdict);
+        for k in 0..3 {
+            let h = (g.covered_level / inv[(k, k)]).sqrt();
+            assert!((g.half_axes[k] / h - 1.0).abs() < 1e-12, "half-axis {k}: {} vs {h}", g.half_axes[k]);
+        }
+        let sigma = spec.input_limit.sigma_squared.sqrt();
+        assert!((g.input_bound / (sigma * g.covered_level.sqrt()) - 1.0).abs() < 1e-12);
+        assert!(g.claim.contains("NOT among them") && g.claim.contains("0.1053"), "{}", g.claim);
+    }
+
+    /// The same request with e(0) scaled by 0.2 is covered.
+    #[test]
+    fn a_fifth_of_the_paper_start_is_covered() {
+        let (_, s) = synthesis(0.2);
+        let g = &s.guarantee;
+        assert!(g.proof.holds && g.initial_error_covered, "{g:?}");
+        assert_eq!((s.verdict, g.verdict), (Coverage::Covered, Coverage::Covered));
+        assert!(g.initial_error_level <= g.covered_level && g.claim.contains("is among them"));
+    }
+
+    /// What the guarantee claims of the region, checked by sampling it: points on the covered
+    /// ellipsoid's boundary lie in the error box (the binding axis within 1e-9 of its bound) and
+    /// need |F_i e| <= input_bound for every rule (Lemma 2, up to f64 rounding: 1e-9 relative).
+    #[test]
+    fn the_covered_region_lies_in_the_box_and_respects_the_input_bound() {
+        let (spec, s) = synthesis(1.0);
+        let g = &s.guarantee;
+        let x: Matrix3<f64> = from_rows("x", &s.controller.lyapunov_x).unwrap();
+        let l = x.cholesky().unwrap().l();
+        let f: Vec<Matrix2x3<f64>> = s.controller.gains.iter().map(|r| from_rows("f", r).unwrap()).collect();
+        let b = spec.error_box.bounds();
+        let mut reach = [0.0f64; 3];
+        let n = 60;
+        for i in 0..n {
+            for j in 0..2 * n {
+                let (th, ph) =
+                    (std::f64::consts::PI * i as f64 / n as f64, std::f64::consts::PI * j as f64 / n as f64);
+                let u = Vector3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos());
+                let e = l * u * g.covered_level.sqrt();
+                for k in 0..3 {
+                    reach[k] = reach[k].max(e[k].abs());
+                    assert!(e[k].abs() <= b[k] * (1.0 + 1e-9), "axis {k}: {} > {}", e[k], b[k]);
+                }
+                for fi in &f {
+                    assert!((fi * e).norm() <= g.input_bound * (1.0 + 1e-9));
+                }
+            }
+        }
+        // The exact extent sqrt(c X_kk) reaches the bound on the binding axis.
+        let binding = (0..3).map(|k| (g.covered_level * x[(k, k)]).sqrt() / b[k]).fold(0.0, f64::max);
+        assert!((binding - 1.0).abs() < 1e-9, "binding axis reaches {binding} of its bound");
+        assert!(reach.iter().zip(b).any(|(r, b)| *r > 0.99 * b), "sampling reached {reach:?}");
+    }
+
+    /// Each published number is the last f64 on its safe side: one ulp further and the exact
+    /// re-proof names it; a flipped verdict or coverage flag is named too.
+    #[test]
+    fn a_number_one_ulp_past_its_safe_side_is_refused() {
+        let (spec, s) = synthesis(1.0);
+        let predictor = crate::predictor::analyze(spec.delay.tau, spec.delay.predictor_gain);
+        let c = claim(&spec, &s.controller.lyapunov_x, &predictor);
+        assert!(check_published(&s.guarantee, &c).is_empty());
+        let doctored: [(&str, fn(&mut Guarantee)); 7] = [
+            ("covered_level", |g| g.covered_level = g.covered_level.next_up()),
+            ("initial_error_level", |g| g.initial_error_level = g.initial_error_level.next_down()),
+            ("half_axes[2]", |g| g.half_axes[2] = g.half_axes[2].next_up()),
+            ("input_bound", |g| g.input_bound = g.input_bound.next_down()),
+            ("initial_error_covered", |g| g.initial_error_covered = true),
+            ("verdict", |g| g.verdict = Coverage::Covered),
+            ("decay_rate", |g| g.decay_rate *= 2.0),
+        ];
+        for (field, doctor) in doctored {
+            let mut g = s.guarantee.clone();
+            doctor(&mut g);
+            let failed = check_published(&g, &c);
+            assert!(failed.iter().any(|f| f.starts_with(field)), "{field}: {failed:?}");
+        }
     }
 }

@@ -204,6 +204,7 @@ pub(crate) fn guarantee_of(spec: &ValidSpec, controller: &ControllerGains) -> Gu
         sigma_squared: spec.input_limit.sigma_squared,
         decay_rate: spec.decay_rate,
         predictor: &predictor,
+        lmis_proven_by: guarantee::PROVEN_EXACTLY,
     };
     guarantee::state(&claim, spec.delay.tau)
 }
