@@ -387,10 +387,10 @@ mod tests {
         let keys = Keyring::open(dir.path()).unwrap();
         let jws = keys.sign(table.as_bytes());
         let jwks = keys_from_jwks(&serde_json::to_string(&keys.jwks()).unwrap()).unwrap();
-        assert!(verify(&jws, &jwks, now(), false).accepted);
+        assert!(verify(&jws, &jwks, now(), Default::default()).accepted);
         let pem = key_from_pem(&keys.signing_key().public_pem()).unwrap();
         assert_eq!(pem.kid, keys.signing_key().kid);
-        assert!(verify(&jws, &[pem], now(), false).accepted);
+        assert!(verify(&jws, &[pem], now(), Default::default()).accepted);
         let doc = serde_json::json!({"id": "x", "table": {}, "jws": jws}).to_string();
         assert_eq!(jws_from_input(&doc).unwrap(), jws);
         assert_eq!(jws_from_input(&format!("{jws}\n")).unwrap(), jws);
