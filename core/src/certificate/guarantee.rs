@@ -545,7 +545,8 @@ mod tests {
         let predictor = crate::predictor::analyze(spec.delay.tau, spec.delay.predictor_gain);
         let c = claim(&spec, &s.controller.lyapunov_x, &predictor);
         assert!(check_published(&s.guarantee, &c).is_empty());
-        let doctored: [(&str, fn(&mut Guarantee)); 7] = [
+        type Doctor = fn(&mut Guarantee);
+        let doctored: [(&str, Doctor); 7] = [
             ("covered_level", |g| g.covered_level = g.covered_level.next_up()),
             ("initial_error_level", |g| g.initial_error_level = g.initial_error_level.next_down()),
             ("half_axes[2]", |g| g.half_axes[2] = g.half_axes[2].next_up()),
