@@ -9,6 +9,7 @@ pub mod error;
 pub mod extract;
 pub mod frontiers;
 pub mod gain_tables;
+pub mod guarantee_picture;
 pub mod keys;
 pub mod operations;
 pub mod profiles;

@@ -12,6 +12,7 @@
 use super::error::ApiError;
 use super::extract::{Path, Query};
 use super::gain_tables::{load, ListParams};
+use super::guarantee_picture::Picture;
 use super::profiles::{profile_page, ProfileListParams};
 use super::ApiContext;
 use axum::extract::State;
@@ -433,6 +434,59 @@ fn predictor(p: &Value) -> Markup {
     }
 }
 
+/// The page's opening: the verdict in plain words, the guarantee's claim, and its picture. A
+/// table made before guarantees were stated says that it states none, so that nobody reads its
+/// "holds" as covering the requested start.
+fn guarantee(t: &Value) -> Markup {
+    let g = &t["guarantee"];
+    let Some(claim) = g["claim"].as_str() else {
+        return html! {
+            p #claim .claim { strong.bad { "No guarantee stated." } " This table was made before tables said which "
+                "initial errors their proof covers: its certificate proves the LMIs, and nothing on this page says "
+                "whether the run from the requested initial error is proven or only simulated." }
+        };
+    };
+    let (class, headline) = match t["verdict"].as_str().or(g["verdict"].as_str()) {
+        Some("covered") => ("ok", "Proof covers the requested start."),
+        Some("start_not_covered") => ("bad", "LMIs proven; requested start NOT covered, simulated only."),
+        _ => ("bad", "Verdict unknown."),
+    };
+    let proof = match g["proof"]["holds"].as_bool() {
+        Some(true) => html! { span.ok { "re-proven exactly" } },
+        _ => html! { span.bad { "not re-proven" } },
+    };
+    html! {
+        p #claim .claim { strong.(class) { (headline) } " " (claim) }
+        section aria-labelledby="guarantee" {
+            h2 id="guarantee" { "What the proof covers" }
+            p { "Guarantee: " (proof) "; covered level c* = " (num(&g["covered_level"])) ", level of e(0) = "
+                (num(&g["initial_error_level"])) ", half-axes " (num(&g["half_axes"])) " (m, m, rad), input bound "
+                (num(&g["input_bound"])) ", decay rate " (num(&g["decay_rate"])) "." }
+            @if let Some(picture) = Picture::of_table(t) {
+                figure.guarantee {
+                    (picture.svg())
+                    figcaption { "Shadows of the ellipsoids on the x-y and y-θ planes: the proof covers every start "
+                        "inside the green ellipsoid, which lies in the error box; e(0) lies on the red one. A shadow "
+                        "can hold a point the ellipsoid does not: coverage is decided in 3-D, by the levels above." }
+                }
+            }
+        }
+    }
+}
+
+/// The `require_ellipsoid_in_box` condition, named for what it is: Lemma 2's level-1 ellipsoid
+/// (the one e(0) is put on) inside the box. It is not the guarantee's covered region, so its
+/// "fails" does not contradict a covered start, nor its "holds" prove one by itself.
+fn level_one_in_box(check: &Value, required: &Value) -> Markup {
+    html! {
+        p { "Lemma 2's level-1 ellipsoid {e′X⁻¹e ≤ 1} inside the error box (what "
+            code { "require_ellipsoid_in_box" } " imposes; "
+            @if required.as_bool() == Some(true) { "required" } @else { "not required" }
+            " by this request): " (verdict(&check["holds"])) " (X_kk / b_k² = " (num(&check["ratios"]))
+            "). The region the proof covers is the guarantee's level c* above." }
+    }
+}
+
 async fn table_page(State(ctx): State<ApiContext>, Path(id): Path<String>) -> Response {
     let result = document(&ctx, &id).await;
     ui(result, |doc| {
@@ -445,8 +499,9 @@ async fn table_page(State(ctx): State<ApiContext>, Path(id): Path<String>) -> Re
             Nav::None,
             html! {
                 h1 { "Gain table " code { (id) } }
-                p { "Certificate: " (verdict(&cert["holds"])) " · created " (num(&prov["created_at"]))
-                    " · signed by key " code.kid { (num(&prov["key_id"])) } }
+                (guarantee(t))
+                p { "LMI certificate (Lemmas 1–3 at the published decimals): " (verdict(&cert["holds"]))
+                    " · created " (num(&prov["created_at"])) " · signed by key " code.kid { (num(&prov["key_id"])) } }
                 section aria-labelledby="downloads" {
                     h2 id="downloads" { "Downloads" }
                     ul.downloads {
@@ -467,8 +522,7 @@ async fn table_page(State(ctx): State<ApiContext>, Path(id): Path<String>) -> Re
                     (margins("Controller", &cert["controller"]))
                     (margins("Observer", &cert["observer"]))
                     @if cert["controller"]["ellipsoid_in_box"].is_object() {
-                        p { "Invariant ellipsoid in the error box: " (verdict(&cert["controller"]["ellipsoid_in_box"]["holds"]))
-                            " (ratios " (num(&cert["controller"]["ellipsoid_in_box"]["ratios"])) ")." }
+                        (level_one_in_box(&cert["controller"]["ellipsoid_in_box"], &t["specification"]["require_ellipsoid_in_box"]))
                     }
                     @if cert["exact"].is_object() {
                         p { "Exact re-check of the published decimals: " (verdict(&cert["exact"]["holds"]))
@@ -570,6 +624,24 @@ mod tests {
         assert_eq!(num(&serde_json::json!(1e-6)), "1.0000e-6");
         assert_eq!(num(&serde_json::json!(null)), "—");
         assert_eq!(num(&serde_json::json!([0.01, -0.02])), "[0.01, -0.02]");
+    }
+
+    /// A table made before guarantees says it states none (no picture, no "holds" read as a
+    /// covered start); a covered one says so plainly, before its claim.
+    #[test]
+    fn the_opening_states_the_verdict_or_its_absence() {
+        let before = guarantee(&serde_json::json!({"certificate": {"holds": true}})).into_string();
+        assert!(
+            before.starts_with("<p class=\"claim\" id=\"claim\"><strong class=\"bad\">No guarantee stated."),
+            "{before}"
+        );
+        assert!(!before.contains("<svg"));
+        let covered = serde_json::json!({"verdict": "covered", "guarantee": {"claim": "Proven: every start.", "proof": {"holds": true}}});
+        let covered = guarantee(&covered).into_string();
+        assert!(
+            covered.starts_with("<p class=\"claim\" id=\"claim\"><strong class=\"ok\">Proof covers the requested start.</strong> Proven: every start.</p>"),
+            "{covered}"
+        );
     }
 
     #[test]

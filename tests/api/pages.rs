@@ -149,3 +149,123 @@ fn profiles_are_listed_as_json_in_pages() {
     let problem = crate::common::server::problem(bad, 400);
     assert_eq!(problem["field"], "limit");
 }
+
+/// The attributes of the first `<TAG class="CLASS" ...>` in `svg`, as name/value pairs.
+fn element<'a>(svg: &'a str, tag: &str, class: &str) -> Vec<(&'a str, &'a str)> {
+    let start = svg.find(&format!("<{tag} class=\"{class}\"")).unwrap_or_else(|| panic!("no {tag}.{class}"));
+    let end = start + svg[start..].find('>').unwrap();
+    let mut attrs = Vec::new();
+    let mut rest = &svg[start + tag.len() + 1..end];
+    while let Some(eq) = rest.find("=\"") {
+        let name = rest[..eq].trim();
+        let close = eq + 2 + rest[eq + 2..].find('"').unwrap();
+        attrs.push((name, &rest[eq + 2..close]));
+        rest = &rest[close + 1..];
+    }
+    attrs
+}
+
+fn attr(attrs: &[(&str, &str)], name: &str) -> f64 {
+    attrs.iter().find(|(n, _)| *n == name).unwrap_or_else(|| panic!("no {name}")).1.parse().unwrap()
+}
+
+/// The horizontal and vertical half-extent and centre of a path's points (`M x y L x y ... Z`).
+fn path_extent(d: &str) -> ([f64; 2], [f64; 2]) {
+    let numbers: Vec<f64> = d
+        .split(|c: char| c == 'M' || c == 'L' || c == 'Z' || c.is_whitespace())
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    assert!(numbers.len() >= 64 && numbers.len().is_multiple_of(2), "{d}");
+    let mut half = [0.0; 2];
+    let mut centre = [0.0; 2];
+    for axis in 0..2 {
+        let values = numbers.iter().skip(axis).step_by(2);
+        let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+        half[axis] = (hi - lo) / 2.0;
+        centre[axis] = (hi + lo) / 2.0;
+    }
+    (half, centre)
+}
+
+/// The paper-feasible table's page opens with its verdict and claim (before the certificate
+/// line), and draws the guarantee: in each panel the box, the covered ellipse, the ellipse
+/// through e(0) and e(0). The covered ellipse's extent along each axis, in units of the box's,
+/// is recomputed here from the table's own X and box: `sqrt(c* X_kk) / b_k`, c* = min_k b_k^2 /
+/// X_kk, which is 1 on the binding axis; within 1 % (the page samples the ellipse at 96 points,
+/// 0.05 % short at most, and rounds to 0.01 px of a 240 px panel). e(0)'s point sits at
+/// `e0_k / b_k` box half-widths from the centre, within 1 %.
+#[test]
+fn the_table_page_opens_with_the_claim_and_draws_the_guarantee() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let id = create(&server);
+    let doc: serde_json::Value = server.get(&format!("/v1/gain-tables/{id}")).json().unwrap();
+    let t = &doc["table"];
+    assert_eq!(t["verdict"], "start_not_covered");
+    let html = page(&server, server.get(&format!("/tables/{id}")), 200);
+
+    let claim = t["guarantee"]["claim"].as_str().unwrap();
+    let escaped =
+        claim.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;");
+    let at_claim = html.find(&escaped).expect("the page shows the claim");
+    let at_certificate = html.find("LMI certificate").expect("the certificate line");
+    assert!(at_claim < at_certificate, "the claim comes before the certificate");
+    assert!(html[..at_claim].contains("requested start NOT covered"), "the verdict heads the claim");
+    assert!(
+        html[..at_claim].find("<h1>").is_some()
+            && !html[html.find("</h1>").unwrap()..at_claim].contains("<h2")
+    );
+    assert!(!html.contains("Invariant ellipsoid in the error box"), "the old label is gone");
+    assert!(html.contains("level-1 ellipsoid"), "the ellipsoid-in-box line says what it is");
+
+    let svg_at = html.find("<svg class=\"guarantee\"").expect("an inline SVG");
+    let svg = &html[svg_at..svg_at + html[svg_at..].find("</svg>").unwrap()];
+    assert!(svg.contains("role=\"img\"") && svg.contains("<title") && svg.contains("<desc"));
+    let x: Vec<Vec<f64>> = serde_json::from_value(t["controller"]["lyapunov_x"].clone()).unwrap();
+    let b = &t["specification"]["error_box"];
+    let half_box = [b["x"].as_f64().unwrap(), b["y"].as_f64().unwrap(), b["theta"].as_f64().unwrap()];
+    let e0: Vec<f64> =
+        serde_json::from_value(t["specification"]["input_limit"]["initial_error"].clone()).unwrap();
+    let c_star = (0..3).map(|k| half_box[k].powi(2) / x[k][k]).fold(f64::INFINITY, f64::min);
+    let published = t["guarantee"]["covered_level"].as_f64().unwrap();
+    assert!((published / c_star - 1.0).abs() < 0.01, "c* {published} published, {c_star} recomputed");
+
+    let panels: Vec<&str> = svg.split("<g class=\"panel\"").skip(1).collect();
+    assert_eq!(panels.len(), 2, "two panels");
+    let mut binding_checked = 0;
+    for (panel, (name, axes)) in panels.iter().zip([("x-y", [0, 1]), ("y-theta", [1, 2])]) {
+        assert!(panel.starts_with(&format!(" data-plane=\"{name}\"")), "{name}");
+        assert_eq!(panel.matches("<rect class=\"box\"").count(), 1, "{name}: one box");
+        assert_eq!(panel.matches("<path class=\"covered\"").count(), 1, "{name}: the covered ellipse");
+        assert_eq!(
+            panel.matches("<path class=\"start-level\"").count(),
+            1,
+            "{name}: the ellipse through e(0)"
+        );
+        assert_eq!(panel.matches("<circle class=\"e0\"").count(), 1, "{name}: e(0)");
+        let rect = element(panel, "rect", "box");
+        let box_half = [attr(&rect, "width") / 2.0, attr(&rect, "height") / 2.0];
+        let box_centre = [attr(&rect, "x") + box_half[0], attr(&rect, "y") + box_half[1]];
+        let covered = element(panel, "path", "covered");
+        let (half, centre) = path_extent(covered.iter().find(|(n, _)| *n == "d").unwrap().1);
+        let point = element(panel, "circle", "e0");
+        let at = [attr(&point, "cx"), attr(&point, "cy")];
+        for (screen, k) in axes.into_iter().enumerate() {
+            let expected = (c_star * x[k][k]).sqrt() / half_box[k];
+            let drawn = half[screen] / box_half[screen];
+            assert!(
+                (drawn / expected - 1.0).abs() < 0.01,
+                "{name} axis {k}: drawn {drawn}, expected {expected}"
+            );
+            assert!((centre[screen] - box_centre[screen]).abs() < 0.05, "{name}: the ellipse is centred");
+            if (expected - 1.0).abs() < 1e-9 {
+                binding_checked += 1;
+            }
+            // The vertical SVG axis points down.
+            let sign = if screen == 1 { -1.0 } else { 1.0 };
+            let offset = sign * (at[screen] - box_centre[screen]) / box_half[screen];
+            assert!((offset - e0[k] / half_box[k]).abs() < 0.01, "{name}: e(0) along axis {k} at {offset}");
+        }
+    }
+    assert!(binding_checked >= 1, "the binding axis is drawn touching the box");
+}

@@ -2,7 +2,8 @@
 by selenium). Run by scripts/test-browser, which starts the service and sets
 PDC_GAINS_URL, PDC_GAINS_TOKEN and BROWSER_ARTIFACTS.
 
-Checks: the tables list and a table's page (its report image loads), the profiles list; the
+Checks: the tables list and a table's page (its report image loads; it opens with the claim and
+shows the guarantee's picture, two panels), the profiles list; the
 design form with the token in sessionStorage only: an infeasible specification shows the 422's
 failed conditions and nearest settings, one click applies one, the keyboard submits it and the
 new table is shown and opens; the frontier plot of POST /v1/frontiers and its field-named 422; no request leaves the service's origin (Chromium's network log and the
@@ -163,6 +164,7 @@ def with_javascript(c):
                     f"the table page has the section {heading}")
         c.check("lemma1_pairs" in d.page_source and "lemma3_pairs" in d.page_source,
                 "the certificate margins list the LMI families")
+        guarantee_picture(c, d, ids[0])
         loaded = wait(d, PAGE_WAIT, lambda d: d.execute_script(
             "const i = document.querySelector('img.report'); return i && i.complete && i.naturalWidth > 0"),
             "the report image")
@@ -254,6 +256,37 @@ def with_javascript(c):
         d.quit()
 
 
+def guarantee_picture(c, d, table_id):
+    """The page opens with the table's claim (the first text after the h1) and shows the picture
+    of the guarantee: two panels, each with the box, two ellipses and e(0), rendered visibly."""
+    status, doc = api("GET", f"/v1/gain-tables/{table_id}")
+    claim = doc["table"]["guarantee"]["claim"] if status == 200 else None
+    first = d.execute_script(
+        "const h = document.querySelector('main h1'); const n = h && h.nextElementSibling;"
+        "return n ? n.innerText : null")
+    c.check(bool(claim) and first is not None and claim in first,
+            f"the claim is the first text after the title ({(first or '')[:80]!r})")
+    c.check(bool(first) and first.startswith("LMIs proven; requested start NOT covered"),
+            "the verdict heads the claim in plain words")
+    svg = d.find_elements(By.CSS_SELECTOR, "svg.guarantee")
+    c.check(len(svg) == 1 and svg[0].is_displayed(), "the guarantee picture is shown")
+    if not svg:
+        return
+    d.execute_script("arguments[0].scrollIntoView()", svg[0])
+    size = svg[0].size
+    c.check(size["width"] > 300 and size["height"] > 150, f"the picture has a visible size {size}")
+    c.check(svg[0].get_attribute("role") == "img" and bool(svg[0].find_elements(By.TAG_NAME, "title")),
+            "the picture is an image with a title")
+    panels = svg[0].find_elements(By.CSS_SELECTOR, "g.panel")
+    c.check([p.get_attribute("data-plane") for p in panels] == ["x-y", "y-theta"], "both panels: x-y and y-theta")
+    for p in panels:
+        parts = {sel: p.find_elements(By.CSS_SELECTOR, sel)
+                 for sel in ("rect.box", "path.covered", "path.start-level", "circle.e0")}
+        drawn = {sel: len(els) == 1 and els[0].size["width"] > 0 for sel, els in parts.items()}
+        c.check(all(drawn.values()), f"panel {p.get_attribute('data-plane')}: box, both ellipses and e(0) drawn {drawn}")
+    shot(d, "02b-guarantee.png")
+
+
 def without_javascript(c, table_id):
     d = driver(javascript=False)
     try:
@@ -265,8 +298,10 @@ def without_javascript(c, table_id):
         c.check(len(d.find_elements(By.CSS_SELECTOR, "table.list tbody tr")) >= 2, "no JS: the tables list renders")
         open_page(d, "/tables/" + table_id)
         text = d.find_element(By.TAG_NAME, "main").text
+        c.check(len(d.find_elements(By.CSS_SELECTOR, "svg.guarantee g.panel")) == 2,
+                "no JS: the guarantee picture is drawn (server-side)")
         for expected in ["Certificate margins", "lemma1_diagonal", "Predictor analysis", "RMS position error",
-                         "Compact JWS"]:
+                         "Compact JWS", "What the proof covers"]:
             c.check(expected in text, f"no JS: the table page shows {expected}")
         c.check(bool(d.execute_script("const i = document.querySelector('img.report'); return i.complete && i.naturalWidth > 0")),
                 "no JS: the report image loads")
