@@ -6,13 +6,14 @@ At start-up a robot fetches its profile's table as a compact JWS
 shipped with the robot (pinned keys, looked up by the header's kid; the service's JWKS is never
 trusted at run time), proves the certificate again from the table's own numbers in exact rational
 arithmetic (every LMI of Lemmas 1-3 with its margin), refuses an expired table, and only then
-evaluates the PDC law. Only PyPI packages: requests and cryptography. POSIX only: the deadline
+evaluates the PDC law. With --require-covered it also refuses a table whose proof does not
+cover the requested initial error (see below). Only PyPI packages: requests and cryptography. POSIX only: the deadline
 is a SIGALRM timer (the attempt runs in the main thread).
 
 Usage:
   client.py --base URL --profile NAME --jwks JWKS.json [--cache FILE] [--token-file FILE]
-            [--deadline SECONDS] [--allow-expired] CASES
-  client.py --table TABLE.jws --jwks JWKS.json [--allow-expired] CASES
+            [--deadline SECONDS] [--allow-expired] [--require-covered] CASES
+  client.py --table TABLE.jws --jwks JWKS.json [--allow-expired] [--require-covered] CASES
 CASES is either --v-r V --w-r W --e EX EY ETHETA, or --cases FILE (a JSON list of
 {"v_r": .., "w_r": .., "e": [ex, ey, etheta]}).
 
@@ -31,6 +32,14 @@ longer takes: the cache is still checked in full, so it is never less safe than 
 warning names the 401). A table the service serves that does not verify is refused, cache or not:
 that is not an outage. Any other answer (404 an unknown profile, a 3xx, which is not followed)
 is the service's answer, not an outage: no fallback either.
+
+A table's `guarantee.claim` says what its proof covers; the client prints it on stderr
+("claim: ...") for every table it accepts. A robot that needs its start proven, not only
+simulated, passes --require-covered: a table is then refused unless its `verdict` is "covered"
+(a table without a guarantee, made before guarantees were stated, is refused too) and the
+coverage is proven again exactly here: X_kk e0' X^-1 e0 <= b_k^2 on every axis k, with e0 the
+table's requested initial error and b the error box. The refusal is like any other: a served
+table refused is not replaced by the cache, and a cached table is checked the same way.
 
 Prints JSON {"table_id", "kid", "source": "service" | "cache" | "file", "u": [v, w]} (a list of
 them for --cases) and exits 0; a rejected table (a malformed JWS, header, kid or payload
@@ -338,7 +347,44 @@ def check_certificate(table):
         raise Rejected("certificate: the table itself says it is not certified")
 
 
-def verified_table(token, keys, allow_expired):
+def inverse_quadratic(x, e):
+    """e' X^-1 e exactly: X y = e solved by Gaussian elimination in Fractions (X > 0 is proven
+    by check_certificate, so every pivot is positive)."""
+    n = len(e)
+    a = [list(x[r]) + [e[r]] for r in range(n)]
+    for c in range(n):
+        for r in range(c + 1, n):
+            f = a[r][c] / a[c][c]
+            a[r] = [v - f * w for v, w in zip(a[r], a[c])]
+    y = [Fraction(0)] * n
+    for r in reversed(range(n)):
+        y[r] = (a[r][n] - sum((a[r][c] * y[c] for c in range(r + 1, n)), Fraction(0))) / a[r][r]
+    return sum((ei * yi for ei, yi in zip(e, y)), Fraction(0))
+
+
+def check_coverage(table):
+    """--require-covered: the verdict must be "covered", and proven here: the ellipsoid through
+    e(0), {e' X^-1 e <= V(e0)}, reaches sqrt(V(e0) X_kk) along axis k, which must be within b_k.
+    Then every run from e(0) stays in the box where the model holds (see the table's claim)."""
+    verdict, guarantee = table.get("verdict"), table.get("guarantee")
+    if verdict is None or not isinstance(guarantee, dict):
+        raise Rejected("coverage: the table states no guarantee (made before guarantees were stated), "
+                       "and --require-covered needs the verdict \"covered\"")
+    if verdict != "covered":
+        raise Rejected(f"coverage: the verdict is {verdict!r}, not 'covered' (--require-covered): the proof "
+                       f"does not reach the requested initial error, whose run is simulated only")
+    spec = table["specification"]
+    x = exact_matrix(table["controller"]["lyapunov_x"], 3, 3, "controller.lyapunov_x")
+    e0 = [exact(v, "initial_error") for v in spec["input_limit"]["initial_error"]]
+    b = [exact(spec["error_box"][axis], axis) for axis in ("x", "y", "theta")]
+    level = inverse_quadratic(x, e0)
+    outside = [axis for k, axis in enumerate(("x", "y", "theta")) if level * x[k][k] > b[k] * b[k]]
+    if outside:
+        raise Rejected(f"coverage: the table says covered, but e(0)' X^-1 e(0) = {float(level):.6g} puts the "
+                       f"ellipsoid through e(0) outside the error box along {', '.join(outside)} (exact)")
+
+
+def verified_table(token, keys, allow_expired, require_covered=False):
     kid, payload = verify_signature(token, keys)
     try:
         table = json.loads(payload)
@@ -348,6 +394,8 @@ def verified_table(token, keys, allow_expired):
         raise Rejected("payload: not a gain table (a JSON object with a string id)")
     try:
         check_certificate(table)
+        if require_covered:
+            check_coverage(table)
     except (KeyError, TypeError, IndexError, AttributeError, ValueError) as e:
         raise Rejected(f"payload: not a gain table ({e.__class__.__name__}: {e})")
     check_expiry(table, allow_expired)
@@ -444,7 +492,7 @@ def write_cache(path, token):
 def start_up(args, keys, token):
     """The table to run, its kid and where it came from."""
     if not args.base:
-        return verified_table(read_token(args.table), keys, args.allow_expired) + ("file",)
+        return verified_table(read_token(args.table), keys, args.allow_expired, args.require_covered) + ("file",)
     try:
         jws = fetch(args.base, args.profile, args.ca_file, token, args.deadline)
     except Unavailable as e:
@@ -455,12 +503,12 @@ def start_up(args, keys, token):
         except OSError as read_error:
             raise Rejected(f"the service is {e}, and the cache cannot be read: {read_error}")
         try:
-            kid, table = verified_table(jws, keys, args.allow_expired)
+            kid, table = verified_table(jws, keys, args.allow_expired, args.require_covered)
         except Rejected as bad:
             raise Rejected(f"the service is {e}, and the cached table is refused: {bad}")
         print(f"warning: the service is {e}: running the cached table {table.get('id')}", file=sys.stderr)
         return kid, table, "cache"
-    kid, table = verified_table(jws, keys, args.allow_expired)
+    kid, table = verified_table(jws, keys, args.allow_expired, args.require_covered)
     if args.cache:
         try:
             write_cache(args.cache, jws)
@@ -582,6 +630,14 @@ def run_cases(args, table):
     return [command(table, c["v_r"], c["w_r"], c["e"]) for c in cases]
 
 
+def claim_of(table):
+    guarantee = table.get("guarantee")
+    claim = guarantee.get("claim") if isinstance(guarantee, dict) else None
+    if not isinstance(claim, str):
+        return "none: the table was made before guarantees were stated (it does not say what its proof covers)"
+    return f"[{table.get('verdict')}] {claim}"
+
+
 def main(argv):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     src = ap.add_mutually_exclusive_group(required=True)
@@ -601,6 +657,9 @@ def main(argv):
                          f"{DEFAULT_DEADLINE_S} s, at most {MAX_DEADLINE_S} s); answers above "
                          f"{MAX_ANSWER_BYTES // (1024 * 1024)} MiB are abandoned")
     ap.add_argument("--allow-expired", action="store_true")
+    ap.add_argument("--require-covered", action="store_true",
+                    help="refuse a table whose verdict is not \"covered\" (its proof does not reach the "
+                         "requested initial error) or that states no guarantee; coverage is re-proven exactly")
     ap.add_argument("--v-r", type=float)
     ap.add_argument("--w-r", type=float)
     ap.add_argument("--e", type=float, nargs=3, metavar=("EX", "EY", "ETHETA"))
@@ -634,6 +693,7 @@ def main(argv):
         print(json.dumps({"accepted": False, "reason": str(e)}))
         print(f"rejected: {e}", file=sys.stderr)
         return 1
+    print(f"claim: {claim_of(table)}", file=sys.stderr)
     try:
         u = run_cases(args, table)
     except (OSError, ValueError, KeyError, TypeError, IndexError) as e:

@@ -80,13 +80,20 @@ impl Robot {
 
     /// The client on a table file (no service).
     fn read(&self, table: &Path) -> Run {
+        self.read_with(table, &[])
+    }
+
+    /// The client on a table file, `extra` options first.
+    fn read_with(&self, table: &Path, extra: &[&str]) -> Run {
         let jwks = self.path("jwks.json");
-        run_client(&[
+        let mut args: Vec<String> = extra.iter().map(|s| s.to_string()).collect();
+        args.extend([
             "--table".into(),
             table.display().to_string(),
             "--jwks".into(),
             jwks.display().to_string(),
-        ])
+        ]);
+        run_client(&args)
     }
 }
 
@@ -429,4 +436,96 @@ fn under_require_token_for_reads_the_robot_starts_with_its_token_file() {
     assert_eq!(run.code, 2, "{run:?}");
     assert!(run.stderr.contains("--token-file") && !run.stderr.contains("two words"), "{}", run.stderr);
     server.stop();
+}
+
+/// `--require-covered`: the paper-feasible table (LMIs proven, e(0) at level 0.9996 outside the
+/// covered 0.105) runs without the flag and is refused with it, from a file, from the service
+/// (no fallback to a cache: a refusal is not an outage) and from the cache when the service is
+/// down. The same request with e(0) scaled by 0.2 (level 0.04) is covered and runs. A table
+/// without a guarantee (made before) is refused; a verdict edited to "covered" and signed is
+/// refused by the client's own exact re-check of the coverage. Each accepted run prints the
+/// claim on stderr.
+#[test]
+fn require_covered_refuses_a_table_whose_proof_does_not_reach_its_start() {
+    if !python() {
+        return;
+    }
+    let f = fixture();
+    let payload = |jws: &str| -> Value {
+        use base64::Engine;
+        let part = jws.split('.').nth(1).unwrap();
+        serde_json::from_slice(&base64::engine::general_purpose::URL_SAFE_NO_PAD.decode(part).unwrap())
+            .unwrap()
+    };
+    let not_covered = payload(&f.jws);
+    assert_eq!(not_covered["verdict"], "start_not_covered");
+    let claim = not_covered["guarantee"]["claim"].as_str().unwrap();
+
+    let server = Server::start(f.dir.path(), &["--require-token-for-reads"]);
+    let mut request: Value = serde_json::from_str(
+        &std::fs::read_to_string(crate::common::fixture("paper-feasible/request.json")).unwrap(),
+    )
+    .unwrap();
+    for e in request["input_limit"]["initial_error"].as_array_mut().unwrap() {
+        *e = json!(e.as_f64().unwrap() * 0.2);
+    }
+    let created: Value = server.post("/v1/gain-tables", &request.to_string()).json().unwrap();
+    let covered_jws = created["jws"].as_str().expect("the scaled request makes a table").to_string();
+    assert_eq!(payload(&covered_jws)["verdict"], "covered");
+    server.stop();
+
+    let robot = Robot::new();
+    let paper = robot.write("paper.jws", &f.jws);
+    let run = robot.read(&paper);
+    assert_eq!((run.code, &run.out["accepted"]), (0, &json!(true)), "accepted without the flag: {run:?}");
+    assert!(run.stderr.contains(&format!("claim: [start_not_covered] {claim}")), "{}", run.stderr);
+    let refused = "coverage: the verdict is 'start_not_covered', not 'covered' (--require-covered)";
+    let run = robot.read_with(&paper, &["--require-covered"]);
+    run.assert_refused(refused);
+    assert!(
+        run.stderr.contains(&format!("rejected: {refused}")),
+        "a clear message on stderr: {}",
+        run.stderr
+    );
+
+    let scaled = robot.write("scaled.jws", &covered_jws);
+    let run = robot.read_with(&scaled, &["--require-covered"]);
+    assert_eq!((run.code, &run.out["accepted"]), (0, &json!(true)), "the covered table runs: {run:?}");
+    assert!(run.stderr.contains("claim: [covered] "), "{}", run.stderr);
+
+    // From the service: refused, and the (covered) cache does not stand in for it.
+    std::fs::write(robot.path("cache.jws"), &covered_jws).unwrap();
+    let served = stand_in(Behaviour::Answer("200 OK", "application/jose", f.jws.clone()));
+    robot.start(&served, &["--require-covered"]).assert_refused(refused);
+    let served = stand_in(Behaviour::Answer("200 OK", "application/jose", covered_jws.clone()));
+    let run = robot.start(&served, &["--require-covered"]);
+    assert_eq!((run.code, &run.out["source"]), (0, &json!("service")), "{run:?}");
+    // The service down and a cache that is not covered: refused, naming both.
+    std::fs::write(robot.path("cache.jws"), &f.jws).unwrap();
+    let down = stand_in(Behaviour::Answer("503 Service Unavailable", "text/html", "busy".into()));
+    robot
+        .start(&down, &["--require-covered"])
+        .assert_refused(&format!("the service is answered 503, and the cached table is refused: {refused}"));
+
+    let keys = pdc_gains::signing::Keyring::open(f.dir.path()).unwrap();
+    let mut before = not_covered.clone();
+    before.as_object_mut().unwrap().remove("verdict");
+    before.as_object_mut().unwrap().remove("guarantee");
+    let before = robot.write("before.jws", &keys.sign(before.to_string().as_bytes()));
+    let run = robot.read(&before);
+    assert_eq!(run.code, 0, "a table made before still runs without the flag: {run:?}");
+    assert!(
+        run.stderr.contains("claim: none: the table was made before guarantees were stated"),
+        "{}",
+        run.stderr
+    );
+    robot
+        .read_with(&before, &["--require-covered"])
+        .assert_refused("coverage: the table states no guarantee");
+    let mut forged = not_covered.clone();
+    forged["verdict"] = json!("covered");
+    let forged = robot.write("forged.jws", &keys.sign(forged.to_string().as_bytes()));
+    robot
+        .read_with(&forged, &["--require-covered"])
+        .assert_refused("coverage: the table says covered, but e(0)' X^-1 e(0) = 0.99963");
 }
