@@ -7,6 +7,17 @@
  * header (`pdc-gains export TABLE --format c-header`, or `GET /v1/gain-tables/{id}?format=c-header`);
  * verify the table's JWS before trusting them.
  *
+ * What the gains prove is decided before they are loaded, not here: this runtime parses no JSON
+ * and cannot see a table's `verdict`. A table whose `verdict` is "covered" proves the
+ * state-feedback run from its requested initial error e(0) (that start lies in the invariant
+ * ellipsoid {e' X^-1 e <= c*} inside the error box); one whose verdict is "start_not_covered"
+ * proves its LMIs and smaller starts (`guarantee.claim` says which), and the run from e(0) is
+ * simulated only. A robot that needs a proven start must check `verdict == "covered"` when it
+ * fetches the table, before it compiles or loads these numbers: `pdc-gains verify TABLE
+ * --require-covered` (re-proves the guarantee exactly and refuses otherwise) or
+ * `examples/client.py --require-covered` (refuses otherwise, and re-proves the coverage).
+ * Neither proves the loop with the delay, the observer and the noise: that is simulated.
+ *
  *     #include "pdc_gains.h"        (the table's header: PDC_PREMISE_LO, PDC_F, ...)
  *     #include "pdc_controller.h"
  *     pdc_gains g = {PDC_PREMISE_LO, PDC_PREMISE_HI, PDC_F, PDC_K, PDC_PREDICTOR_GAIN};
