@@ -3,11 +3,23 @@
 //! The gains come from the real binary's JSON output. Everything else is rebuilt here from the
 //! paper's text: the vertices from the printed epsilon patterns (Section 3) and the LMIs of
 //! Lemma 1, 2 and 3, judged by a hand-written Cholesky factorisation (a symmetric matrix is
-//! positive definite with margin m iff S - m I has a Cholesky factor), not by eigenvalues or any
-//! code of the crate.
+//! positive definite with margin m iff S - m I has a Cholesky factor), not by any code of the
+//! crate. The margin they are judged at is stated here (the README's 1e-6), not read from the
+//! binary; and the worst margin the binary claims for each family is recomputed here, from the
+//! rebuilt LMIs, by nalgebra's symmetric eigenvalues (the crate's own use its `sym_eigenvalues`).
 
 use crate::common::{fixture, run_cli};
+use nalgebra::{DMatrix, SymmetricEigen};
 use serde_json::Value;
+
+/// The margin every LMI is certified with (README: `Y <= -1e-6 I`, `X >= 1e-6 I`).
+const REQUIRED_MARGIN: f64 = 1e-6;
+/// How far a claimed worst margin may be from the one recomputed here. Both are f64 eigenvalues
+/// of the same matrices formed in a different order: the entries (|Y| < 40 here) differ by a few
+/// ulps of 40 (~1e-14), and an eigenvalue moves by at most the perturbation's norm (Weyl). So
+/// 1e-12 leaves a factor 100 over that bound (measured: 6e-17 at most) and is 5e-7 of the
+/// smallest margin claimed (2e-6).
+const MARGIN_TOLERANCE: f64 = 1e-12;
 
 type M = Vec<Vec<f64>>;
 
@@ -58,6 +70,64 @@ fn neg(m: &M) -> M {
     lin(&[(-1.0, m)])
 }
 
+/// The smallest eigenvalue of sym(m): the margin of `m > 0` (of `-m`'s for `m < 0`).
+fn min_eigenvalue(m: &M) -> f64 {
+    let n = m.len();
+    let s = DMatrix::from_fn(n, n, |i, j| 0.5 * (m[i][j] + m[j][i]));
+    SymmetricEigen::new(s).eigenvalues.min()
+}
+
+/// A family's margins, by label (`Y_3,11`, `rule 5`, ...), as the binary labels them.
+struct Family(Vec<(String, f64)>);
+
+impl Family {
+    fn worst(&self) -> f64 {
+        self.0.iter().map(|(_, m)| *m).fold(f64::INFINITY, f64::min)
+    }
+
+    /// The binary's claim about this family agrees with the recomputed margins: its worst margin
+    /// within the tolerance, its count, and the place it names has the worst margin (ties allowed).
+    fn compare(&self, name: &str, claim: &Value) -> Result<(), String> {
+        let claimed = claim["worst_margin"].as_f64().ok_or(format!("{name}: no worst_margin"))?;
+        let worst = self.worst();
+        if worst < REQUIRED_MARGIN {
+            return Err(format!("{name}: recomputed worst margin {worst:e} < {REQUIRED_MARGIN:e}"));
+        }
+        if (claimed - worst).abs() > MARGIN_TOLERANCE {
+            return Err(format!("{name}: claimed {claimed:e}, recomputed {worst:e}"));
+        }
+        if claim["count"].as_u64() != Some(self.0.len() as u64) {
+            return Err(format!("{name}: count {} claimed, {} here", claim["count"], self.0.len()));
+        }
+        let at = claim["worst_at"].as_str().unwrap_or_default();
+        match self.0.iter().find(|(label, _)| label == at) {
+            Some((_, m)) if (m - worst).abs() <= MARGIN_TOLERANCE => Ok(()),
+            Some((_, m)) => Err(format!("{name}: {at} has margin {m:e}, the worst is {worst:e}")),
+            None => Err(format!("{name}: no {at:?} here")),
+        }
+    }
+
+    fn check_claim(&self, name: &str, claim: &Value) {
+        self.compare(name, claim).unwrap();
+        eprintln!("{name}: worst margin {} claimed, {:e} recomputed", claim["worst_margin"], self.worst());
+    }
+}
+
+/// Tuan's families of `Y_ij < 0`: the diagonal `Y_ii` and the ordered pairs
+/// `2/15 Y_ii + Y_ij + Y_ji`, with their margins `-lambda_max`.
+fn tuan_families(y: impl Fn(usize, usize) -> M) -> (Family, Family) {
+    let label = |i: usize, j: usize| format!("Y_{},{}", i + 1, j + 1);
+    let diagonal = (0..16).map(|i| (label(i, i), min_eigenvalue(&neg(&y(i, i))))).collect();
+    let mut pairs = Vec::new();
+    for i in 0..16 {
+        for j in (0..16).filter(|&j| j != i) {
+            let pair = lin(&[(2.0 / 15.0, &y(i, i)), (1.0, &y(i, j)), (1.0, &y(j, i))]);
+            pairs.push((label(i, j), min_eigenvalue(&neg(&pair))));
+        }
+    }
+    (Family(diagonal), Family(pairs))
+}
+
 /// The paper's vertices for the paper's box, from the printed epsilons.
 fn vertices(v_min: f64, v_max: f64, w_max: f64, e_max: f64, theta: f64) -> Vec<(M, M)> {
     let mu_min = v_min * theta.sin() / theta;
@@ -81,8 +151,14 @@ fn a_feasible_variant_is_certified_and_its_certificate_rechecks_independently() 
     assert_eq!(code, 0, "{err}");
     assert_eq!(out["status"], "certified");
     assert_eq!(out["certificate"]["holds"], true);
-    let margin = out["certificate"]["controller"]["margin"].as_f64().unwrap();
-    assert!(margin > 0.0);
+    let (controller, observer) = (&out["certificate"]["controller"], &out["certificate"]["observer"]);
+    assert_eq!(
+        controller["margin"].as_f64(),
+        Some(REQUIRED_MARGIN),
+        "the binary certifies at the stated margin"
+    );
+    assert_eq!(observer["margin"].as_f64(), Some(REQUIRED_MARGIN));
+    let margin = REQUIRED_MARGIN;
 
     let req: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     let (gamma, sigma2) =
@@ -119,6 +195,7 @@ fn a_feasible_variant_is_certified_and_its_certificate_rechecks_independently() 
         init.push(vec![e0[r], x[r][0], x[r][1], x[r][2]]);
     }
     assert!(positive_definite(&init, margin));
+    let mut input_blocks = Vec::new();
     for fi in &f {
         let m = mul(fi, &x);
         let mut block = vec![vec![0.0; 5]; 5];
@@ -134,6 +211,7 @@ fn a_feasible_variant_is_certified_and_its_certificate_rechecks_independently() 
         block[3][3] = sigma2;
         block[4][4] = sigma2;
         assert!(positive_definite(&block, margin));
+        input_blocks.push(block);
     }
     // Lemma 3 with decay rate: (A_i - K_j)' P + P (A_i - K_j) + 2 alpha P < 0.
     let yo = |i: usize, j: usize| {
@@ -148,6 +226,27 @@ fn a_feasible_variant_is_certified_and_its_certificate_rechecks_independently() 
             assert!(positive_definite(&neg(&pair), margin));
         }
     }
+    // The binary's claimed worst margins, recomputed from the rebuilt LMIs.
+    let (l1_diagonal, l1_pairs) = tuan_families(y);
+    l1_diagonal.check_claim("lemma1_diagonal", &controller["lemma1_diagonal"]);
+    l1_pairs.check_claim("lemma1_pairs", &controller["lemma1_pairs"]);
+    Family(vec![("X".into(), min_eigenvalue(&x))]).check_claim("x_positive", &controller["x_positive"]);
+    Family(vec![("initial error".into(), min_eigenvalue(&init))])
+        .check_claim("lemma2_initial_error", &controller["lemma2_initial_error"]);
+    let inputs = input_blocks.iter().enumerate().map(|(i, b)| (format!("rule {}", i + 1), min_eigenvalue(b)));
+    Family(inputs.collect()).check_claim("lemma2_input", &controller["lemma2_input"]);
+    let (l3_diagonal, l3_pairs) = tuan_families(yo);
+    l3_diagonal.check_claim("lemma3_diagonal", &observer["lemma3_diagonal"]);
+    l3_pairs.check_claim("lemma3_pairs", &observer["lemma3_pairs"]);
+    Family(vec![("P".into(), min_eigenvalue(&p))]).check_claim("p_positive", &observer["p_positive"]);
+    // ... and a claim off by more than the tolerance is caught.
+    let mut inflated = controller["lemma1_pairs"].clone();
+    inflated["worst_margin"] = (l1_pairs.worst() + 10.0 * MARGIN_TOLERANCE).into();
+    assert!(l1_pairs.compare("inflated", &inflated).is_err(), "an inflated claim must not pass");
+    let mut misplaced = controller["lemma1_pairs"].clone();
+    misplaced["worst_at"] = "Y_1,2".into();
+    assert!(l1_pairs.compare("misplaced", &misplaced).is_err(), "a wrong place must not pass");
+
     // A sanity check on the checker itself: a gain edited to destabilise rule 1 must fail.
     let mut bad = f.clone();
     bad[0][0][0] = 5.0;
