@@ -5,12 +5,13 @@
 use crate::gain_table::{GainTable, Provenance};
 use crate::input::InputError;
 use crate::simulation::cases::Case;
+use crate::simulation::verdict::FailureKind;
 use crate::simulation::{Plan, Simulation, SimulationError, SimulationReport, SimulationRequest};
 use crate::specification::ValidSpec;
 use crate::synthesis::{synthesize_on, Infeasibility, Outcome, Synthesis};
-use crate::table_specification::TableSpecification;
+use crate::table_specification::{TableSpecification, ValidTableSpecification};
 use crate::trajectory::Trajectory;
-use crate::verification::{failed_case, Verification};
+use crate::verification::{failure, Verification};
 
 /// How much of the machine the pipeline may use: the caller decides (the service gives a
 /// synthesis one thread, so that it never takes more cores than it was admitted for).
@@ -68,19 +69,25 @@ pub enum Refusal {
     Invalid(InputError),
     /// The LMIs have no certified solution; the nearest feasible settings are in the report.
     Infeasible(Box<Infeasibility>),
-    /// Certified gains whose prescribed case diverged in the verification: nothing is signed.
+    /// Certified gains whose verification failed: the prescribed case diverged or, from a start
+    /// the proof covers, left the error box or passed the input limit, or the ideal loop
+    /// contradicted the proof. Nothing is signed.
     VerificationFailed(Box<FailedVerification>),
 }
 
 /// Certified gains that failed their verification, with the evidence.
 #[derive(Clone, Debug)]
 pub struct FailedVerification {
-    /// The case the table would prescribe to robots, which diverged.
+    /// What failed (the first failed check; `verification.scenarios.verdict.failed` has all).
+    pub kind: FailureKind,
+    /// The case that failed it: the prescribed one, or `ideal` for a check of the proof.
     pub case: Case,
-    /// The first scenario it diverged in (0: the nominal one).
+    /// The first scenario it failed in (0: the nominal one).
     pub scenario: usize,
-    /// When it diverged (s).
+    /// When it diverged (s); for another check, the end of the run (it is over the whole run).
     pub at: f64,
+    /// What was measured against what, in one line.
+    pub reason: String,
     pub synthesis: Synthesis,
     pub verification: SimulationReport,
 }
@@ -109,17 +116,84 @@ pub fn make_table(
         Outcome::Infeasible(i) => return Err(Refusal::Infeasible(i)),
         Outcome::Certified(s) => *s,
     };
+    verify(request, &valid, synthesis, effort)
+}
+
+/// Verifies certified gains by simulation and refuses them on the verdict's first failure.
+fn verify(
+    request: TableSpecification,
+    valid: &ValidTableSpecification,
+    synthesis: Synthesis,
+    effort: Effort,
+) -> Result<VerifiedTable, Refusal> {
     let mut verification =
-        crate::verification::run_scenarios(&valid, &synthesis, effort.threads).map_err(Refusal::Invalid)?;
+        crate::verification::run_scenarios(valid, &synthesis, effort.threads).map_err(Refusal::Invalid)?;
     verification.nominal.report.reference = Some(valid.reference.clone());
-    if let Some((case, scenario, at)) = failed_case(&valid.spec, &verification) {
+    if let Some(f) = failure(&verification) {
         return Err(Refusal::VerificationFailed(Box::new(FailedVerification {
-            case,
-            scenario,
-            at,
+            kind: f.kind,
+            case: f.case,
+            scenario: f.scenario,
+            at: f.at,
+            reason: f.reason,
             synthesis,
             verification: verification.nominal.report,
         })));
     }
-    Ok(VerifiedTable { specification: request, valid: valid.spec, synthesis, verification })
+    Ok(VerifiedTable { specification: request, valid: valid.spec.clone(), synthesis, verification })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The paper's request with e(0) scaled by 0.2: covered, so every scenario is one the proof
+    /// speaks of.
+    fn covered_request() -> TableSpecification {
+        let mut v: serde_json::Value =
+            serde_json::from_str(include_str!("../../fixtures/paper-feasible/request.json")).unwrap();
+        for k in 0..3 {
+            v["input_limit"]["initial_error"][k] =
+                (0.2 * v["input_limit"]["initial_error"][k].as_f64().unwrap()).into();
+        }
+        TableSpecification::from_json(&v.to_string()).unwrap()
+    }
+
+    /// The verdict of the covered request's true synthesis with its guarantee doctored.
+    fn doctored(doctor: impl Fn(&mut Synthesis)) -> Result<VerifiedTable, Refusal> {
+        let request = covered_request();
+        let valid = request.clone().validate_planned(None).unwrap();
+        let Outcome::Certified(synthesis) = synthesize_on(&valid.spec, 2) else { panic!("certified") };
+        let mut synthesis = *synthesis;
+        assert!(synthesis.guarantee.initial_error_covered, "{}", synthesis.guarantee.claim);
+        doctor(&mut synthesis);
+        verify(request, &valid, synthesis, Effort { threads: 2 })
+    }
+
+    fn refused_for(result: Result<VerifiedTable, Refusal>) -> FailureKind {
+        match result {
+            Err(Refusal::VerificationFailed(f)) => {
+                assert!(!f.verification.scenarios.as_ref().unwrap().verdict.passed);
+                f.kind
+            }
+            Err(other) => panic!("refused otherwise: {other:?}"),
+            Ok(_) => panic!("a broken proof was signed"),
+        }
+    }
+
+    /// The true guarantee passes; one that claims a 50 times faster decay, a level set 4 times
+    /// larger (drawn starts then leave the box's ellipsoid) or a quarter of the input bound is
+    /// caught by the ideal case, each by its own check.
+    #[test]
+    fn a_broken_proof_is_refused_by_the_ideal_case() {
+        let passed = doctored(|_| {}).expect("the true guarantee passes");
+        assert!(passed.verification().scenarios.as_ref().unwrap().verdict.passed);
+        let decay = doctored(|s| s.guarantee.decay_rate *= 50.0);
+        assert_eq!(refused_for(decay), FailureKind::SlowerThanProvenDecay);
+        let input = doctored(|s| s.guarantee.input_bound *= 0.25);
+        assert_eq!(refused_for(input), FailureKind::OverProvenInputBound);
+        // Starts drawn in a level set 4 times the true one reach twice the box along an axis.
+        let level = doctored(|s| s.guarantee.covered_level *= 4.0);
+        assert_eq!(refused_for(level), FailureKind::LeftCoveredRegion);
+    }
 }

@@ -9,6 +9,7 @@ use crate::input::{non_negative, InputError};
 use crate::matrix::from_rows;
 use crate::simulation::cases::{Case, Noise};
 use crate::simulation::metrics::Metrics;
+use crate::simulation::verdict::{Failure, Judged, Verdict};
 use crate::simulation::{
     Plan, RunConditions, Simulation, SimulationReport, SimulationSettings, MAX_TRACE_POINTS,
     SCENARIO_TRACE_POINTS,
@@ -65,6 +66,10 @@ pub struct VerificationSettings {
     /// it, a trajectory that leaves them is refused (the default reference is always fitted).
     #[serde(default)]
     pub slow_down_to_fit: bool,
+    /// The cases to simulate (default all four). The case the table prescribes must be among
+    /// them; `ideal` is simulated even when left out (and counts in the work limit): in the
+    /// scenarios the proof covers it is the loop the proof is about, and the table is refused
+    /// when it contradicts the proof.
     #[serde(default = "crate::simulation::all_cases")]
     pub cases: Vec<Case>,
     /// How many scenarios decide the verdict (1 to 64, default 16): the nominal one (the
@@ -123,9 +128,20 @@ impl VerificationSettings {
             noise: self.noise,
             predictor_sign: self.predictor_sign,
             slow_down_to_fit: self.slow_down_to_fit,
-            cases: self.cases.clone(),
+            cases: with_ideal(&self.cases),
         }
     }
+}
+
+/// The requested cases and the ideal one after them when it is missing: the check of the proof
+/// needs it, and it is the cheapest case (appended last, a repeat in the request is still named
+/// at its own index).
+fn with_ideal(cases: &[Case]) -> Vec<Case> {
+    let mut cases = cases.to_vec();
+    if !cases.contains(&Case::Ideal) {
+        cases.push(Case::Ideal);
+    }
+    cases
 }
 
 /// The robot's pose whose tracking error from `reference` is `e` (the inverse of
@@ -145,13 +161,43 @@ pub struct Scenario {
     pub index: usize,
     /// The initial tracking error (e_x, e_y, e_theta).
     pub initial_error: [f64; 3],
+    /// `e(0)' X^-1 e(0)` of the initial error (f64; the guarantee's exact one for scenario 0 is
+    /// `guarantee.initial_error_level`).
+    pub level: f64,
+    /// Whether the initial error lies in the proven region `{e' X^-1 e <= covered_level}`: the
+    /// drawn ones by construction, the nominal one when `guarantee.initial_error_covered`. In a
+    /// covered scenario the ideal case must behave as proven and the prescribed case's time
+    /// outside the error box and over the input limit decide the verdict.
+    pub covered: bool,
     /// The measurements' delay simulated (s, whole steps).
     pub delay: f64,
-    /// This scenario's noise seed (`null` without noise).
+    /// This scenario's noise seed, a string of digits (`null` without noise).
+    #[serde(with = "crate::simulation::cases::seed_text::optional")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<String>, pattern = "^[0-9]{1,20}$"))]
     pub noise_seed: Option<u64>,
     /// Each case's RMS position error in this scenario (m; `null` when it diverged).
     #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub rms_position_error: std::collections::BTreeMap<String, Option<f64>>,
+    /// The ideal case measured against the proof in this scenario.
+    pub ideal: ProofCheck,
+    /// The prescribed case (`predictor` when tau > 0, else `ts_observer`): time with an error
+    /// outside the error box (s).
+    pub time_outside_error_box: f64,
+    /// The prescribed case: time with |u_B|^2 > sigma^2 (s).
+    pub time_over_input_limit: f64,
+}
+
+/// What the ideal case (undelayed, noise-free state feedback, the loop the proof is about) did
+/// against the guarantee, sampled at every integration step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ProofCheck {
+    /// max_t V(e(t)), V = e' X^-1 e: at most `covered_level` from a covered start.
+    pub max_level: f64,
+    /// max_t V(e(t)) / (V(e(0)) exp(-decay_rate t)): at most 1 where the proven decay holds.
+    pub max_decay_ratio: f64,
+    /// max_t |u_B|: at most `guarantee.input_bound` from a covered start.
+    pub max_feedback_input: f64,
 }
 
 /// p50, p95 and max of one metric over the scenarios (nearest rank).
@@ -245,11 +291,17 @@ impl Ratio {
 pub struct ScenarioReport {
     /// How the scenarios were drawn, in one line.
     pub method: String,
-    /// The seed everything was drawn from (the noise's, else from the specification's hash).
+    /// The seed everything was drawn from (the noise's, else from the specification's hash), a
+    /// string of digits.
+    #[serde(with = "crate::simulation::cases::seed_text")]
+    #[cfg_attr(feature = "openapi", schema(value_type = String, pattern = "^[0-9]{1,20}$"))]
     pub seed: u64,
     pub delay_band: f64,
-    /// The largest level c of e' X^-1 e <= c inside the error box: drawn errors lie inside it.
+    /// The guarantee's `covered_level` c*, the largest level of e' X^-1 e whose ellipsoid lies
+    /// inside the error box: drawn errors lie uniformly in {e' X^-1 e <= level}.
     pub level: f64,
+    /// What decided the verification, and how each judged case did.
+    pub verdict: Verdict,
     pub list: Vec<Scenario>,
     /// Per simulated case, e.g. `cases.predictor.rms_position_error.p95`.
     #[cfg_attr(feature = "openapi", schema(value_type = Object))]
@@ -286,19 +338,19 @@ pub(crate) fn base_seed(settings: &VerificationSettings, specification_hash: &st
         .unwrap_or_else(|| u64::from_str_radix(&specification_hash[..16], 16).expect("a hash is hex"))
 }
 
-/// The largest c with {e' X^-1 e <= c} inside the box: per axis the ellipsoid reaches
-/// sqrt(c X_kk), so c = min_k b_k^2 / X_kk.
-fn largest_level(x: &Matrix3<f64>, bounds: [f64; 3]) -> f64 {
-    (0..3).map(|k| bounds[k] * bounds[k] / x[(k, k)]).fold(f64::INFINITY, f64::min)
-}
-
 /// A drawn scenario: its initial error, its delay (s) and its noise seed.
 type Drawn = (Vector3<f64>, f64, Option<u64>);
 
-/// Draws the scenarios: the nominal one, then initial errors uniform in the level set (a
-/// uniform direction, radius by the cube root of a uniform), delays stratified over the band.
-fn draw(spec: &ValidSpec, x: &Matrix3<f64>, settings: &VerificationSettings, seed: u64) -> (f64, Vec<Drawn>) {
-    let level = largest_level(x, spec.error_box.bounds());
+/// Draws the scenarios: the nominal one, then initial errors uniform in the level set
+/// `{e' X^-1 e <= level}` (a uniform direction, radius by the cube root of a uniform, mapped by
+/// X's Cholesky factor L: e = L w gives e' X^-1 e = |w|^2), delays stratified over the band.
+fn draw(
+    spec: &ValidSpec,
+    x: &Matrix3<f64>,
+    level: f64,
+    settings: &VerificationSettings,
+    seed: u64,
+) -> Vec<Drawn> {
     let chol = x.cholesky().map(|c| c.l()).unwrap_or_else(Matrix3::zeros);
     let tau = spec.delay.tau;
     let tolerated = crate::predictor::analyze(tau, spec.delay.predictor_gain)
@@ -324,7 +376,7 @@ fn draw(spec: &ValidSpec, x: &Matrix3<f64>, settings: &VerificationSettings, see
         let delay = lo + (hi - lo).max(0.0) * (stratum as f64 + within) / drawn as f64;
         list.push((e, delay, noise_seed(k)));
     }
-    (level, list)
+    list
 }
 
 /// Synthesized gains as matrices, held to the magnitude limit a table's readers hold them to
@@ -350,8 +402,10 @@ pub(crate) fn synthesized_gains(synthesis: &Synthesis) -> Result<crate::given_ga
     })
 }
 
-/// Verifies certified gains: every scenario, every requested case, on `threads` threads.
-/// [`crate::make_table`] calls it; it is public for the benchmark of the default scenario set.
+/// Verifies certified gains: every scenario, every requested case (and the ideal one), on
+/// `threads` threads, each run measured against the certificate's V = e' X^-1 e; the verdict is
+/// in the report (`scenarios.verdict`), [`failure`] reads it. [`crate::make_table`] calls it;
+/// it is public for the benchmark of the default scenario set.
 pub fn run_scenarios(
     request: &ValidTableSpecification,
     synthesis: &Synthesis,
@@ -363,9 +417,13 @@ pub fn run_scenarios(
     let start = Pose::new(start.x, start.y, start.theta);
     let e0 = Vector3::from(request.spec.input_limit.initial_error);
     let simulation = settings.simulation(pose_at_error(&start, &e0));
-    let plan = Plan::for_gains(&request.spec, f, k, request.trajectory.clone(), simulation)?;
+    let cases = simulation.cases.clone();
     let x: Matrix3<f64> = from_rows("controller.lyapunov_x", &synthesis.controller.lyapunov_x)?;
-    let (level, drawn) = draw(&request.spec, &x, settings, request.seed);
+    let p = x.try_inverse().ok_or_else(|| InputError::new("controller.lyapunov_x", "is singular"))?;
+    let guarantee = &synthesis.guarantee;
+    let plan = Plan::for_gains(&request.spec, f, k, request.trajectory.clone(), simulation)?
+        .with_lyapunov(p, guarantee.decay_rate);
+    let drawn = draw(&request.spec, &x, guarantee.covered_level, settings, request.seed);
     let dt = plan.step();
     let reference = plan.reference_start();
     let runs: Vec<RunConditions> = drawn
@@ -380,33 +438,52 @@ pub fn run_scenarios(
         })
         .collect();
     let mut simulations = plan.run_all(&runs, threads);
+    let prescribed = prescribed_case(&request.spec);
+    // The drawn errors are covered by construction (the claim under test); the nominal one
+    // when the guarantee says so.
+    let covered: Vec<bool> = (0..drawn.len()).map(|i| i > 0 || guarantee.initial_error_covered).collect();
     let list: Vec<Scenario> = drawn
         .iter()
         .zip(&runs)
         .zip(&simulations)
         .enumerate()
-        .map(|(index, (((e, _, seed), run), simulation))| Scenario {
-            index,
-            initial_error: [e.x, e.y, e.z],
-            delay: run.delay_steps as f64 * dt,
-            noise_seed: *seed,
-            rms_position_error: settings
-                .cases
-                .iter()
-                .filter_map(|&c| simulation.report.cases.get(c).map(|m| (c, m)))
-                .map(|(c, m)| (c.name().to_string(), (!m.diverged).then_some(m.rms_position_error)))
-                .collect(),
+        .map(|(index, (((e, _, seed), run), simulation))| {
+            let metrics = &simulation.report.cases;
+            let judged = metrics.get(prescribed);
+            let ideal = metrics.get(Case::Ideal).expect("the ideal case is always simulated");
+            Scenario {
+                index,
+                initial_error: [e.x, e.y, e.z],
+                level: e.dot(&(p * e)),
+                covered: covered[index],
+                delay: run.delay_steps as f64 * dt,
+                noise_seed: *seed,
+                rms_position_error: cases
+                    .iter()
+                    .filter_map(|&c| metrics.get(c).map(|m| (c, m)))
+                    .map(|(c, m)| (c.name().to_string(), (!m.diverged).then_some(m.rms_position_error)))
+                    .collect(),
+                ideal: ProofCheck {
+                    max_level: ideal.max_level.unwrap_or(f64::NAN),
+                    max_decay_ratio: ideal.max_decay_ratio.unwrap_or(f64::NAN),
+                    max_feedback_input: ideal.max_feedback_input,
+                },
+                time_outside_error_box: judged.map_or(0.0, |m| m.time_outside_error_box),
+                time_over_input_limit: judged.map_or(0.0, |m| m.time_over_input_limit),
+            }
         })
         .collect();
-    let cases = settings
-        .cases
+    let judged: Vec<(bool, &crate::simulation::CaseMetrics)> =
+        covered.iter().zip(&simulations).map(|(&c, s)| (c, &s.report.cases)).collect();
+    let verdict = Judged { guarantee, prescribed, step: dt }.verdict(&judged, &cases);
+    let spreads = cases
         .iter()
         .map(|&case| {
             let runs: Vec<&Metrics> = simulations.iter().filter_map(|s| s.report.cases.get(case)).collect();
             (case.name().to_string(), CaseSpread::of(&runs))
         })
         .collect::<std::collections::BTreeMap<_, _>>();
-    let (ts, predictor) = (cases.get("ts_observer"), cases.get("predictor"));
+    let (ts, predictor) = (spreads.get("ts_observer"), spreads.get("predictor"));
     let ratio =
         ts.zip(predictor).and_then(|(ts, p)| Ratio::of(&ts.rms_position_error, &p.rms_position_error));
     let tracking_ratio = ts
@@ -417,18 +494,20 @@ pub fn run_scenarios(
     nominal.report.scenarios = Some(ScenarioReport {
         method: format!(
             "scenario 0: the specification's initial error, delay tau; 1..{}: initial errors uniform \
-             in {{e' X^-1 e <= level}} (the largest level set inside the error box, where the \
-             certificate promises convergence), delays stratified over tau (1 -/+ delay_band), below {} \
-             of the predictor's largest tolerated delay, noise seeded by seed + index; {}",
+             in {{e' X^-1 e <= level}} (level = the guarantee's covered_level, the largest level set \
+             inside the error box, where the certificate promises convergence), delays stratified \
+             over tau (1 -/+ delay_band), below {} of the predictor's largest tolerated delay, noise \
+             seeded by seed + index; {}",
             settings.scenarios.saturating_sub(1),
             TOLERATED_DELAY_FRACTION,
             OUTSIDE_PREMISE_BOUNDS
         ),
         seed: request.seed,
         delay_band: settings.delay_band,
-        level,
+        level: guarantee.covered_level,
+        verdict,
         list,
-        cases,
+        cases: spreads,
         ts_observer_over_predictor_rms: ratio,
         ts_observer_over_predictor_tracking_rms: tracking_ratio,
     });
@@ -445,14 +524,11 @@ pub(crate) fn prescribed_case(spec: &Specification) -> Case {
     }
 }
 
-/// The verification's verdict: the prescribed case, when it diverged in any scenario (they all
-/// decide), with the first scenario it diverged in and when. Such gains are certified but not
-/// fit to run, so no table is signed. Other cases may diverge: raw delayed feedback is the
-/// baseline the observers are compared with.
-pub(crate) fn failed_case(spec: &Specification, verification: &Verification) -> Option<(Case, usize, f64)> {
-    let case = prescribed_case(spec);
-    std::iter::once(&verification.nominal).chain(&verification.scenarios).enumerate().find_map(|(i, s)| {
-        let m = s.report.cases.get(case)?;
-        m.diverged.then(|| (case, i, m.diverged_at.unwrap_or(m.simulated_time)))
-    })
+/// The first failed check of a verification's verdict (see [`crate::simulation::verdict`]):
+/// such gains are certified but not fit to run, or their proof is contradicted, so no table is
+/// signed. Cases other than the ideal and the prescribed one are not judged: raw delayed
+/// feedback is the baseline the observers are compared with, and may diverge.
+pub(crate) fn failure(verification: &Verification) -> Option<Failure> {
+    let scenarios = verification.report().scenarios.as_ref()?;
+    scenarios.verdict.failed.first().cloned()
 }

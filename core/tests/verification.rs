@@ -2,7 +2,9 @@
 //! initial errors where the certificate promises convergence; a reference inside the polytope;
 //! field-named refusals of bad settings.
 
-use pdc_core::{make_table, Effort, Refusal, TableSpecification, TrajectoryRequest, VerifiedTable};
+use nalgebra::{Matrix3, Vector3};
+use pdc_core::VerifiedTable;
+use pdc_core::{make_table, Effort, Provenance, Refusal, SolverInfo, TableSpecification, TrajectoryRequest};
 use serde_json::{json, Value};
 use std::collections::HashSet;
 
@@ -32,11 +34,28 @@ fn the_paper_feasible_table_is_verified_in_sixteen_distinct_scenarios() {
     // Scenario 0 is the specification's own initial error at the nominal delay.
     assert_eq!(list[0]["initial_error"], feasible()["input_limit"]["initial_error"]);
     assert_eq!(list[0]["delay"].as_f64(), Some(0.132));
-    // Every drawn delay inside the band, every drawn error inside the level set's box.
+    // Every drawn delay inside the band, every drawn error inside the level set the method
+    // promises, e' X^-1 e <= level, recomputed here with nalgebra's inverse of the published X
+    // (the draw maps by X's Cholesky factor): 1e-12 relative is rounding, not a wider set.
+    let x = &table.synthesis().controller.lyapunov_x;
+    let x = Matrix3::from_fn(|i, j| x[i][j]);
+    let x_inv = x.try_inverse().expect("X is positive definite");
+    let level = v["scenarios"]["level"].as_f64().unwrap();
+    assert_eq!(level, table.synthesis().guarantee.covered_level);
     for s in &list[1..] {
         let d = s["delay"].as_f64().unwrap();
         assert!((0.132 * 0.75 - 5e-4..=0.132 * 1.25 + 5e-4).contains(&d), "delay {d}");
+        let e: Vec<f64> =
+            s["initial_error"].as_array().unwrap().iter().map(|c| c.as_f64().unwrap()).collect();
+        let e = Vector3::new(e[0], e[1], e[2]);
+        let v_e = e.dot(&(x_inv * e));
+        assert!(v_e <= level * (1.0 + 1e-12), "scenario {}: e' X^-1 e = {v_e} > {level}", s["index"]);
+        assert!((s["level"].as_f64().unwrap() - v_e).abs() <= 1e-12 * level, "{}", s["level"]);
+        assert_eq!(s["covered"], true);
     }
+    // The paper's e(0) is outside the covered region: scenario 0 is simulated, not covered.
+    assert_eq!(list[0]["covered"], false);
+    assert_eq!(v["scenarios"]["verdict"]["covered_scenarios"], list.len() - 1);
     // Noise is on by default: the predictor no longer reproduces the ideal loop bit for bit.
     assert_eq!(v["noise"]["position_std"].as_f64(), Some(0.002));
     let rms =
@@ -165,4 +184,97 @@ fn bad_scenario_settings_name_the_field() {
     let v = report(&made(&request).unwrap());
     assert_eq!(v["noise"], Value::Null);
     assert_eq!(v["scenarios"]["list"].as_array().unwrap().len(), 4);
+}
+
+fn scaled(factor: f64) -> Value {
+    let mut request = feasible();
+    for k in 0..3 {
+        let e = request["input_limit"]["initial_error"][k].as_f64().unwrap();
+        request["input_limit"]["initial_error"][k] = json!(factor * e);
+    }
+    request
+}
+
+/// Issue 23's acceptance: the paper's request with e(0) scaled by 0.2 is covered, and in every
+/// scenario (all covered) the ideal case, sampled at each integration step, stays in the covered
+/// region and decays at the proven rate; the verdict says so.
+#[test]
+fn the_paper_request_with_a_fifth_of_its_start_is_covered_and_its_ideal_runs_stay_covered() {
+    let table = made(&scaled(0.2)).expect("verified");
+    let g = &table.synthesis().guarantee;
+    assert!(g.initial_error_covered, "{}", g.claim);
+    let v = report(&table);
+    let list = v["scenarios"]["list"].as_array().unwrap();
+    let verdict = &v["scenarios"]["verdict"];
+    assert_eq!(verdict["passed"], true, "{verdict}");
+    assert_eq!(verdict["covered_scenarios"], list.len());
+    assert_eq!(verdict["cases"]["ideal"]["passed"], true);
+    assert_eq!(verdict["cases"]["predictor"]["role"], "prescribed");
+    for s in list {
+        assert_eq!(s["covered"], true, "scenario {}", s["index"]);
+        let start = s["level"].as_f64().unwrap();
+        let ideal = &s["ideal"];
+        let top = ideal["max_level"].as_f64().unwrap();
+        // Never above the covered level, nor above its own start (V decreases).
+        assert!(top <= g.covered_level, "scenario {}: max V {top} > {}", s["index"], g.covered_level);
+        assert!(top <= start * (1.0 + 1e-9), "scenario {}: max V {top} > V(e(0)) {start}", s["index"]);
+        assert!(ideal["max_decay_ratio"].as_f64().unwrap() <= 1.0 + 1e-9, "{ideal}");
+        assert!(ideal["max_feedback_input"].as_f64().unwrap() <= g.input_bound, "{ideal}");
+        assert_eq!(s["time_outside_error_box"], 0.0);
+        assert_eq!(s["time_over_input_limit"], 0.0);
+    }
+    // The nominal run's ideal trace, read independently: inside the box at every point kept.
+    let b = feasible()["error_box"].clone();
+    let bounds = [b["x"].as_f64().unwrap(), b["y"].as_f64().unwrap(), b["theta"].as_f64().unwrap()];
+    assert_eq!(v["ideal"]["time_outside_error_box"], 0.0);
+    assert!(v["ideal"]["max_position_error"].as_f64().unwrap() <= bounds[0].hypot(bounds[1]));
+}
+
+/// The seeds are strings of digits (RFC 7493): no integer above 2^53 anywhere in a whole table
+/// (the integers a table has are counts, indices and rule numbers, far below it).
+#[test]
+fn no_integer_in_a_table_exceeds_two_to_the_53() {
+    let table = made(&feasible()).unwrap();
+    let v = report(&table);
+    let seed = v["scenarios"]["seed"].as_str().expect("the seed is a string");
+    assert!(seed.bytes().all(|b| b.is_ascii_digit()), "{seed}");
+    assert!(seed.parse::<u64>().unwrap() > 1 << 53, "the hash-derived seed needs the string: {seed}");
+    let provenance = Provenance {
+        service_version: "test".into(),
+        solver: SolverInfo::clarabel(),
+        specification_hash: "0".repeat(64),
+        created_at: "2026-01-01T00:00:00Z".into(),
+        key_id: "test".into(),
+    };
+    let whole = serde_json::to_value(table.into_table(provenance)).unwrap();
+    let mut integers = 0;
+    walk(&whole, "", &mut |path, n| {
+        integers += 1;
+        if let Some(u) = n.as_u64() {
+            assert!(u <= 1 << 53, "{path} = {u}");
+        } else if let Some(i) = n.as_i64() {
+            assert!(i.unsigned_abs() <= 1 << 53, "{path} = {i}");
+        }
+    });
+    assert!(integers > 10, "the walk saw the table's integers ({integers})");
+    // A request's seed is read as digits or as an integer up to 2^53, never above.
+    let mut request = feasible();
+    request["simulation"] =
+        json!({"noise": {"position_std": 0.002, "heading_std": 0.01, "seed": "18446744073709551615"}});
+    let v = report(&made(&request).unwrap());
+    assert_eq!(v["scenarios"]["seed"], "18446744073709551615");
+    assert_eq!(v["scenarios"]["list"][1]["noise_seed"], "0");
+    request["simulation"]["noise"]["seed"] = json!(9007199254740993u64);
+    let e = TableSpecification::from_json(&request.to_string()).unwrap_err();
+    assert!(e.field.contains("seed") || e.reason.contains("2^53"), "{e}");
+}
+
+/// Every integer number in `v`, with its JSON path.
+fn walk(v: &Value, path: &str, f: &mut impl FnMut(&str, &serde_json::Number)) {
+    match v {
+        Value::Number(n) if n.is_u64() || n.is_i64() => f(path, n),
+        Value::Array(a) => a.iter().enumerate().for_each(|(i, x)| walk(x, &format!("{path}[{i}]"), f)),
+        Value::Object(o) => o.iter().for_each(|(k, x)| walk(x, &format!("{path}.{k}"), f)),
+        _ => {}
+    }
 }

@@ -36,9 +36,17 @@ pub enum ApiError {
     MethodNotAllowed,
     #[error("the specification has no certified gains")]
     Infeasible(Box<Infeasibility>),
-    /// Certified, but the case the table prescribes diverged in the verification: not signed.
-    #[error("the gains are certified, but the {case} case diverged at t = {at:.3} s in the verification by simulation, so no table was signed (see `verification`)")]
-    VerificationFailed { case: &'static str, at: f64, report: Box<SimulationReport> },
+    /// Certified, but the verification failed (the prescribed case diverged or, from a covered
+    /// start, left the error box or passed the input limit, or the ideal loop contradicted the
+    /// proof): not signed. `kind` names the failed check (`verification.scenarios.verdict`).
+    #[error("the gains are certified, but their verification by simulation failed ({kind}: {reason}, case {case}, scenario {scenario}), so no table was signed (see `verification.scenarios.verdict`)")]
+    VerificationFailed {
+        kind: &'static str,
+        case: &'static str,
+        scenario: usize,
+        reason: String,
+        report: Box<SimulationReport>,
+    },
     #[error("too many syntheses are running or queued; retry later")]
     Overloaded { retry_after_secs: u64 },
     /// Every place for reading and recoding a report not cached yet is taken.

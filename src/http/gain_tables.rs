@@ -310,8 +310,10 @@ async fn plan_synthesize_and_store(
         Err(Refusal::Invalid(e)) => return Err(ApiError::InvalidInput(e)),
         Err(Refusal::VerificationFailed(f)) => {
             return Err(ApiError::VerificationFailed {
+                kind: f.kind.name(),
                 case: f.case.name(),
-                at: f.at,
+                scenario: f.scenario,
+                reason: f.reason,
                 report: Box::new(f.verification),
             })
         }

@@ -1,7 +1,7 @@
 //! The closed loop of one case: unicycle plant, outputs delayed by a buffer, and the controller
 //! runtime fed with what that case's controller would see.
 
-use super::metrics::{Accumulator, Metrics};
+use super::metrics::{Accumulator, Lyapunov, Metrics};
 use crate::controller::{
     rk4, tracking_error, unicycle_step, PdcController, Pose, PredictorObserver, Reference,
 };
@@ -48,9 +48,67 @@ pub struct Noise {
     /// Standard deviation on theta (rad).
     pub heading_std: f64,
     /// The generator's seed; a table's verification derives one from the specification's hash
-    /// when none is given (every scenario then has its own).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// when none is given (every scenario then has its own). Published as a string of digits
+    /// (I-JSON, RFC 7493: a reader that parses numbers as doubles keeps 53 bits); read as such a
+    /// string (any 64-bit value) or as an integer up to 2^53.
+    #[serde(default, skip_serializing_if = "Option::is_none", with = "seed_text::optional")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<String>, pattern = "^[0-9]{1,20}$"))]
     pub seed: Option<u64>,
+}
+
+/// 64-bit seeds in JSON as decimal strings (RFC 7493 section 2.2: integers beyond 2^53 are not
+/// interoperable), read back from such a string or from an integer a double holds exactly.
+pub(crate) mod seed_text {
+    use serde::{de::Error, Deserialize, Deserializer, Serializer};
+
+    /// The largest integer every JSON reader holds exactly.
+    const EXACT: u64 = 1 << 53;
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Given {
+        Text(String),
+        Number(u64),
+    }
+
+    pub(crate) fn serialize<S: Serializer>(seed: &u64, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(seed)
+    }
+
+    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+        match Given::deserialize(d).map_err(|_| {
+            D::Error::custom("a seed is a string of decimal digits or a non-negative integer up to 2^53")
+        })? {
+            Given::Number(n) if n <= EXACT => Ok(n),
+            Given::Number(n) => Err(D::Error::custom(format!(
+                "the seed {n} is above 2^53, where JSON readers lose digits: give it as the string \"{n}\""
+            ))),
+            Given::Text(t) if !t.is_empty() && t.len() <= 20 && t.bytes().all(|b| b.is_ascii_digit()) => {
+                t.parse().map_err(|_| D::Error::custom(format!("the seed \"{t}\" is above 2^64 - 1")))
+            }
+            Given::Text(t) => {
+                Err(D::Error::custom(format!("the seed \"{t}\" is not a string of decimal digits")))
+            }
+        }
+    }
+
+    /// The same for an optional seed (`null` or absent: none).
+    pub(crate) mod optional {
+        use serde::{Deserialize, Deserializer, Serializer};
+
+        pub(crate) fn serialize<S: Serializer>(seed: &Option<u64>, s: S) -> Result<S::Ok, S::Error> {
+            match seed {
+                Some(v) => super::serialize(v, s),
+                None => s.serialize_none(),
+            }
+        }
+
+        pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<u64>, D::Error> {
+            #[derive(Deserialize)]
+            struct Wrapped(#[serde(deserialize_with = "super::deserialize")] u64);
+            Ok(Option::<Wrapped>::deserialize(d)?.map(|w| w.0))
+        }
+    }
 }
 
 /// One recorded instant, for the plots.
@@ -79,6 +137,8 @@ pub(crate) struct Loop<'a> {
     pub noise: Option<Noise>,
     pub sigma_squared: f64,
     pub error_box: [f64; 3],
+    /// The table's certificate, to measure the run's levels against (a table's verification).
+    pub lyapunov: Option<Lyapunov>,
     /// Record every this many steps.
     pub trace_every: usize,
 }
@@ -145,7 +205,7 @@ impl Loop<'_> {
     /// Runs one case over the whole reference; stops early when it diverges.
     pub(crate) fn run(&self, case: Case) -> (Metrics, Vec<TracePoint>) {
         let duration = self.references.len().saturating_sub(1) as f64 * self.dt;
-        let mut acc = Accumulator::new(self.dt, duration, self.sigma_squared, self.error_box);
+        let mut acc = Accumulator::new(self.dt, duration, self.sigma_squared, self.error_box, self.lyapunov);
         let mut trace = Vec::with_capacity(self.references.len() / self.trace_every + 2);
         let delay = if case == Case::Ideal { 0 } else { self.delay_steps };
         let noise = if case == Case::Ideal { None } else { self.noise };

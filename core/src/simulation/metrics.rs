@@ -1,11 +1,30 @@
 //! Tracking metrics of one simulated case, accumulated step by step.
 
-use nalgebra::{Vector2, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
-/// Position error beyond which a run counts as diverged and stops: far outside any error box
-/// the gains are certified for, and larger than the workspace of the paper's robot.
-pub(crate) const DIVERGENCE_POSITION_ERROR: f64 = 1.0;
+/// A run counts as diverged, and stops, when |e_x| or |e_y| exceeds this many times its error
+/// box bound (or an error is not finite). The TS model equals the plant only inside the box, so
+/// a run ten times outside it (a hundred times its area) is far from anything the certificate
+/// speaks of, yet not so far that a transient which returns is cut short. Relative to the box, a
+/// 2 cm box is not judged by the 1 m that suited the paper's 10 cm one (ten times it, as before).
+/// The heading error wraps to (-pi, pi] and cannot diverge.
+pub(crate) const DIVERGENCE_BOX_MULTIPLE: f64 = 10.0;
+
+/// Below this fraction of V(e(0)) the decay ratio is measured against the floor instead of the
+/// envelope V(e(0)) exp(-gamma t): at 1e-16 of V(e(0)) the error is 1e-8 of its start, still six
+/// digits above the rounding of the poses (1e-16 m at a metre) it is computed from, so the floor
+/// only keeps a ratio of two roundings from being read as a slow decay.
+const DECAY_FLOOR: f64 = 1e-16;
+
+/// The table's Lyapunov function V(e) = e' X^-1 e and the decay rate its guarantee claims: a run
+/// measured against them reports its largest level and how close it came to the proven decay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Lyapunov {
+    /// X^-1.
+    pub(crate) p: Matrix3<f64>,
+    pub(crate) decay_rate: f64,
+}
 
 /// What one case achieved. Errors are true (not measured) tracking errors.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -31,6 +50,16 @@ pub struct Metrics {
     /// Time with a premise outside its bounds, where the controller clamps its grade (the
     /// reference's speeds or the errors left the polytope).
     pub time_outside_premise_bounds: f64,
+    /// A table's verification: max_t V(e(t)), V = e' X^-1 e of the table's certificate, sampled
+    /// at every integration step (absent in a plain simulation, which has no certificate).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_level: Option<f64>,
+    /// A table's verification: max_t V(e(t)) / (V(e(0)) exp(-decay_rate t)), at every step: at
+    /// most 1 where the guarantee's decay holds (the envelope is floored at 1e-16 V(e(0))).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_decay_ratio: Option<f64>,
+    /// Stopped when |e_x| or |e_y| passed 10 times its error box bound, or an error was not
+    /// finite.
     pub diverged: bool,
     /// When the run was stopped for diverging.
     pub diverged_at: Option<f64>,
@@ -53,12 +82,21 @@ pub(crate) struct Accumulator {
     max_pos2: f64,
     last_pos2: f64,
     max_u2: f64,
+    lyapunov: Option<Lyapunov>,
+    /// V(e(0)), once recorded.
+    initial_level: Option<f64>,
     m: Metrics,
 }
 
 impl Accumulator {
     /// `duration` is the reference's: the tracking phase is its second half.
-    pub(crate) fn new(dt: f64, duration: f64, sigma_squared: f64, error_box: [f64; 3]) -> Self {
+    pub(crate) fn new(
+        dt: f64,
+        duration: f64,
+        sigma_squared: f64,
+        error_box: [f64; 3],
+        lyapunov: Option<Lyapunov>,
+    ) -> Self {
         Self {
             dt,
             sigma_squared,
@@ -72,6 +110,8 @@ impl Accumulator {
             max_pos2: 0.0,
             last_pos2: 0.0,
             max_u2: 0.0,
+            lyapunov,
+            initial_level: None,
             m: Metrics {
                 rms_position_error: 0.0,
                 rms_position_error_tracking: None,
@@ -84,6 +124,8 @@ impl Accumulator {
                 time_over_input_limit: 0.0,
                 time_outside_error_box: 0.0,
                 time_outside_premise_bounds: 0.0,
+                max_level: lyapunov.map(|_| 0.0),
+                max_decay_ratio: lyapunov.map(|_| 0.0),
                 diverged: false,
                 diverged_at: None,
                 simulated_time: 0.0,
@@ -103,7 +145,9 @@ impl Accumulator {
     ) -> bool {
         let pos2 = e.x * e.x + e.y * e.y;
         let head = e.z.abs();
-        if !(pos2.is_finite() && head.is_finite()) || pos2 > DIVERGENCE_POSITION_ERROR.powi(2) {
+        let b = self.error_box;
+        let far = |k: usize| e[k].abs() > DIVERGENCE_BOX_MULTIPLE * b[k];
+        if !(pos2.is_finite() && head.is_finite()) || far(0) || far(1) {
             self.m.diverged = true;
             self.m.diverged_at = Some(t);
             return false;
@@ -117,6 +161,7 @@ impl Accumulator {
         self.sum_head2 += head * head;
         self.max_pos2 = self.max_pos2.max(pos2);
         self.last_pos2 = pos2;
+        self.record_level(t, e);
         let m = &mut self.m;
         m.max_heading_error = m.max_heading_error.max(head);
         m.final_heading_error = head;
@@ -127,7 +172,6 @@ impl Accumulator {
         if u2 > self.sigma_squared {
             m.time_over_input_limit += self.dt;
         }
-        let b = self.error_box;
         if e.x.abs() > b[0] || e.y.abs() > b[1] || e.z.abs() > b[2] {
             m.time_outside_error_box += self.dt;
         }
@@ -136,6 +180,17 @@ impl Accumulator {
         }
         m.simulated_time = t;
         true
+    }
+
+    /// V(e(t)) against its largest so far and against the proven envelope V(e(0)) exp(-gamma t).
+    fn record_level(&mut self, t: f64, e: &Vector3<f64>) {
+        let Some(l) = self.lyapunov else { return };
+        let v = e.dot(&(l.p * e));
+        let v0 = *self.initial_level.get_or_insert(v);
+        let envelope = (v0 * (-l.decay_rate * t).exp()).max(DECAY_FLOOR * v0 + f64::MIN_POSITIVE);
+        let m = &mut self.m;
+        m.max_level = m.max_level.map(|x| x.max(v));
+        m.max_decay_ratio = m.max_decay_ratio.map(|x| x.max(v / envelope));
     }
 
     pub(crate) fn finish(mut self) -> Metrics {
@@ -160,7 +215,7 @@ mod tests {
     /// squared inside, so the maxima are checked too.
     #[test]
     fn whole_run_and_tracking_rms_by_hand() {
-        let mut acc = Accumulator::new(1.0, 3.0, 1.0, [1.0, 1.0, 1.0]);
+        let mut acc = Accumulator::new(1.0, 3.0, 1.0, [1.0, 1.0, 1.0], None);
         for (k, e) in [0.1, 0.2, 0.3, 0.4].iter().enumerate() {
             assert!(acc.record(
                 k as f64,
@@ -175,8 +230,8 @@ mod tests {
         assert!((m.max_position_error - 0.4).abs() < 1e-15 && (m.final_position_error - 0.4).abs() < 1e-15);
         assert!((m.max_feedback_input - 0.4).abs() < 1e-15);
         // A run stopped for diverging before the tracking phase has no tracking RMS.
-        let mut early = Accumulator::new(1.0, 3.0, 1.0, [1.0, 1.0, 1.0]);
-        assert!(!early.record(0.0, &Vector3::new(2.0, 0.0, 0.0), &Vector2::zeros(), false));
+        let mut early = Accumulator::new(1.0, 3.0, 1.0, [1.0, 1.0, 1.0], None);
+        assert!(!early.record(0.0, &Vector3::new(10.5, 0.0, 0.0), &Vector2::zeros(), false));
         assert_eq!(early.finish().rms_position_error_tracking, None);
     }
 }

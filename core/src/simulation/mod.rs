@@ -3,6 +3,7 @@
 
 pub(crate) mod cases;
 pub(crate) mod metrics;
+pub(crate) mod verdict;
 
 use crate::controller::{PdcController, Pose, PredictorObserver, PredictorSign, Reference};
 use crate::given_gains::{gains_from_rows, GainSet};
@@ -14,7 +15,7 @@ use crate::specification::{Specification, ValidSpec};
 use crate::synthesis::Infeasibility;
 use crate::trajectory::{fit, PolytopeFit, Trajectory, TrajectoryRequest};
 use cases::{Case, Loop, Noise, TracePoint};
-use metrics::Metrics;
+use metrics::{Lyapunov, Metrics};
 use nalgebra::{Matrix2x3, Matrix3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -214,6 +215,8 @@ pub struct Plan {
     predictor: PredictorAnalysis,
     /// The reference at every step, computed once.
     references: Vec<Reference>,
+    /// A table's certificate, when its runs are measured against it.
+    lyapunov: Option<Lyapunov>,
 }
 
 fn check_settings(s: &SimulationSettings) -> Result<(), InputError> {
@@ -395,7 +398,15 @@ impl Plan {
             delay_steps,
             predictor,
             references,
+            lyapunov: None,
         })
+    }
+
+    /// Measures every run against a certificate's V = e' X^-1 e (`p` = X^-1) and the decay
+    /// rate its guarantee claims (a table's verification; see [`Metrics::max_level`]).
+    pub(crate) fn with_lyapunov(mut self, p: Matrix3<f64>, decay_rate: f64) -> Self {
+        self.lyapunov = Some(Lyapunov { p, decay_rate });
+        self
     }
 
     /// Checks settings, horizon, delay and work for a reference without simulating anything: a
@@ -505,6 +516,7 @@ impl Plan {
             noise: run.noise,
             sigma_squared: self.spec.input_limit.sigma_squared,
             error_box: self.spec.error_box.bounds(),
+            lyapunov: self.lyapunov,
             trace_every: (self.references.len() / run.trace_points.max(1)).max(1),
         }
     }
