@@ -39,7 +39,7 @@ pub enum ApiError {
     /// Certified, but the verification failed (the prescribed case diverged or, from a covered
     /// start, left the error box or passed the input limit, or the ideal loop contradicted the
     /// proof): not signed. `kind` names the failed check (`verification.scenarios.verdict`).
-    #[error("the gains are certified, but their verification by simulation failed ({kind}: {reason}, case {case}, scenario {scenario}), so no table was signed (see `verification.scenarios.verdict`)")]
+    #[error("the gains are certified, but their verification by simulation failed in scenario {scenario} ({kind}: {reason}; case {case}), so no table was signed (see `verification.scenarios.verdict`)")]
     VerificationFailed {
         kind: &'static str,
         case: &'static str,

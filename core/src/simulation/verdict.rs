@@ -173,7 +173,7 @@ impl Judged<'_> {
         if m.diverged {
             let at = m.diverged_at.unwrap_or(m.simulated_time);
             let reason = format!(
-                "the {} case passed {} times the error box at t = {at:.3} s",
+                "the {} case diverged: |e_x| or |e_y| passed {} times its error box bound at t = {at:.3} s",
                 self.prescribed.name(),
                 super::metrics::DIVERGENCE_BOX_MULTIPLE
             );
