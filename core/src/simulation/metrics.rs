@@ -234,4 +234,28 @@ mod tests {
         assert!(!early.record(0.0, &Vector3::new(10.5, 0.0, 0.0), &Vector2::zeros(), false));
         assert_eq!(early.finish().rms_position_error_tracking, None);
     }
+
+    /// V = |e|^2 (X = I) at decay rate 1, one-second steps: e_x = 1, 0.5, 0.5 gives V = 1, 0.25,
+    /// 0.25 against the envelope 1, e^-1, e^-2: the largest level is 1 (at t = 0) and the decay
+    /// ratio 0.25 e^2 (at t = 2, where V stopped falling); without a certificate, neither.
+    #[test]
+    fn levels_and_the_decay_ratio_by_hand() {
+        let lyapunov = Lyapunov { p: Matrix3::identity(), decay_rate: 1.0 };
+        let mut acc = Accumulator::new(1.0, 3.0, 1.0, [1.0, 1.0, 1.0], Some(lyapunov));
+        for (k, e) in [1.0, 0.5, 0.5].iter().enumerate() {
+            assert!(acc.record(k as f64, &Vector3::new(*e, 0.0, 0.0), &Vector2::zeros(), false));
+        }
+        let m = acc.finish();
+        assert_eq!(m.max_level, Some(1.0));
+        let ratio = m.max_decay_ratio.unwrap();
+        assert!((ratio - 0.25 * 2f64.exp()).abs() < 1e-12, "{ratio}");
+        let mut plain = Accumulator::new(1.0, 3.0, 1.0, [1.0, 1.0, 1.0], None);
+        assert!(plain.record(0.0, &Vector3::new(0.5, 0.0, 0.0), &Vector2::zeros(), false));
+        let m = plain.finish();
+        assert_eq!((m.max_level, m.max_decay_ratio), (None, None));
+        // Divergence is relative to the box: 9 times a 0.1 m bound runs on, 11 times stops.
+        let mut small = Accumulator::new(1.0, 3.0, 1.0, [0.1, 0.1, 1.0], None);
+        assert!(small.record(0.0, &Vector3::new(0.0, 0.9, 0.0), &Vector2::zeros(), false));
+        assert!(!small.record(1.0, &Vector3::new(0.0, 1.1, 0.0), &Vector2::zeros(), false));
+    }
 }
