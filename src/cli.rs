@@ -265,7 +265,13 @@ fn synth(path: &Path) -> ExitCode {
         Err(Refusal::VerificationFailed(f)) => SynthReport {
             outcome: OutcomeRef::Certified(&f.synthesis),
             verification: Some(&f.verification),
-            verification_failed: Some(VerificationFailed { case: f.case.name(), diverged_at: f.at }),
+            verification_failed: Some(VerificationFailed {
+                kind: f.kind.name(),
+                case: f.case.name(),
+                scenario: f.scenario,
+                at: f.at,
+                reason: f.reason.clone(),
+            }),
         },
         Err(Refusal::Invalid(e)) => return bad_input(e.clone()),
     };
@@ -328,8 +334,13 @@ enum OutcomeRef<'a> {
 /// The prescribed case that diverged, and when.
 #[derive(serde::Serialize)]
 struct VerificationFailed {
+    /// What failed, e.g. `diverged` or `left_covered_region`.
+    kind: &'static str,
     case: &'static str,
-    diverged_at: f64,
+    scenario: usize,
+    /// When it diverged (s); for another check, the end of the run.
+    at: f64,
+    reason: String,
 }
 
 /// `keys rotate` and `keys jwks`; their permission warnings go to stderr like the service's.

@@ -290,11 +290,39 @@ pub struct TableSpecificationDoc {
     not_after: Option<String>,
 }
 
+/// `"seed":"123"` as `"seed":123` in compact serde_json output. Only a key can match: inside a
+/// JSON string every `"` is escaped, so the byte after the opening `{` or `,` would be `\`.
+fn seeds_as_integers(json: Vec<u8>) -> Vec<u8> {
+    const KEY: &[u8] = b"\"seed\":\"";
+    let mut out = Vec::with_capacity(json.len());
+    let mut i = 0;
+    while i < json.len() {
+        let structural = i > 0 && matches!(json[i - 1], b'{' | b',');
+        if structural && json[i..].starts_with(KEY) {
+            let digits = json[i + KEY.len()..].iter().take_while(|b| b.is_ascii_digit()).count();
+            let end = i + KEY.len() + digits;
+            if digits > 0 && json.get(end) == Some(&b'"') {
+                out.extend_from_slice(&KEY[..KEY.len() - 1]);
+                out.extend_from_slice(&json[i + KEY.len()..end]);
+                i = end + 1;
+                continue;
+            }
+        }
+        out.push(json[i]);
+        i += 1;
+    }
+    out
+}
+
 impl TableSpecification {
     /// The canonical form that is hashed: the parsed struct serialized by serde_json (fixed field
     /// order; object keys of the opaque parts sorted), so formatting and key order do not matter.
+    ///
+    /// A noise seed is published as a string of digits (I-JSON) but hashed as the integer it is,
+    /// as it was before seeds became strings: ids of existing tables stay what they were, and a
+    /// seed given as `5` or `"5"` names the same table.
     pub fn canonical_json(&self) -> Vec<u8> {
-        serde_json::to_vec(self).expect("a specification serializes")
+        seeds_as_integers(serde_json::to_vec(self).expect("a specification serializes"))
     }
 
     /// Lower-case hex SHA-256 of [`Self::canonical_json`].
@@ -310,6 +338,23 @@ mod tests {
 
     fn feasible() -> Value {
         serde_json::from_str(include_str!("../../fixtures/paper-feasible/request.json")).unwrap()
+    }
+
+    /// A seed is hashed as the integer it is, however it was given, and a string value that
+    /// spells `"seed":"1"` is left alone.
+    #[test]
+    fn a_seed_is_hashed_as_an_integer() {
+        let mut v = feasible();
+        v["simulation"] = json!({"noise": {"position_std": 0.002, "heading_std": 0.01, "seed": 12345}});
+        let as_integer = TableSpecification::from_json(&v.to_string()).unwrap();
+        v["simulation"]["noise"]["seed"] = json!("12345");
+        let as_text = TableSpecification::from_json(&v.to_string()).unwrap();
+        let canonical = String::from_utf8(as_text.canonical_json()).unwrap();
+        assert!(canonical.contains("\"seed\":12345}"), "{canonical}");
+        assert_eq!(as_text.hash(), as_integer.hash());
+        assert_eq!(serde_json::to_value(&as_integer).unwrap()["simulation"]["noise"]["seed"], "12345");
+        let inside = br#"{"a":"x\",\"seed\":\"1\"","seed":"2"}"#.to_vec();
+        assert_eq!(seeds_as_integers(inside), br#"{"a":"x\",\"seed\":\"1\"","seed":2}"#.to_vec());
     }
 
     /// The feasible request with its bounds left to the paper's trajectory.

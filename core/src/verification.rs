@@ -163,11 +163,13 @@ pub struct Scenario {
     pub initial_error: [f64; 3],
     /// `e(0)' X^-1 e(0)` of the initial error (f64; the guarantee's exact one for scenario 0 is
     /// `guarantee.initial_error_level`).
+    #[serde(default)] // absent from tables made before the verdict tested the proof
     pub level: f64,
     /// Whether the initial error lies in the proven region `{e' X^-1 e <= covered_level}`: the
     /// drawn ones by construction, the nominal one when `guarantee.initial_error_covered`. In a
     /// covered scenario the ideal case must behave as proven and the prescribed case's time
     /// outside the error box and over the input limit decide the verdict.
+    #[serde(default)] // absent from tables made before the verdict tested the proof
     pub covered: bool,
     /// The measurements' delay simulated (s, whole steps).
     pub delay: f64,
@@ -179,17 +181,20 @@ pub struct Scenario {
     #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub rms_position_error: std::collections::BTreeMap<String, Option<f64>>,
     /// The ideal case measured against the proof in this scenario.
+    #[serde(default)] // absent from tables made before the verdict tested the proof
     pub ideal: ProofCheck,
     /// The prescribed case (`predictor` when tau > 0, else `ts_observer`): time with an error
     /// outside the error box (s).
+    #[serde(default)] // absent from tables made before the verdict tested the proof
     pub time_outside_error_box: f64,
     /// The prescribed case: time with |u_B|^2 > sigma^2 (s).
+    #[serde(default)] // absent from tables made before the verdict tested the proof
     pub time_over_input_limit: f64,
 }
 
 /// What the ideal case (undelayed, noise-free state feedback, the loop the proof is about) did
 /// against the guarantee, sampled at every integration step.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ProofCheck {
     /// max_t V(e(t)), V = e' X^-1 e: at most `covered_level` from a covered start.
@@ -301,6 +306,7 @@ pub struct ScenarioReport {
     /// inside the error box: drawn errors lie uniformly in {e' X^-1 e <= level}.
     pub level: f64,
     /// What decided the verification, and how each judged case did.
+    #[serde(default)] // absent from tables made before: see `Verdict::default`
     pub verdict: Verdict,
     pub list: Vec<Scenario>,
     /// Per simulated case, e.g. `cases.predictor.rms_position_error.p95`.

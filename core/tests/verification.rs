@@ -257,7 +257,7 @@ fn no_integer_in_a_table_exceeds_two_to_the_53() {
         }
     });
     assert!(integers > 10, "the walk saw the table's integers ({integers})");
-    // A request's seed is read as digits or as an integer up to 2^53, never above.
+    // A request's seed is read as digits or as an integer, exactly, and published as digits.
     let mut request = feasible();
     request["simulation"] =
         json!({"noise": {"position_std": 0.002, "heading_std": 0.01, "seed": "18446744073709551615"}});
@@ -265,8 +265,12 @@ fn no_integer_in_a_table_exceeds_two_to_the_53() {
     assert_eq!(v["scenarios"]["seed"], "18446744073709551615");
     assert_eq!(v["scenarios"]["list"][1]["noise_seed"], "0");
     request["simulation"]["noise"]["seed"] = json!(9007199254740993u64);
-    let e = TableSpecification::from_json(&request.to_string()).unwrap_err();
-    assert!(e.field.contains("seed") || e.reason.contains("2^53"), "{e}");
+    let spec = TableSpecification::from_json(&request.to_string()).unwrap();
+    let published = serde_json::to_value(&spec).unwrap();
+    assert_eq!(published["simulation"]["noise"]["seed"], "9007199254740993", "2^53 + 1 kept exactly");
+    // The id does not depend on how the seed was written: the hash reads it as the integer it is.
+    request["simulation"]["noise"]["seed"] = json!("9007199254740993");
+    assert_eq!(TableSpecification::from_json(&request.to_string()).unwrap().hash(), spec.hash());
 }
 
 /// Every integer number in `v`, with its JSON path.

@@ -50,7 +50,7 @@ pub struct Noise {
     /// The generator's seed; a table's verification derives one from the specification's hash
     /// when none is given (every scenario then has its own). Published as a string of digits
     /// (I-JSON, RFC 7493: a reader that parses numbers as doubles keeps 53 bits); read as such a
-    /// string (any 64-bit value) or as an integer up to 2^53.
+    /// string or as an integer (a client that parses numbers as doubles should send a string).
     #[serde(default, skip_serializing_if = "Option::is_none", with = "seed_text::optional")]
     #[cfg_attr(feature = "openapi", schema(value_type = Option<String>, pattern = "^[0-9]{1,20}$"))]
     pub seed: Option<u64>,
@@ -60,9 +60,6 @@ pub struct Noise {
 /// interoperable), read back from such a string or from an integer a double holds exactly.
 pub(crate) mod seed_text {
     use serde::{de::Error, Deserialize, Deserializer, Serializer};
-
-    /// The largest integer every JSON reader holds exactly.
-    const EXACT: u64 = 1 << 53;
 
     #[derive(Deserialize)]
     #[serde(untagged)]
@@ -75,14 +72,13 @@ pub(crate) mod seed_text {
         s.collect_str(seed)
     }
 
+    /// Any 64-bit value, as digits or as an integer: serde_json reads integers exactly, and
+    /// tables made before seeds were published as strings hold integers above 2^53.
     pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
-        match Given::deserialize(d).map_err(|_| {
-            D::Error::custom("a seed is a string of decimal digits or a non-negative integer up to 2^53")
-        })? {
-            Given::Number(n) if n <= EXACT => Ok(n),
-            Given::Number(n) => Err(D::Error::custom(format!(
-                "the seed {n} is above 2^53, where JSON readers lose digits: give it as the string \"{n}\""
-            ))),
+        match Given::deserialize(d)
+            .map_err(|_| D::Error::custom("a seed is a string of decimal digits or a non-negative integer"))?
+        {
+            Given::Number(n) => Ok(n),
             Given::Text(t) if !t.is_empty() && t.len() <= 20 && t.bytes().all(|b| b.is_ascii_digit()) => {
                 t.parse().map_err(|_| D::Error::custom(format!("the seed \"{t}\" is above 2^64 - 1")))
             }

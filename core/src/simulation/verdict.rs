@@ -118,6 +118,20 @@ pub struct Verdict {
     pub failed: Vec<Failure>,
 }
 
+impl Default for Verdict {
+    /// A table made before the verdict tested the proof: it was signed because its prescribed
+    /// case did not diverge (a position error below 1 m) in any scenario, and nothing more.
+    fn default() -> Self {
+        Self {
+            passed: true,
+            method: "not recorded: the table was made when only divergence (a position error above 1 m) refused a table".into(),
+            covered_scenarios: 0,
+            cases: BTreeMap::new(),
+            failed: Vec::new(),
+        }
+    }
+}
+
 /// What a verdict is judged against: the guarantee's numbers, the case a robot runs, the step.
 pub(crate) struct Judged<'a> {
     pub(crate) guarantee: &'a Guarantee,
