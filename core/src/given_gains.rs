@@ -298,15 +298,6 @@ pub fn certify_given_gains(request: &ValidCertification) -> CertificationReport 
 
 /// The guarantee of given gains with the X that certified them.
 fn given_guarantee(spec: &ValidSpec, x: &Rows) -> Guarantee {
-    let predictor = crate::predictor::analyze(spec.delay.tau, spec.delay.predictor_gain);
-    let claim = GuaranteeClaim {
-        lyapunov_x: x,
-        error_box: spec.error_box.bounds(),
-        initial_error: spec.input_limit.initial_error,
-        sigma_squared: spec.input_limit.sigma_squared,
-        decay_rate: spec.decay_rate,
-        predictor: &predictor,
-        lmis_proven_by: guarantee::CHECKED_IN_F64,
-    };
+    let claim = GuaranteeClaim::new(spec, x, guarantee::CHECKED_IN_F64);
     guarantee::state(&claim, spec.delay.tau)
 }

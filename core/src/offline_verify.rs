@@ -541,16 +541,7 @@ fn check_guarantee(
     report: &mut VerifyReport,
 ) {
     let recomputed = crate::synthesis::guarantee_of(spec, &table.controller);
-    let predictor = crate::predictor::analyze(spec.delay.tau, spec.delay.predictor_gain);
-    let claim = GuaranteeClaim {
-        lyapunov_x: &table.controller.lyapunov_x,
-        error_box: spec.error_box.bounds(),
-        initial_error: spec.input_limit.initial_error,
-        sigma_squared: spec.input_limit.sigma_squared,
-        decay_rate: spec.decay_rate,
-        predictor: &predictor,
-        lmis_proven_by: guarantee::PROVEN_EXACTLY,
-    };
+    let claim = GuaranteeClaim::new(spec, &table.controller.lyapunov_x, guarantee::PROVEN_EXACTLY);
     let (holds, detail) = match &table.guarantee {
         None => (
             recomputed.proof.holds,

@@ -23,6 +23,7 @@
 
 use crate::matrix::Rows;
 use crate::predictor::PredictorAnalysis;
+use crate::specification::ValidSpec;
 use num_rational::BigRational;
 use num_traits::{Signed, Zero};
 use serde::{Deserialize, Serialize};
@@ -115,16 +116,31 @@ pub struct Guarantee {
 }
 
 /// The published numbers a guarantee is stated from.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub(crate) struct GuaranteeClaim<'a> {
     pub(crate) lyapunov_x: &'a Rows,
     pub error_box: [f64; 3],
     pub initial_error: [f64; 3],
     pub sigma_squared: f64,
     pub decay_rate: f64,
-    pub predictor: &'a PredictorAnalysis,
+    pub predictor: PredictorAnalysis,
     /// What proves the LMIs the guarantee rests on (X > 0, Lemma 1, Lemma 2), for its method.
     pub lmis_proven_by: &'static str,
+}
+
+impl<'a> GuaranteeClaim<'a> {
+    /// The claim of `spec` with the Lyapunov matrix `x`, whose LMIs `lmis_proven_by` proves.
+    pub(crate) fn new(spec: &ValidSpec, x: &'a Rows, lmis_proven_by: &'static str) -> Self {
+        Self {
+            lyapunov_x: x,
+            error_box: spec.error_box.bounds(),
+            initial_error: spec.input_limit.initial_error,
+            sigma_squared: spec.input_limit.sigma_squared,
+            decay_rate: spec.decay_rate,
+            predictor: crate::predictor::analyze(spec.delay.tau, spec.delay.predictor_gain),
+            lmis_proven_by,
+        }
+    }
 }
 
 /// A synthesis's and a table's LMIs are proven exactly.
@@ -382,7 +398,7 @@ pub(crate) fn state(claim: &GuaranteeClaim, tau: f64) -> Guarantee {
         input_bound: f64::INFINITY,
         decay_rate: claim.decay_rate,
         coverable_fraction: None,
-        delay: delay_standing(claim.predictor),
+        delay: delay_standing(&claim.predictor),
         proof: GuaranteeProof {
             holds: false,
             method: method(claim.lmis_proven_by),
@@ -444,22 +460,6 @@ mod tests {
         match synthesize(&spec) {
             Outcome::Certified(s) => (spec, *s),
             Outcome::Infeasible(i) => panic!("the paper's feasible request is certified: {i:?}"),
-        }
-    }
-
-    fn claim<'a>(
-        spec: &crate::specification::ValidSpec,
-        x: &'a Rows,
-        predictor: &'a PredictorAnalysis,
-    ) -> GuaranteeClaim<'a> {
-        GuaranteeClaim {
-            lyapunov_x: x,
-            error_box: spec.error_box.bounds(),
-            initial_error: spec.input_limit.initial_error,
-            sigma_squared: spec.input_limit.sigma_squared,
-            decay_rate: spec.decay_rate,
-            predictor,
-            lmis_proven_by: PROVEN_EXACTLY,
         }
     }
 
@@ -542,8 +542,7 @@ mod tests {
     #[test]
     fn a_number_one_ulp_past_its_safe_side_is_refused() {
         let (spec, s) = synthesis(1.0);
-        let predictor = crate::predictor::analyze(spec.delay.tau, spec.delay.predictor_gain);
-        let c = claim(&spec, &s.controller.lyapunov_x, &predictor);
+        let c = GuaranteeClaim::new(&spec, &s.controller.lyapunov_x, PROVEN_EXACTLY);
         assert!(check_published(&s.guarantee, &c).is_empty());
         type Doctor = fn(&mut Guarantee);
         let doctored: [(&str, Doctor); 7] = [

@@ -196,16 +196,7 @@ pub fn synthesize_on(spec: &ValidSpec, threads: usize) -> Outcome {
 
 /// The guarantee of certified gains for `spec`, stated from the numbers a table publishes.
 pub(crate) fn guarantee_of(spec: &ValidSpec, controller: &ControllerGains) -> Guarantee {
-    let predictor = crate::predictor::analyze(spec.delay.tau, spec.delay.predictor_gain);
-    let claim = GuaranteeClaim {
-        lyapunov_x: &controller.lyapunov_x,
-        error_box: spec.error_box.bounds(),
-        initial_error: spec.input_limit.initial_error,
-        sigma_squared: spec.input_limit.sigma_squared,
-        decay_rate: spec.decay_rate,
-        predictor: &predictor,
-        lmis_proven_by: guarantee::PROVEN_EXACTLY,
-    };
+    let claim = GuaranteeClaim::new(spec, &controller.lyapunov_x, guarantee::PROVEN_EXACTLY);
     guarantee::state(&claim, spec.delay.tau)
 }
 
