@@ -87,8 +87,10 @@ pub struct Specification {
     pub input_limit: InputLimit,
     pub observer: ObserverSpec,
     pub delay: DelaySpec,
-    /// Also impose (not only report) that the invariant ellipsoid {e' X^-1 e <= 1} lies inside the
-    /// error box, which is what makes "stable on a compact set" a proven claim.
+    /// The proof must cover e(0): also impose (not only report) that the invariant ellipsoid
+    /// {e' X^-1 e <= 1}, which Lemma 2 puts e(0) in, lies inside the error box (X_kk <= b_k^2),
+    /// which is what makes "stable on a compact set" a proven claim for the run from e(0). Where
+    /// no certificate covers e(0), the infeasible answer gives the largest coverable fraction of it.
     #[serde(default)]
     pub require_ellipsoid_in_box: bool,
 }

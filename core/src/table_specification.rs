@@ -278,7 +278,8 @@ pub struct TableSpecificationDoc {
     input_limit: crate::specification::InputLimit,
     observer: crate::specification::ObserverSpec,
     delay: crate::specification::DelaySpec,
-    /// Also impose that the invariant ellipsoid lies inside the error box (default false).
+    /// The proof must cover e(0): impose that the invariant ellipsoid containing e(0) lies inside
+    /// the error box (default false).
     #[serde(default)]
     require_ellipsoid_in_box: bool,
     /// The reference the gains are verified on (default: the paper's, slowed to fit).

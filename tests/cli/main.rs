@@ -4,6 +4,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod coverage;
 mod frontier;
 mod independent_certificate;
 mod lmi_only;

@@ -1,7 +1,7 @@
 //! The paper's LMI families written once over [`AffineMatrix`], for synthesis (gains free) and for
 //! certification of given gains (gains fixed, Lyapunov matrix free) alike.
 
-use crate::lmi::{AffineMatrix, LmiProblem};
+use crate::lmi::{AffineExpr, AffineMatrix, LmiProblem, Var};
 use crate::matrix::dynamic;
 use crate::polytope::{Polytope, RULES};
 use nalgebra::DMatrix;
@@ -76,6 +76,19 @@ impl DynamicVertices {
 pub(crate) fn impose_initial_error(problem: &mut LmiProblem, x: &AffineMatrix, e0: &[f64; 3]) {
     let one = AffineMatrix::identity(1, 1.0);
     let col = AffineMatrix::constant(&DMatrix::from_column_slice(3, 1, e0));
+    let block = AffineMatrix::block(&[&[&one, &col.transpose()], &[&col, x]]);
+    problem.psd(block.minus(&AffineMatrix::identity(4, SOLVER_MARGIN)));
+}
+
+/// Lemma 2's initial condition for `t e0` with the fraction `t` a decision variable:
+/// `[1 t e0'; t e0 X] >= m I`, affine in `t` and `X` (the coverable fraction's SDP).
+pub(crate) fn impose_scaled_initial_error(problem: &mut LmiProblem, x: &AffineMatrix, t: Var, e0: &[f64; 3]) {
+    let one = AffineMatrix::identity(1, 1.0);
+    let col = AffineMatrix::from_fn(3, 1, |r, _| {
+        let mut e = AffineExpr::default();
+        e.add_scaled(e0[r], &AffineExpr::var(t));
+        e
+    });
     let block = AffineMatrix::block(&[&[&one, &col.transpose()], &[&col, x]]);
     problem.psd(block.minus(&AffineMatrix::identity(4, SOLVER_MARGIN)));
 }

@@ -1,5 +1,6 @@
 //! Synthesis of certified PDC and TS-observer gains from a specification.
 
+pub(crate) mod coverage;
 pub(crate) mod frontier;
 pub(crate) mod lemmas;
 pub(crate) mod nearest;
@@ -8,7 +9,7 @@ pub(crate) mod pdc;
 pub(crate) mod search;
 
 use crate::certificate::exact::{prove_exact, ExactCertificate, ExactClaim};
-use crate::certificate::guarantee::{self, Coverage, Guarantee, GuaranteeClaim};
+use crate::certificate::guarantee::{self, CoverableFraction, Coverage, Guarantee, GuaranteeClaim};
 use crate::certificate::{ControllerCertificate, ObserverCertificate};
 use crate::lmi;
 use crate::matrix::{to_rows, Rows};
@@ -102,6 +103,40 @@ pub struct NearestFeasible {
     /// Largest observer decay rate, when Lemma 3 is what failed.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub observer_decay_rate: Option<f64>,
+    /// When the proof must cover e(0) (`require_ellipsoid_in_box`) and no certificate does: the
+    /// largest fraction `t` of e(0) that certified gains cover at the requested decay rate and
+    /// sigma^2. Present only with `at_initial_error_fraction`: a synthesis asked for `t e(0)`
+    /// certified.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub initial_error_fraction: Option<CoverableFraction>,
+    /// What the synthesis of this request with `initial_error_fraction.initial_error` as e(0) gave.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub at_initial_error_fraction: Option<SynthesisSummary>,
+}
+
+/// The outcome of a synthesis in a few numbers: what a suggested change gives.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct SynthesisSummary {
+    /// Gains certified (f64 re-check and exact proof).
+    pub certified: bool,
+    /// Its guarantee's verdict: `covered` when the proof covers its e(0).
+    pub verdict: Coverage,
+    /// Its guarantee's `covered_level` (c*).
+    pub covered_level: f64,
+    /// Its guarantee's `initial_error_level`.
+    pub initial_error_level: f64,
+}
+
+impl SynthesisSummary {
+    fn of(s: &Synthesis) -> Self {
+        Self {
+            certified: s.certificate.holds,
+            verdict: s.verdict,
+            covered_level: s.guarantee.covered_level,
+            initial_error_level: s.guarantee.initial_error_level,
+        }
+    }
 }
 
 /// Why a request has no certified gains, and what would have.
@@ -142,6 +177,18 @@ pub fn synthesize(spec: &ValidSpec) -> Outcome {
 /// is solved on a scoped thread beside Lemma 1 + 2 (the two are independent). The answer is the
 /// same either way, solver runs in the same order.
 pub fn synthesize_on(spec: &ValidSpec, threads: usize) -> Outcome {
+    synthesize_with(spec, threads, Suggest::Fraction)
+}
+
+/// Whether an infeasible answer may suggest a coverable fraction (which runs a synthesis itself).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Suggest {
+    Fraction,
+    /// The synthesis that confirms a suggested fraction: it suggests no further one.
+    Nothing,
+}
+
+fn synthesize_with(spec: &ValidSpec, threads: usize, suggest: Suggest) -> Outcome {
     let polytope = Polytope::from_spec(spec);
     let problem = controller_problem(spec, &polytope);
     let mut runs = Vec::new();
@@ -163,14 +210,14 @@ pub fn synthesize_on(spec: &ValidSpec, threads: usize) -> Outcome {
             let polytope = PolytopeReport::new(&polytope);
             let controller =
                 ControllerGains { gains: c.gains.iter().map(to_rows).collect(), lyapunov_x: to_rows(&c.x) };
-            let observer =
-                ObserverGains { gains: o.gains.iter().map(to_rows).collect(), lyapunov_p: to_rows(&o.p) };
+            let observer = observer_gains(&o);
             // The exact proof, of the very numbers the table publishes.
             let exact = prove_exact(&ExactClaim::new(spec, &polytope.premises, &controller, &observer));
             if !exact.holds {
                 return Outcome::Infeasible(Box::new(not_proven(&exact, runs)));
             }
-            let guarantee = guarantee_of(spec, &controller);
+            let guarantee =
+                stated_guarantee(spec, problem.polytope, &polytope, &controller, &observer, &mut runs);
             Outcome::Certified(Box::new(Synthesis {
                 verdict: guarantee.verdict,
                 guarantee,
@@ -188,10 +235,123 @@ pub fn synthesize_on(spec: &ValidSpec, threads: usize) -> Outcome {
             }))
         }
         (controller, observer) => {
+            let observer_gains = match &observer {
+                Search::Certified(o, _) => Some(observer_gains(o)),
+                _ => None,
+            };
             let searches = Searches { controller, smallest, observer };
-            Outcome::Infeasible(Box::new(explain(spec, &problem, searches, runs)))
+            let mut report = explain(spec, &problem, searches, runs);
+            if suggest == Suggest::Fraction {
+                if let Some(observer) = observer_gains {
+                    suggest_fraction(spec, &problem, &observer, threads, &mut report);
+                }
+            }
+            Outcome::Infeasible(Box::new(report))
         }
     }
+}
+
+fn observer_gains(o: &observer::ObserverCandidate) -> ObserverGains {
+    ObserverGains { gains: o.gains.iter().map(to_rows).collect(), lyapunov_p: to_rows(&o.p) }
+}
+
+/// The guarantee of certified gains, with the largest certified fraction of e(0) when the gains do
+/// not cover it (its solves recorded in `runs`).
+fn stated_guarantee(
+    spec: &ValidSpec,
+    polytope: &Polytope,
+    report: &PolytopeReport,
+    controller: &ControllerGains,
+    observer: &ObserverGains,
+    runs: &mut Vec<SolverRun>,
+) -> Guarantee {
+    let guarantee = guarantee_of(spec, controller);
+    if guarantee.initial_error_covered {
+        return guarantee;
+    }
+    let table = coverage::Table {
+        premises: &report.premises,
+        observer,
+        observer_decay_rate: spec.observer.decay_rate,
+    };
+    let problem = coverage::FractionProblem::of(spec, polytope);
+    let fraction = coverage::coverable(&problem, &table, runs).map(|c| c.fraction);
+    guarantee::with_fraction(guarantee, fraction, spec.delay.tau)
+}
+
+/// The factors of the largest certified fraction at which a synthesis is tried, in turn, until
+/// one certifies: at the fraction's tight margins a fresh search may find no strictly feasible
+/// point, 1% lower it has room.
+const SUGGESTION_FACTORS: [f64; 2] = [1.0, 0.99];
+
+/// Where the proof must cover e(0) and no certificate does (or Lemma 2 fails with the box): the
+/// largest certified fraction of e(0), and what a synthesis at that fraction gives, when that
+/// synthesis certifies; else the reason says what would help. Its solves are not recorded (as
+/// for the other suggestions).
+fn suggest_fraction(
+    spec: &ValidSpec,
+    problem: &ControllerProblem,
+    observer: &ObserverGains,
+    threads: usize,
+    report: &mut Infeasibility,
+) {
+    let Some(failure) = report
+        .failed
+        .iter_mut()
+        .find(|f| matches!(f.condition.as_str(), "ellipsoid_in_box" | "lemma2_input_limit"))
+    else {
+        return;
+    };
+    if problem.ellipsoid_box.is_none() {
+        return;
+    }
+    let mut scratch = Vec::new();
+    match fraction_synthesis(spec, problem.polytope, observer, threads, &mut scratch) {
+        Some((fraction, summary)) => {
+            failure.reason.push_str(&format!(
+                "; certified gains cover {:.4} of e(0) (nearest_feasible.initial_error_fraction): a synthesis from that initial error certifies",
+                fraction.fraction
+            ));
+            report.nearest_feasible.initial_error_fraction = Some(fraction);
+            report.nearest_feasible.at_initial_error_fraction = Some(summary);
+        }
+        None => failure.reason.push_str(
+            "; no certified gains cover any fraction of e(0) either: a larger error box or a smaller decay rate is the change that helps",
+        ),
+    }
+}
+
+/// The largest certified fraction of `spec`'s e(0) and the summary of a certified synthesis at
+/// it (or at the first of [`SUGGESTION_FACTORS`] of it that certifies).
+fn fraction_synthesis(
+    spec: &ValidSpec,
+    polytope: &Polytope,
+    observer: &ObserverGains,
+    threads: usize,
+    runs: &mut Vec<SolverRun>,
+) -> Option<(CoverableFraction, SynthesisSummary)> {
+    let report = PolytopeReport::new(polytope);
+    let table = coverage::Table {
+        premises: &report.premises,
+        observer,
+        observer_decay_rate: spec.observer.decay_rate,
+    };
+    let problem = coverage::FractionProblem::of(spec, polytope);
+    let coverable = coverage::coverable(&problem, &table, runs)?;
+    SUGGESTION_FACTORS.iter().find_map(|&factor| {
+        let t = coverable.fraction.fraction * factor;
+        let fraction = if factor == 1.0 {
+            Some(coverable.fraction.clone())
+        } else {
+            problem.certified_at(&coverable.candidate, t, &table)
+        }?;
+        let mut at = spec.clone().into_inner();
+        at.input_limit.initial_error = fraction.initial_error;
+        match synthesize_with(&at.validate().ok()?, threads, Suggest::Nothing) {
+            Outcome::Certified(s) if s.certificate.holds => Some((fraction, SynthesisSummary::of(&s))),
+            _ => None,
+        }
+    })
 }
 
 /// The guarantee of certified gains for `spec`, stated from the numbers a table publishes.
@@ -315,8 +475,13 @@ fn controller_failure(
         return FailedCondition {
             condition: "lemma1_decay_rate".into(),
             reason: format!(
-                "no PDC gains reach the decay rate {} on this polytope, whatever the input limit",
-                spec.decay_rate
+                "no PDC gains reach the decay rate {} on this polytope, whatever the input limit{}",
+                spec.decay_rate,
+                if problem.ellipsoid_box.is_some() {
+                    " (so no fraction of e(0) can be covered either: a smaller decay rate is the change that helps)"
+                } else {
+                    ""
+                }
             ),
         };
     }
@@ -325,9 +490,7 @@ fn controller_failure(
         if certified_controller(&without_box, b, runs).is_certified() {
             return FailedCondition {
                 condition: "ellipsoid_in_box".into(),
-                reason:
-                    "Lemma 1 + 2 hold, but no invariant ellipsoid that meets them fits inside the error box"
-                        .into(),
+                reason: "Lemma 1 + 2 hold, but no invariant ellipsoid that meets them fits inside the error box: no certificate covers the initial error e(0), which require_ellipsoid_in_box asks of the proof".into(),
             };
         }
     }

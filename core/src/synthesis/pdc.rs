@@ -91,27 +91,7 @@ impl ControllerProblem<'_> {
     /// Builds the LMI program; `None` when the symmetric encoding is asked of an asymmetric polytope.
     fn build(&self, encoding: Encoding) -> Option<(LmiProblem, Layout)> {
         let mut vs = VarSpace::new();
-        let (x, m, firsts) = match encoding {
-            Encoding::Full => {
-                let x = vs.symmetric(3);
-                let m: Vec<_> = (0..RULES).map(|_| vs.matrix(2, 3)).collect();
-                (x, m, (0..RULES).collect::<Vec<_>>())
-            }
-            Encoding::Symmetric | Encoding::SymmetricRelaxation => {
-                let mirror = self.polytope.mirror()?;
-                let t = symmetry_t();
-                // X = T X T zeroes the entries where T's signs differ.
-                let x = vs.symmetric_with(3, |r, c| t[(r, r)] * t[(c, c)] > 0.0);
-                let firsts: Vec<usize> = (0..RULES).filter(|&i| i < mirror[i]).collect();
-                let mut m = vec![AffineMatrix::zeros(2, 3); RULES];
-                let (s, t) = (dynamic(&symmetry_s()), dynamic(&t));
-                for &i in &firsts {
-                    m[i] = vs.matrix(2, 3);
-                    m[mirror[i]] = m[i].lmul(&s).rmul(&t);
-                }
-                (x, m, firsts)
-            }
-        };
+        let (x, m, firsts) = variables(self.polytope, encoding, &mut vs)?;
         let sigma2 = match self.sigma_squared {
             SigmaSquared::Fixed(_) | SigmaSquared::Unconstrained => None,
             SigmaSquared::Minimize => Some(vs.scalar()),
@@ -220,6 +200,37 @@ impl ControllerProblem<'_> {
         let slope = -z.iter().zip(at.iter().zip(&shifted)).map(|(z, (a, b))| z * (b - a)).sum::<f64>();
         slope.is_finite().then_some(slope)
     }
+}
+
+/// X and the 16 M_i of `encoding` over fresh variables of `vs`, and the rules whose conditions are
+/// imposed (every rule for the full encoding, one of each mirrored pair for the symmetric ones, the
+/// mirror's conditions being equivalent); `None` when the polytope has no symmetry.
+pub(crate) fn variables(
+    polytope: &Polytope,
+    encoding: Encoding,
+    vs: &mut VarSpace,
+) -> Option<(AffineMatrix, Vec<AffineMatrix>, Vec<usize>)> {
+    Some(match encoding {
+        Encoding::Full => {
+            let x = vs.symmetric(3);
+            let m: Vec<_> = (0..RULES).map(|_| vs.matrix(2, 3)).collect();
+            (x, m, (0..RULES).collect::<Vec<_>>())
+        }
+        Encoding::Symmetric | Encoding::SymmetricRelaxation => {
+            let mirror = polytope.mirror()?;
+            let t = symmetry_t();
+            // X = T X T zeroes the entries where T's signs differ.
+            let x = vs.symmetric_with(3, |r, c| t[(r, r)] * t[(c, c)] > 0.0);
+            let firsts: Vec<usize> = (0..RULES).filter(|&i| i < mirror[i]).collect();
+            let mut m = vec![AffineMatrix::zeros(2, 3); RULES];
+            let (s, t) = (dynamic(&symmetry_s()), dynamic(&t));
+            for &i in &firsts {
+                m[i] = vs.matrix(2, 3);
+                m[mirror[i]] = m[i].lmul(&s).rmul(&t);
+            }
+            (x, m, firsts)
+        }
+    })
 }
 
 #[cfg(test)]
