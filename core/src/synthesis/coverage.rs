@@ -45,11 +45,17 @@ const FACTORS: [f64; 3] = [1.0 - FRACTION_HEADROOM, 0.99, 0.95];
 /// restriction, so its optimum is a lower bound, 1e-6 relative below the full one on the paper's
 /// sigma^2), Clarabel's early stop on it where that does not converge, then the full problem.
 const ATTEMPTS: [(Encoding, SolverSettings); 4] = [
-    (Encoding::Symmetric, SolverSettings::DENSE),
+    (Encoding::Symmetric, DENSE),
     (Encoding::Symmetric, SolverSettings::FAST),
     (Encoding::Full, SolverSettings::DENSE),
     (Encoding::Full, SolverSettings::ACCURATE),
 ];
+
+/// The dense method to a 1e-3 relative gap, where the feasibility problems stop at 1e-6: t is
+/// lowered by [`FRACTION_HEADROOM`] anyway, and the looser gap saves 4 of its 24 iterations on the
+/// paper-feasible request (t 5e-5 relative lower).
+const DENSE: SolverSettings =
+    SolverSettings { tol_gap_rel: 1e-3, tol_gap_abs: 1e-3, ..SolverSettings::DENSE };
 
 pub(crate) const FRACTION_METHOD: &str = "max t subject to Lemma 1 at the decay rate, Lemma 2's 16 input blocks at sigma^2, X_kk <= b_k^2 and [1 t e0'; t e0 X] >= 0 (one SDP, symmetric restriction by the dense method first; t <= 1); t then lowered from the solver's optimum until the returned gains and X pass the f64 re-check at t e(0) with the ellipsoid in the box and the exact proof of the same numbers";
 
@@ -285,8 +291,8 @@ mod tests {
     /// fraction SDP finds t* (~0.425); the synthesis's full problem at 0.99 t* is feasible and at
     /// 1.01 t* Clarabel proves it infeasible (both with the same solver margins), so t* is the
     /// largest fraction to 1%. The symmetric restriction by the dense method, which the synthesis
-    /// uses, is at most t* (1e-6 relative for the solvers' tolerances: a restriction cannot do
-    /// better) and loses under 1e-4 of it here (they agreed to 1e-8).
+    /// uses (to a 1e-3 gap), is at most t* (1e-6 relative for the solvers' tolerances: a
+    /// restriction cannot do better) and within 1e-3 of it (5e-5 here).
     #[test]
     fn the_optimum_is_the_largest_fraction_the_synthesis_problem_admits() {
         let spec = feasible();
@@ -299,10 +305,10 @@ mod tests {
             |t: f64| boxed_at(&problem, t).solve(Encoding::Full, SolverSettings::ACCURATE).unwrap().verdict;
         assert_eq!(verdict(0.99 * full.t), Verdict::Candidate);
         assert_eq!(verdict(1.01 * full.t), Verdict::Infeasible);
-        let dense = problem.solve(Encoding::Symmetric, SolverSettings::DENSE).unwrap();
+        let dense = problem.solve(ATTEMPTS[0].0, ATTEMPTS[0].1).unwrap();
         assert_eq!(dense.verdict, Verdict::Candidate);
         assert!(
-            dense.t <= full.t * (1.0 + 1e-6) && dense.t >= full.t * (1.0 - 1e-4),
+            dense.t <= full.t * (1.0 + 1e-6) && dense.t >= full.t * (1.0 - 1e-3),
             "{} vs {}",
             dense.t,
             full.t
