@@ -74,6 +74,12 @@ fn paper_case(c: &mut Criterion) {
     group.bench_function("exact_certificate_paper_feasible", |b| {
         b.iter(|| black_box(prove_exact(black_box(&claim))))
     });
+    // What a synthesis whose gains do not cover e(0) adds: the guarantee with the coverable
+    // fraction (its SDP, the f64 re-check and the exact proof at t e(0)).
+    assert!(published.guarantee.coverable_fraction.is_some());
+    group.bench_function("guarantee_with_coverable_fraction", |b| {
+        b.iter(|| black_box(pdc_core::stages::guarantee_with_fraction(&spec, black_box(&published))))
+    });
     group.bench_function("synthesize_end_to_end", |b| b.iter(|| black_box(synthesize(&spec))));
     group.finish();
 }

@@ -70,6 +70,7 @@ pub mod stages {
     pub use crate::polytope::Polytope;
     pub use crate::simulation::Plan;
     pub use crate::synthesis::controller_problem;
+    pub use crate::synthesis::guarantee_with_fraction;
     pub use crate::synthesis::pdc::{Encoding, SigmaSquared};
     pub use crate::synthesis::search::{certified_controller, certified_observer, Search};
     pub use crate::verification::{run_scenarios, Verification};

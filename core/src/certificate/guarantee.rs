@@ -48,7 +48,7 @@ pub enum Coverage {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CoverableFraction {
-    /// `t` in (0, 1): certified gains cover `t e(0)` (a lower bound on the largest fraction).
+    /// `t` in (0, 1]: certified gains cover `t e(0)` (a lower bound on the largest fraction).
     pub fraction: f64,
     /// `t e(0)`, the initial error those gains cover.
     pub initial_error: [f64; 3],
@@ -425,7 +425,6 @@ pub(crate) fn state(claim: &GuaranteeClaim, tau: f64) -> Guarantee {
 }
 
 /// Sets the coverable fraction of a start that is not covered, and rewrites the claim.
-#[allow(dead_code)] // the coverable fraction is set by the synthesis (its SDP lands next)
 pub(crate) fn with_fraction(mut g: Guarantee, fraction: Option<CoverableFraction>, tau: f64) -> Guarantee {
     g.coverable_fraction = fraction;
     g.claim = claim_text(&g, tau);
@@ -434,7 +433,6 @@ pub(crate) fn with_fraction(mut g: Guarantee, fraction: Option<CoverableFraction
 
 /// Re-proves a published guarantee against the published numbers it is stated from: what does
 /// not hold, named (empty when every number is proven in its safe direction).
-#[allow(dead_code)] // `pdc-gains verify` calls it (next commit)
 pub(crate) fn check_published(published: &Guarantee, claim: &GuaranteeClaim) -> Vec<String> {
     match exact(claim) {
         Ok(n) => prove(&n, published, claim.decay_rate),

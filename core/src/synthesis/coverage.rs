@@ -57,7 +57,7 @@ const ATTEMPTS: [(Encoding, SolverSettings); 4] = [
 const DENSE: SolverSettings =
     SolverSettings { tol_gap_rel: 1e-3, tol_gap_abs: 1e-3, ..SolverSettings::DENSE };
 
-pub(crate) const FRACTION_METHOD: &str = "max t subject to Lemma 1 at the decay rate, Lemma 2's 16 input blocks at sigma^2, X_kk <= b_k^2 and [1 t e0'; t e0 X] >= 0 (one SDP, symmetric restriction by the dense method first; t <= 1); t then lowered from the solver's optimum until the returned gains and X pass the f64 re-check at t e(0) with the ellipsoid in the box and the exact proof of the same numbers";
+pub(crate) const FRACTION_METHOD: &str = "max t subject to Lemma 1 at the decay rate, Lemma 2's 16 input blocks at sigma^2, X_kk <= b_k^2 and [1 t e0'; t e0 X] >= 0 (one SDP, symmetric restriction by the dense method first; t <= 1); t then lowered from the solver's optimum until the returned gains and X pass the f64 re-check at t e(0) with the ellipsoid in the box (in an infeasible answer's suggestion also the exact proof of the same numbers; a table's guarantee skips it to stay within 10 ms, as every suggestion is certified in f64)";
 
 /// The fraction SDP of a request.
 #[derive(Clone, Debug)]
@@ -192,14 +192,17 @@ impl<'a> FractionProblem<'a> {
         prove_exact(&claim).holds
     }
 
-    /// `candidate`'s fraction at `t` when its numbers are certified and proven there.
+    /// `candidate`'s fraction at `t` when its numbers are certified there, and proven exactly
+    /// when `table` is given.
     pub(crate) fn certified_at(
         &self,
         candidate: &FractionCandidate,
         t: f64,
-        table: &Table,
+        table: Option<&Table>,
     ) -> Option<CoverableFraction> {
-        let holds = t > 0.0 && self.certify(candidate, t).holds && self.proven(candidate, t, table);
+        let holds = t > 0.0
+            && self.certify(candidate, t).holds
+            && table.is_none_or(|table| self.proven(candidate, t, table));
         holds.then(|| CoverableFraction {
             fraction: t,
             initial_error: self.scaled(t),
@@ -209,7 +212,7 @@ impl<'a> FractionProblem<'a> {
     }
 
     /// The largest of [`FACTORS`] of the candidate's optimum at which it certifies.
-    fn certified(&self, candidate: &FractionCandidate, table: &Table) -> Option<CoverableFraction> {
+    fn certified(&self, candidate: &FractionCandidate, table: Option<&Table>) -> Option<CoverableFraction> {
         for factor in FACTORS {
             let t = candidate.t * factor;
             let cert = self.certify(candidate, t);
@@ -234,10 +237,11 @@ impl<'a> FractionProblem<'a> {
 
 /// The largest certified fraction of e(0) at the request's decay rate and sigma^2, with the gains
 /// that certify it; `None` where no solve gives a certified one (Lemma 1 fails at this decay rate,
-/// or the solver cannot tell). Every solve is recorded in `runs`.
+/// or the solver cannot tell). With `table`, the fraction's numbers are also proven exactly.
+/// Every solve is recorded in `runs`.
 pub(crate) fn coverable(
     problem: &FractionProblem,
-    table: &Table,
+    table: Option<&Table>,
     runs: &mut Vec<SolverRun>,
 ) -> Option<Coverable> {
     for (encoding, settings) in ATTEMPTS {
@@ -335,7 +339,7 @@ mod tests {
             observer: &observer,
             observer_decay_rate: spec.observer.decay_rate,
         };
-        let coverable = coverable(&problem, &table, &mut runs).expect("a fraction");
+        let coverable = coverable(&problem, Some(&table), &mut runs).expect("a fraction");
         let c = &coverable.candidate;
         assert_eq!(coverable.fraction.fraction, c.t * (1.0 - FRACTION_HEADROOM));
         assert_eq!(
@@ -346,6 +350,7 @@ mod tests {
         let cert = problem.certify(c, above);
         assert!(!cert.lemma2_initial_error.holds && !cert.holds);
         assert!(cert.lemma1_pairs.holds && cert.ellipsoid_in_box.holds);
-        assert_eq!(problem.certified_at(c, above, &table), None);
+        assert_eq!(problem.certified_at(c, above, Some(&table)), None);
+        assert_eq!(problem.certified_at(c, above, None), None);
     }
 }
