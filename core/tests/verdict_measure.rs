@@ -1,4 +1,5 @@
-//! Measurements behind the verification's verdict, printed (run with `--ignored --nocapture`;
+//! Measurements behind the verification's verdict, printed and held to what the README reports
+//! (run with `--ignored --nocapture`, about a minute;
 //! `SPECS=n` for more random specifications): per request, over its covered scenarios, the ideal
 //! case's largest V(e(t)) / V(e(0)) and V / covered_level, its decay ratio and |u_B|, and the
 //! prescribed case's time outside the error box and over the input limit.
@@ -50,6 +51,16 @@ fn summarise(name: &str, v: &Value) {
         list.len(),
         s["verdict"]["passed"]
     );
+    // What the README reports as measured: from a covered start the ideal V never rises (beyond
+    // the verdict's 1e-3 tolerance) and stays below c*, and a passed verdict had the prescribed
+    // case inside the box and the input limit in every covered scenario.
+    assert!(
+        rise <= 1.0 + 1e-3 && lvl <= 1.0 + 1e-3 && dec <= 1.0 + 1e-3,
+        "{name}: the ideal loop left the proof"
+    );
+    if s["verdict"]["passed"] == true {
+        assert!(nb == 0 && nu == 0, "{name}: passed with time outside the box or over the limit");
+    }
 }
 
 fn random_request(seed: u64) -> Value {
@@ -69,7 +80,7 @@ fn random_request(seed: u64) -> Value {
 
 #[test]
 #[ignore]
-fn measure() {
+fn covered_scenarios_behave_as_proven_on_random_specifications() {
     let paper: Value =
         serde_json::from_str(include_str!("../../fixtures/paper-feasible/request.json")).unwrap();
     summarise("paper", &report(&paper));
