@@ -221,7 +221,15 @@ impl Judged<'_> {
         let g = self.guarantee;
         let tol = 1.0 + PROOF_TOLERANCE;
         let at = m.diverged_at.unwrap_or(m.simulated_time);
-        let fail = |kind, reason| Failure { kind, case: Case::Ideal, scenario, at, reason };
+        // The proof is for the continuous loop; the simulation holds u_B over each step, which a
+        // long step (a slow control period) can make break it: the reason says how to tell.
+        let hint = format!(
+            " (at simulation.step {} s the input is held that long, and the proof is for the continuous loop: \
+             if a smaller step passes, the control period is too slow for the proof, else the proof or the simulator is wrong)",
+            self.step
+        );
+        let fail =
+            |kind, reason: String| Failure { kind, case: Case::Ideal, scenario, at, reason: reason + &hint };
         let level = m.max_level.unwrap_or(f64::INFINITY);
         let outside = m.time_outside_error_box > PRESCRIBED_BUDGET_STEPS * self.step * (1.0 + 1e-9);
         if m.diverged || outside || !within(level, g.covered_level * tol) {
