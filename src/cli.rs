@@ -262,6 +262,9 @@ fn synth(path: &Path) -> ExitCode {
         Err(Refusal::Infeasible(i)) => {
             SynthReport { outcome: OutcomeRef::Infeasible(i), verification: None, verification_failed: None }
         }
+        Err(Refusal::Undecided(u)) => {
+            SynthReport { outcome: OutcomeRef::Undecided(u), verification: None, verification_failed: None }
+        }
         Err(Refusal::VerificationFailed(f)) => SynthReport {
             outcome: OutcomeRef::Certified(&f.synthesis),
             verification: Some(&f.verification),
@@ -293,6 +296,7 @@ fn synth_lmi_only(path: &Path) -> ExitCode {
     let (outcome, code) = match &outcome {
         Outcome::Certified(s) => (OutcomeRef::Certified(s), 0),
         Outcome::Infeasible(i) => (OutcomeRef::Infeasible(i), 1),
+        Outcome::Undecided(u) => (OutcomeRef::Undecided(u), 1),
     };
     print_claim(&outcome);
     print_json(&SynthReport { outcome, verification: None, verification_failed: None });
@@ -329,6 +333,7 @@ struct SynthReport<'a> {
 enum OutcomeRef<'a> {
     Certified(&'a Synthesis),
     Infeasible(&'a Infeasibility),
+    Undecided(&'a pdc_core::Undecided),
 }
 
 /// The prescribed case that diverged, and when.
@@ -574,6 +579,10 @@ fn simulate(request: &Path, plots: Option<&Path>) -> ExitCode {
         Err(SimulationError::Invalid(e)) => return bad_input(e),
         Err(SimulationError::Infeasible(r)) => {
             print_json(&Outcome::Infeasible(r));
+            return ExitCode::from(1);
+        }
+        Err(SimulationError::Undecided(u)) => {
+            print_json(&Outcome::Undecided(u));
             return ExitCode::from(1);
         }
     };

@@ -158,16 +158,20 @@ fn solve_x(
     let dv = DynamicVertices::new(p);
     let m: Vec<AffineMatrix> = f.iter().map(|fi| x.lmul(&dynamic(fi))).collect();
     let mut problem = LmiProblem::new(vs.count());
-    lemmas::impose_lower_bound(&mut problem, &x, if lemma2.is_some() { lemmas::SOLVER_MARGIN } else { 1.0 });
+    lemmas::impose_lower_bound(
+        &mut problem,
+        &x,
+        if lemma2.is_some() { lemmas::SEARCH } else { lemmas::Margin::Fixed(1.0) },
+    );
     let all: Vec<usize> = (0..RULES).collect();
-    lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&all, RULES), |i, j| {
+    lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&all, RULES), lemmas::SEARCH, |i, j| {
         lemmas::controller_upsilon(&dv.a[i], &dv.b[i], &x, &m[j], gamma)
     });
     if let (Some(e0), Some(s2)) = (lemma2, s2) {
-        lemmas::impose_initial_error(&mut problem, &x, e0);
+        lemmas::impose_initial_error(&mut problem, &x, e0, lemmas::SEARCH);
         let s2i = AffineMatrix::diagonal(2, &AffineExpr::var(s2));
         for mi in &m {
-            lemmas::impose_input_bound(&mut problem, &x, mi, &s2i);
+            lemmas::impose_input_bound(&mut problem, &x, mi, &s2i, lemmas::SEARCH);
         }
         problem.minimize(s2, 1.0);
     }
@@ -185,9 +189,9 @@ fn solve_p(p: &Polytope, k: &[Matrix3<f64>], alpha: f64) -> Option<Matrix3<f64>>
     let dv = DynamicVertices::new(p);
     let n: Vec<AffineMatrix> = k.iter().map(|ki| pm.rmul(&dynamic(ki))).collect();
     let mut problem = LmiProblem::new(vs.count());
-    lemmas::impose_lower_bound(&mut problem, &pm, 1.0);
+    lemmas::impose_lower_bound(&mut problem, &pm, lemmas::Margin::Fixed(1.0));
     let all: Vec<usize> = (0..RULES).collect();
-    lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&all, RULES), |i, j| {
+    lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&all, RULES), lemmas::SEARCH, |i, j| {
         lemmas::observer_upsilon(&dv.a[i], &pm, &n[j], alpha)
     });
     let sol = problem.solve(SolverSettings::ACCURATE);

@@ -39,6 +39,9 @@ mod verification;
 pub const SOURCE_ID: &str = env!("PDC_CORE_SOURCE_ID");
 
 pub use certificate::guarantee::{CoverableFraction, Coverage, DelayStanding, Guarantee, GuaranteeProof};
+pub use certificate::refutation::{
+    recheck as recheck_refutation, DualPoint, Refutation, RefutationKind, RefutedConditions,
+};
 pub use gain_table::{is_table_id, table_id, GainTable, Provenance, SolverInfo};
 pub use given_gains::{certify_given_gains, CertificationRequest};
 pub use input::{deserialize, from_json, InputError};
@@ -53,7 +56,7 @@ pub use synthesis::frontier::{
     DECAY_RATE_CAP, DEFAULT_POINTS as FRONTIER_DEFAULT_POINTS, MAX_POINTS as FRONTIER_MAX_POINTS,
 };
 pub use synthesis::{
-    synthesize, synthesize_on, FailedCondition, Infeasibility, NearestFeasible, Outcome, Synthesis,
+    synthesize, synthesize_on, FailedCondition, Infeasibility, NearestFeasible, Outcome, Synthesis, Undecided,
 };
 #[cfg(feature = "openapi")]
 pub use table_specification::TableSpecificationDoc;
@@ -71,7 +74,7 @@ pub mod stages {
     pub use crate::simulation::Plan;
     pub use crate::synthesis::controller_problem;
     pub use crate::synthesis::guarantee_with_fraction;
-    pub use crate::synthesis::pdc::{Encoding, SigmaSquared};
+    pub use crate::synthesis::pdc::{Encoding, MarginChoice, SigmaSquared};
     pub use crate::synthesis::search::{certified_controller, certified_observer, Search};
     pub use crate::verification::{run_scenarios, Verification};
 }

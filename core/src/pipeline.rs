@@ -8,7 +8,7 @@ use crate::simulation::cases::Case;
 use crate::simulation::verdict::FailureKind;
 use crate::simulation::{Plan, Simulation, SimulationError, SimulationReport, SimulationRequest};
 use crate::specification::ValidSpec;
-use crate::synthesis::{synthesize_on, Infeasibility, Outcome, Synthesis};
+use crate::synthesis::{synthesize_on, Infeasibility, Outcome, Synthesis, Undecided};
 use crate::table_specification::{TableSpecification, ValidTableSpecification};
 use crate::trajectory::Trajectory;
 use crate::verification::{failure, Verification};
@@ -67,8 +67,11 @@ impl VerifiedTable {
 pub enum Refusal {
     /// An input the checks before synthesis reject (including bounds a trajectory supplied).
     Invalid(InputError),
-    /// The LMIs have no certified solution; the nearest feasible settings are in the report.
+    /// No certifiable gains exist (an exact refutation proves it); the nearest feasible settings
+    /// are in the report.
     Infeasible(Box<Infeasibility>),
+    /// Neither certified gains nor a refutation: what was tried. Not to be stored or cached.
+    Undecided(Box<Undecided>),
     /// Certified gains whose verification failed: the prescribed case diverged or, from a start
     /// the proof covers, left the error box or passed the input limit, or the ideal loop
     /// contradicted the proof. Nothing is signed.
@@ -100,6 +103,7 @@ pub fn simulate(request: &SimulationRequest, effort: Effort) -> Result<Simulatio
             Ok(crate::verification::synthesized_gains(&s).map_err(|e| e.within("specification"))?)
         }
         Outcome::Infeasible(r) => Err(SimulationError::Infeasible(r)),
+        Outcome::Undecided(u) => Err(SimulationError::Undecided(u)),
     })?;
     Ok(plan.run_on(effort.threads))
 }
@@ -114,6 +118,7 @@ pub fn make_table(
     let valid = request.clone().validate_planned(planned).map_err(Refusal::Invalid)?;
     let synthesis = match synthesize_on(&valid.spec, effort.threads) {
         Outcome::Infeasible(i) => return Err(Refusal::Infeasible(i)),
+        Outcome::Undecided(u) => return Err(Refusal::Undecided(u)),
         Outcome::Certified(s) => *s,
     };
     verify(request, &valid, synthesis, effort)

@@ -30,6 +30,7 @@ pub(crate) fn sinc(x: f64) -> f64 {
 
 /// The interval one premise ranges over.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct PremiseBounds {
     pub name: String,
     pub lo: f64,

@@ -59,6 +59,9 @@ proptest! {
                     prop_assert!(g >= 0.0 && g < spec.decay_rate.max(f64::MIN_POSITIVE));
                 }
             }
+            Outcome::Undecided(u) => {
+                prop_assert!(!u.reason.is_empty() && !u.tried.is_empty(), "{:?}", u);
+            }
         }
     }
 }

@@ -6,7 +6,7 @@ use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use pdc_core::InputError;
 use pdc_core::SimulationReport;
-use pdc_core::{FailedCondition, Infeasibility, NearestFeasible};
+use pdc_core::{FailedCondition, Infeasibility, NearestFeasible, Undecided};
 use serde::Serialize;
 use thiserror::Error;
 use utoipa::ToSchema;
@@ -36,6 +36,9 @@ pub enum ApiError {
     MethodNotAllowed,
     #[error("the specification has no certified gains")]
     Infeasible(Box<Infeasibility>),
+    /// Neither certified gains nor a refutation: not an infeasibility, never stored or cached.
+    #[error("undecided: {}", .0.reason)]
+    Undecided(Box<Undecided>),
     /// Certified, but the verification failed (the prescribed case diverged or, from a covered
     /// start, left the error box or passed the input limit, or the ideal loop contradicted the
     /// proof): not signed. `kind` names the failed check (`verification.scenarios.verdict`).
@@ -125,9 +128,10 @@ impl ApiError {
     fn status(&self) -> StatusCode {
         match self {
             Self::MalformedJson(_) | Self::InvalidParameter(_) => StatusCode::BAD_REQUEST,
-            Self::InvalidInput(_) | Self::Infeasible(_) | Self::VerificationFailed { .. } => {
-                StatusCode::UNPROCESSABLE_ENTITY
-            }
+            Self::InvalidInput(_)
+            | Self::Infeasible(_)
+            | Self::Undecided(_)
+            | Self::VerificationFailed { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             Self::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             Self::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
             Self::Unauthorized => StatusCode::UNAUTHORIZED,
@@ -155,6 +159,7 @@ impl ApiError {
             Self::NotFound(_) => "not-found",
             Self::MethodNotAllowed => "method-not-allowed",
             Self::Infeasible(_) => "infeasible",
+            Self::Undecided(_) => "undecided",
             Self::VerificationFailed { .. } => "verification-failed",
             Self::Overloaded { .. } | Self::ReportsBusy { .. } => "overloaded",
             Self::StoreUnavailable(_) => "store-unavailable",

@@ -307,6 +307,8 @@ async fn plan_synthesize_and_store(
             remember_infeasible(ctx, &hash, &i).await;
             return Err(ApiError::Infeasible(i));
         }
+        // Never remembered: another request may decide it (and nothing is claimed of it).
+        Err(Refusal::Undecided(u)) => return Err(ApiError::Undecided(u)),
         Err(Refusal::Invalid(e)) => return Err(ApiError::InvalidInput(e)),
         Err(Refusal::VerificationFailed(f)) => {
             return Err(ApiError::VerificationFailed {

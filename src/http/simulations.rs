@@ -48,5 +48,6 @@ pub async fn create_simulation(
         Ok(report) => Ok(Json(report)),
         Err(SimulationError::Invalid(e)) => Err(ApiError::InvalidInput(e)),
         Err(SimulationError::Infeasible(i)) => Err(ApiError::Infeasible(i)),
+        Err(SimulationError::Undecided(u)) => Err(ApiError::Undecided(u)),
     }
 }

@@ -832,7 +832,7 @@ mod tests {
         static SYNTHESIS: OnceLock<Synthesis> = OnceLock::new();
         SYNTHESIS.get_or_init(|| match synthesize(&paper_spec()) {
             Outcome::Certified(s) => *s,
-            Outcome::Infeasible(r) => panic!("the paper's feasible case: {r:?}"),
+            other => panic!("the paper's feasible case: {other:?}"),
         })
     }
 

@@ -457,7 +457,7 @@ mod tests {
         let spec = spec.validate().unwrap();
         match synthesize(&spec) {
             Outcome::Certified(s) => (spec, *s),
-            Outcome::Infeasible(i) => panic!("the paper's feasible request is certified: {i:?}"),
+            other => panic!("the paper's feasible request is certified: {other:?}"),
         }
     }
 

@@ -7,6 +7,7 @@
 
 pub(crate) mod exact;
 pub(crate) mod guarantee;
+pub(crate) mod refutation;
 
 use crate::matrix::sym_eigenvalues;
 use crate::polytope::{Polytope, RULES};

@@ -12,7 +12,7 @@ use crate::matrix::Rows;
 use crate::polytope::Polytope;
 use crate::predictor::{analyze, PredictorAnalysis};
 use crate::specification::{Specification, ValidSpec};
-use crate::synthesis::Infeasibility;
+use crate::synthesis::{Infeasibility, Undecided};
 use crate::trajectory::{fit, PolytopeFit, Trajectory, TrajectoryRequest};
 use cases::{Case, Loop, Noise, TracePoint};
 use metrics::{Lyapunov, Metrics};
@@ -128,6 +128,9 @@ pub enum SimulationError {
     /// No gains were given and the specification has no certified ones.
     #[error("the specification has no certified gains")]
     Infeasible(Box<Infeasibility>),
+    /// No gains were given, and neither certified gains nor a refutation came of the synthesis.
+    #[error("the synthesis could neither certify gains nor prove that none exist")]
+    Undecided(Box<Undecided>),
 }
 
 /// Per-case metrics and the settings they were obtained with; the gain table's `verification`

@@ -16,7 +16,7 @@
 //! answer is only an estimate; the fraction reported is lowered from it until the returned gains
 //! and X pass the f64 re-check at `t e0` with the box, and the exact proof of the same numbers.
 
-use super::lemmas::{self, DynamicVertices, SOLVER_MARGIN};
+use super::lemmas::{self, DynamicVertices, SEARCH};
 use super::pdc::{self, Encoding};
 use super::search::SolverRun;
 use super::ObserverGains;
@@ -123,16 +123,16 @@ impl<'a> FractionProblem<'a> {
         let t = vs.scalar();
         let dv = DynamicVertices::new(self.polytope);
         let mut problem = LmiProblem::new(vs.count());
-        lemmas::impose_lower_bound(&mut problem, &x, SOLVER_MARGIN);
+        lemmas::impose_lower_bound(&mut problem, &x, SEARCH);
         let y =
             |i: usize, j: usize| lemmas::controller_upsilon(&dv.a[i], &dv.b[i], &x, &m[j], self.decay_rate);
-        lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&firsts, RULES), y);
+        lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&firsts, RULES), SEARCH, y);
         let sigma2_i = AffineMatrix::identity(2, self.sigma_squared);
         for &i in &firsts {
-            lemmas::impose_input_bound(&mut problem, &x, &m[i], &sigma2_i);
+            lemmas::impose_input_bound(&mut problem, &x, &m[i], &sigma2_i, SEARCH);
         }
-        lemmas::impose_ellipsoid_in_box(&mut problem, &x, &self.error_box);
-        lemmas::impose_scaled_initial_error(&mut problem, &x, t, &self.initial_error);
+        lemmas::impose_ellipsoid_in_box(&mut problem, &x, &self.error_box, SEARCH);
+        lemmas::impose_scaled_initial_error(&mut problem, &x, t, &self.initial_error, SEARCH);
         // t <= 1: a whole e(0) is all a request asks to cover (and it keeps the SDP bounded
         // where e(0) = 0).
         let mut at_most_one = AffineExpr::constant(1.0);
@@ -287,6 +287,7 @@ mod tests {
             sigma_squared: SigmaSquared::Fixed(problem.sigma_squared),
             initial_error: problem.scaled(t),
             ellipsoid_box: Some(problem.error_box),
+            margin: Default::default(),
         }
     }
 

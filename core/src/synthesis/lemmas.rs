@@ -10,6 +10,35 @@ use nalgebra::DMatrix;
 /// ([`crate::certificate::CERTIFIED_MARGIN`]) so that solver residuals never eat the certified one.
 pub(crate) const SOLVER_MARGIN: f64 = 2.0 * crate::certificate::CERTIFIED_MARGIN;
 
+/// The margin an LMI family is imposed with: `G >= m I` for a `>= 0` condition, `Y <= -m I` for a
+/// `< 0` one.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Margin {
+    /// A number: [`SEARCH`] where a point is sought, [`CERTIFIED`] where a refutation or an optimum
+    /// is about what the certificate claims.
+    Fixed(f64),
+    /// A decision variable, the same on every LMI: the problem that maximises it finds the point
+    /// with the most room, and tells whether any point meets the certified margin.
+    Variable(Var),
+}
+
+/// Where a point is sought: twice the certified margin, so that solver residuals never eat it.
+pub(crate) const SEARCH: Margin = Margin::Fixed(SOLVER_MARGIN);
+
+/// The margin the certificate claims: refutations, smallest sigma^2 and largest decay rates are
+/// about it.
+pub(crate) const CERTIFIED: Margin = Margin::Fixed(crate::certificate::CERTIFIED_MARGIN);
+
+impl Margin {
+    /// `m I` of size `n`.
+    pub(crate) fn identity(self, n: usize) -> AffineMatrix {
+        match self {
+            Margin::Fixed(m) => AffineMatrix::identity(n, m),
+            Margin::Variable(v) => AffineMatrix::diagonal(n, &AffineExpr::var(v)),
+        }
+    }
+}
+
 /// Tuan's weight 2/(r-1) on the diagonal term of the pair conditions.
 pub(crate) const TUAN_WEIGHT: f64 = 2.0 / (RULES as f64 - 1.0);
 
@@ -24,12 +53,13 @@ pub(crate) fn tuan_pairs(firsts: &[usize], count: usize) -> Vec<(usize, usize)> 
 pub(crate) fn impose_tuan(
     problem: &mut LmiProblem,
     pairs: &[(usize, usize)],
+    margin: Margin,
     y: impl Fn(usize, usize) -> AffineMatrix,
 ) {
     let n = 3;
     for &(i, j) in pairs {
         let neg = if i == j { y(i, i) } else { y(i, i).scaled(TUAN_WEIGHT).plus(&y(i, j)).plus(&y(j, i)) };
-        problem.psd(AffineMatrix::identity(n, -SOLVER_MARGIN).minus(&neg));
+        problem.psd(margin.identity(n).plus(&neg).scaled(-1.0));
     }
 }
 
@@ -73,16 +103,27 @@ impl DynamicVertices {
 }
 
 /// Lemma 2, initial condition: `[1 e0'; e0 X] >= m I`.
-pub(crate) fn impose_initial_error(problem: &mut LmiProblem, x: &AffineMatrix, e0: &[f64; 3]) {
+pub(crate) fn impose_initial_error(
+    problem: &mut LmiProblem,
+    x: &AffineMatrix,
+    e0: &[f64; 3],
+    margin: Margin,
+) {
     let one = AffineMatrix::identity(1, 1.0);
     let col = AffineMatrix::constant(&DMatrix::from_column_slice(3, 1, e0));
     let block = AffineMatrix::block(&[&[&one, &col.transpose()], &[&col, x]]);
-    problem.psd(block.minus(&AffineMatrix::identity(4, SOLVER_MARGIN)));
+    problem.psd(block.minus(&margin.identity(4)));
 }
 
 /// Lemma 2's initial condition for `t e0` with the fraction `t` a decision variable:
 /// `[1 t e0'; t e0 X] >= m I`, affine in `t` and `X` (the coverable fraction's SDP).
-pub(crate) fn impose_scaled_initial_error(problem: &mut LmiProblem, x: &AffineMatrix, t: Var, e0: &[f64; 3]) {
+pub(crate) fn impose_scaled_initial_error(
+    problem: &mut LmiProblem,
+    x: &AffineMatrix,
+    t: Var,
+    e0: &[f64; 3],
+    margin: Margin,
+) {
     let one = AffineMatrix::identity(1, 1.0);
     let col = AffineMatrix::from_fn(3, 1, |r, _| {
         let mut e = AffineExpr::default();
@@ -90,17 +131,22 @@ pub(crate) fn impose_scaled_initial_error(problem: &mut LmiProblem, x: &AffineMa
         e
     });
     let block = AffineMatrix::block(&[&[&one, &col.transpose()], &[&col, x]]);
-    problem.psd(block.minus(&AffineMatrix::identity(4, SOLVER_MARGIN)));
+    problem.psd(block.minus(&margin.identity(4)));
 }
 
 /// What a symmetrized full solution keeps of Lemma 2's initial condition (the relaxation in
 /// [`super::pdc`]): `X >= (e0 e0' + T e0 e0' T) / 2 + m I`.
-pub(crate) fn impose_symmetrized_initial_error(problem: &mut LmiProblem, x: &AffineMatrix, e0: &[f64; 3]) {
+pub(crate) fn impose_symmetrized_initial_error(
+    problem: &mut LmiProblem,
+    x: &AffineMatrix,
+    e0: &[f64; 3],
+    margin: Margin,
+) {
     let e = nalgebra::Vector3::from_column_slice(e0);
     let t = crate::polytope::symmetry_t();
     let (outer, mirrored) = (e * e.transpose(), t * e * e.transpose() * t);
-    let bound = dynamic(&((outer + mirrored) * 0.5 + nalgebra::Matrix3::identity() * SOLVER_MARGIN));
-    problem.psd(x.clone().minus(&AffineMatrix::constant(&bound)));
+    let bound = dynamic(&((outer + mirrored) * 0.5));
+    problem.psd(x.clone().minus(&AffineMatrix::constant(&bound)).minus(&margin.identity(3)));
 }
 
 /// Lemma 2, input bound for one rule: `[X M_i'; M_i sigma^2 I] >= m I`, with `sigma^2 I` given as
@@ -110,20 +156,27 @@ pub(crate) fn impose_input_bound(
     x: &AffineMatrix,
     m_i: &AffineMatrix,
     sigma2_i: &AffineMatrix,
+    margin: Margin,
 ) {
     let block = AffineMatrix::block(&[&[x, &m_i.transpose()], &[m_i, sigma2_i]]);
-    problem.psd(block.minus(&AffineMatrix::identity(5, SOLVER_MARGIN)));
+    problem.psd(block.minus(&margin.identity(5)));
 }
 
 /// The invariant ellipsoid inside the box: `X_kk <= b_k^2` for each face pair `|e_k| <= b_k`.
-pub(crate) fn impose_ellipsoid_in_box(problem: &mut LmiProblem, x: &AffineMatrix, bounds: &[f64; 3]) {
+pub(crate) fn impose_ellipsoid_in_box(
+    problem: &mut LmiProblem,
+    x: &AffineMatrix,
+    bounds: &[f64; 3],
+    margin: Margin,
+) {
     for (k, b) in bounds.iter().enumerate() {
         let face = AffineMatrix::from_fn(1, 1, |_, _| x.get(k, k).clone());
-        problem.psd(AffineMatrix::identity(1, b * b - SOLVER_MARGIN).minus(&face));
+        problem.psd(AffineMatrix::identity(1, b * b).minus(&margin.identity(1)).minus(&face));
     }
 }
 
-/// `X >= c I`: positivity (with c the margin) or, for the homogeneous problems, a normalisation.
-pub(crate) fn impose_lower_bound(problem: &mut LmiProblem, x: &AffineMatrix, c: f64) {
-    problem.psd(x.clone().minus(&AffineMatrix::identity(x.rows(), c)));
+/// `X >= c I`: positivity (with c the margin) or, for the homogeneous problems, a normalisation
+/// (`Margin::Fixed(1.0)`).
+pub(crate) fn impose_lower_bound(problem: &mut LmiProblem, x: &AffineMatrix, c: Margin) {
+    problem.psd(x.clone().minus(&c.identity(x.rows())));
 }

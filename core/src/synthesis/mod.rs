@@ -10,6 +10,7 @@ pub(crate) mod search;
 
 use crate::certificate::exact::{prove_exact, ExactCertificate, ExactClaim};
 use crate::certificate::guarantee::{self, CoverableFraction, Coverage, Guarantee, GuaranteeClaim};
+use crate::certificate::refutation::{self, Refutation};
 use crate::certificate::{ControllerCertificate, ObserverCertificate};
 use crate::lmi;
 use crate::matrix::{to_rows, Rows};
@@ -139,20 +140,40 @@ impl SynthesisSummary {
     }
 }
 
-/// Why a request has no certified gains, and what would have.
+/// Why a request has no certified gains (proven), and what would have.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Infeasibility {
+    /// The margin every condition is refuted and every suggestion certified at, exactly.
+    #[serde(default = "refutation::margin_text")]
+    pub margin: String,
     pub failed: Vec<FailedCondition>,
+    /// The exact proof that no certifiable gains exist, which a client re-checks
+    /// (`pdc-gains verify`, `examples/client.py`). An answer stored before refutations were
+    /// exact has none, and is not served as infeasible.
+    #[serde(default)]
+    pub refutation: Option<Refutation>,
     pub nearest_feasible: NearestFeasible,
     pub solver_runs: Vec<SolverRun>,
 }
 
-/// Certified gains, or an infeasibility report: both are answers.
+/// Neither certified gains nor a proof that none exist: what was tried, and how each ended. Not
+/// an infeasibility; never stored.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Undecided {
+    /// Why nothing decided, in one sentence.
+    pub reason: String,
+    /// Each method tried, in order, and how it ended.
+    pub tried: Vec<String>,
+    pub solver_runs: Vec<SolverRun>,
+}
+
+/// Certified gains, a proven infeasibility, or undecided: each is an answer.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "status", rename_all = "snake_case")]
 pub enum Outcome {
     Certified(Box<Synthesis>),
     Infeasible(Box<Infeasibility>),
+    Undecided(Box<Undecided>),
 }
 
 pub(crate) const CERTIFICATE_METHOD: &str = "every LMI of Lemma 1 (16 diagonal + 240 ordered pairs), Lemma 2 (initial error and 16 input blocks), X > 0, Lemma 3 (256) and P > 0 rebuilt from the returned gains and Lyapunov matrices in f64 and judged by symmetric eigenvalues against the stated margin; then the same LMIs proven for the published numbers in exact rational arithmetic (`exact`)";
@@ -165,6 +186,7 @@ pub fn controller_problem<'a>(spec: &ValidSpec, polytope: &'a Polytope) -> Contr
         sigma_squared: SigmaSquared::Fixed(spec.input_limit.sigma_squared),
         initial_error: spec.input_limit.initial_error,
         ellipsoid_box: spec.require_ellipsoid_in_box.then(|| spec.error_box.bounds()),
+        margin: pdc::MarginChoice::Search,
     }
 }
 
@@ -248,6 +270,35 @@ fn synthesize_with(spec: &ValidSpec, threads: usize, suggest: Suggest) -> Outcom
             Outcome::Infeasible(Box::new(report))
         }
     }
+}
+
+/// Whether a synthesis of `spec` at this decay rate and sigma^2 (the request's other numbers kept)
+/// certifies, through the very search [`synthesize`] runs: the controller search, its f64
+/// certificate and the exact proof of the published numbers, with `observer` for Lemma 3 (which
+/// depends on neither number, so a synthesis would find the same). What every suggestion and
+/// frontier point is confirmed by before it is published.
+pub(crate) fn certifies_at(
+    spec: &ValidSpec,
+    decay_rate: f64,
+    sigma_squared: f64,
+    observer: &ObserverGains,
+) -> bool {
+    let mut at = spec.clone().into_inner();
+    at.decay_rate = decay_rate;
+    at.input_limit.sigma_squared = sigma_squared;
+    let Ok(at) = at.validate() else { return false };
+    let polytope = Polytope::from_spec(&at);
+    let problem = controller_problem(&at, &polytope);
+    let mut runs = Vec::new();
+    let (Search::Certified(c, cc), _) =
+        certified_controller_or_smallest_sigma(&problem, at.error_box.bounds(), &mut runs)
+    else {
+        return false;
+    };
+    let report = PolytopeReport::new(&polytope);
+    let controller =
+        ControllerGains { gains: c.gains.iter().map(to_rows).collect(), lyapunov_x: to_rows(&c.x) };
+    cc.holds && prove_exact(&ExactClaim::new(&at, &report.premises, &controller, observer)).holds
 }
 
 /// The guarantee of a certified synthesis of `spec`, with the coverable fraction where its gains
@@ -367,6 +418,8 @@ fn not_proven(exact: &ExactCertificate, runs: Vec<SolverRun>) -> Infeasibility {
     let shown: Vec<&str> = exact.failed.iter().take(5).map(String::as_str).collect();
     let more = exact.failed.len().saturating_sub(shown.len());
     Infeasibility {
+        margin: refutation::margin_text(),
+        refutation: None,
         failed: vec![FailedCondition {
             condition: "undecided".into(),
             reason: format!(
@@ -448,7 +501,13 @@ fn explain<C, K, O, L>(
             );
         }
     }
-    Infeasibility { failed, nearest_feasible: nearest, solver_runs: runs }
+    Infeasibility {
+        margin: refutation::margin_text(),
+        failed,
+        refutation: None,
+        nearest_feasible: nearest,
+        solver_runs: runs,
+    }
 }
 
 /// Tells which part of Lemma 1 + 2 (+ box) has no solution, by dropping parts in turn.
@@ -519,6 +578,7 @@ mod tests {
                 let runs = match o {
                     Outcome::Certified(s) => &s.certificate.solver_runs,
                     Outcome::Infeasible(i) => &i.solver_runs,
+                    Outcome::Undecided(u) => &u.solver_runs,
                 };
                 runs.iter().map(|r| format!("{} {:?} {}", r.stage, r.verdict, r.report.iterations)).collect()
             };

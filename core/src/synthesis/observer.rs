@@ -44,10 +44,10 @@ pub(crate) fn solve_observer(polytope: &Polytope, alpha: f64, settings: SolverSe
     let dv = DynamicVertices::new(polytope);
 
     let mut problem = LmiProblem::new(vs.count());
-    lemmas::impose_lower_bound(&mut problem, &pm, 1.0);
+    lemmas::impose_lower_bound(&mut problem, &pm, lemmas::Margin::Fixed(1.0));
     let y = |g: usize, h: usize| lemmas::observer_upsilon(&dv.a[heads[g]], &pm, &n[h], alpha);
     let all: Vec<usize> = (0..heads.len()).collect();
-    lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&all, heads.len()), y);
+    lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&all, heads.len()), lemmas::SEARCH, y);
     let ti = AffineMatrix::diagonal(3, &AffineExpr::var(t));
     for ng in &n {
         problem.psd(AffineMatrix::block(&[&[&ti, ng], &[&ng.transpose(), &ti]]));

@@ -32,6 +32,23 @@ pub enum SigmaSquared {
     Unconstrained,
 }
 
+/// The margin every LMI of the problem is imposed with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum MarginChoice {
+    /// Twice the certified margin: where a point is sought, so that solver residuals never eat
+    /// the margin the certificate checks.
+    #[default]
+    Search,
+    /// The certified margin itself: what a refutation, a smallest sigma^2 or a largest decay
+    /// rate is about (a point found at it may miss it by the solver's residuals).
+    Certified,
+    /// One margin variable t on every LMI, maximised (up to 1), with sigma^2 fixed: the point with
+    /// the most room. Where t exceeds the certified margin by more than the solver's residuals,
+    /// its point certifies; it finds the points the search margin misses between s*(1e-6) and
+    /// s*(2e-6).
+    Largest,
+}
+
 /// The numbers Lemma 1 + 2 depend on.
 #[derive(Clone, Debug)]
 pub struct ControllerProblem<'a> {
@@ -41,6 +58,7 @@ pub struct ControllerProblem<'a> {
     pub initial_error: [f64; 3],
     /// Impose the invariant ellipsoid inside this box (|e_k| <= b_k), when given.
     pub ellipsoid_box: Option<[f64; 3]>,
+    pub margin: MarginChoice,
 }
 
 /// Which encoding to use.
@@ -81,20 +99,32 @@ pub struct ControllerCandidate {
     pub report: SolverReport,
 }
 
-struct Layout {
-    x: AffineMatrix,
-    m: Vec<AffineMatrix>,
-    sigma2: Option<Var>,
+pub(crate) struct Layout {
+    pub x: AffineMatrix,
+    pub m: Vec<AffineMatrix>,
+    pub sigma2: Option<Var>,
+    /// The margin variable of [`MarginChoice::Largest`].
+    pub margin: Option<Var>,
 }
 
 impl ControllerProblem<'_> {
     /// Builds the LMI program; `None` when the symmetric encoding is asked of an asymmetric polytope.
-    fn build(&self, encoding: Encoding) -> Option<(LmiProblem, Layout)> {
+    /// The constraints come in this order (what a dual point's blocks follow): X's floor, Tuan's
+    /// conditions in [`lemmas::tuan_pairs`] order, then with Lemma 2 the initial-error block and
+    /// the input blocks of `firsts`, then the box's three faces, then `t <= 1` for
+    /// [`MarginChoice::Largest`].
+    pub(crate) fn build(&self, encoding: Encoding) -> Option<(LmiProblem, Layout)> {
         let mut vs = VarSpace::new();
         let (x, m, firsts) = variables(self.polytope, encoding, &mut vs)?;
         let sigma2 = match self.sigma_squared {
             SigmaSquared::Fixed(_) | SigmaSquared::Unconstrained => None,
             SigmaSquared::Minimize => Some(vs.scalar()),
+        };
+        let margin_var = (self.margin == MarginChoice::Largest).then(|| vs.scalar());
+        let margin = match (self.margin, margin_var) {
+            (_, Some(t)) => lemmas::Margin::Variable(t),
+            (MarginChoice::Certified, _) => lemmas::CERTIFIED,
+            _ => lemmas::SEARCH,
         };
         let sigma2_i = match (self.sigma_squared, sigma2) {
             (SigmaSquared::Fixed(s2), _) => Some(AffineMatrix::identity(2, s2)),
@@ -104,28 +134,42 @@ impl ControllerProblem<'_> {
 
         let dv = DynamicVertices::new(self.polytope);
         let mut problem = LmiProblem::new(vs.count());
-        let x_floor = if sigma2_i.is_some() { lemmas::SOLVER_MARGIN } else { 1.0 };
+        // Lemma 1 alone is homogeneous in X and M: X >= I fixes the scale (a certified table's
+        // X >= m I, scaled by 1/m, meets it with every other margin multiplied by 1/m).
+        let x_floor = if sigma2_i.is_some() || self.ellipsoid_box.is_some() {
+            margin
+        } else {
+            lemmas::Margin::Fixed(1.0)
+        };
         lemmas::impose_lower_bound(&mut problem, &x, x_floor);
         let y =
             |i: usize, j: usize| lemmas::controller_upsilon(&dv.a[i], &dv.b[i], &x, &m[j], self.decay_rate);
-        lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&firsts, RULES), y);
+        lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&firsts, RULES), margin, y);
         if let Some(sigma2_i) = &sigma2_i {
             if encoding == Encoding::SymmetricRelaxation {
-                lemmas::impose_symmetrized_initial_error(&mut problem, &x, &self.initial_error);
+                lemmas::impose_symmetrized_initial_error(&mut problem, &x, &self.initial_error, margin);
             } else {
-                lemmas::impose_initial_error(&mut problem, &x, &self.initial_error);
+                lemmas::impose_initial_error(&mut problem, &x, &self.initial_error, margin);
             }
             for &i in &firsts {
-                lemmas::impose_input_bound(&mut problem, &x, &m[i], sigma2_i);
+                lemmas::impose_input_bound(&mut problem, &x, &m[i], sigma2_i, margin);
             }
         }
         if let Some(bounds) = &self.ellipsoid_box {
-            lemmas::impose_ellipsoid_in_box(&mut problem, &x, bounds);
+            lemmas::impose_ellipsoid_in_box(&mut problem, &x, bounds, margin);
         }
         if let Some(v) = sigma2 {
             problem.minimize(v, 1.0);
         }
-        Some((problem, Layout { x, m, sigma2 }))
+        if let Some(t) = margin_var {
+            // At most 1: the room a point needs is the certified margin, and the bound keeps the
+            // problem bounded where only Lemma 1 is imposed.
+            let mut at_most_one = crate::lmi::AffineExpr::constant(1.0);
+            at_most_one.add_scaled(-1.0, &crate::lmi::AffineExpr::var(t));
+            problem.psd(AffineMatrix::from_fn(1, 1, |_, _| at_most_one.clone()));
+            problem.minimize(t, -1.0);
+        }
+        Some((problem, Layout { x, m, sigma2, margin: margin_var }))
     }
 
     /// Solves one encoding at one accuracy; `None` when the encoding does not apply.
@@ -255,6 +299,7 @@ mod tests {
             sigma_squared: SigmaSquared::Minimize,
             initial_error: spec.input_limit.initial_error,
             ellipsoid_box: None,
+            margin: MarginChoice::Search,
         }
     }
 
