@@ -119,5 +119,67 @@ fn infeasible(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, paper_case, infeasible);
+/// A small deterministic generator (SplitMix64): the same requests on every run.
+struct Seeded(u64);
+
+impl Seeded {
+    fn within(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        lo + (hi - lo) * ((z ^ (z >> 31)) as f64 / u64::MAX as f64)
+    }
+}
+
+/// Seeded random requests (the property tests' ranges) that are infeasible, half of them with a
+/// decay rate Lemma 1 alone cannot reach: each answered end to end, refutation and nearest
+/// settings included. Issue 24 asks for at most 150 ms median and 400 ms worst (idle, 2 cores).
+fn random_infeasible(c: &mut Criterion) {
+    let mut rng = Seeded(2024);
+    let (mut lemma1, mut lemma2) = (0, 0);
+    let mut cases = Vec::new();
+    while lemma1 + lemma2 < 8 {
+        let v_min = rng.within(0.05, 0.5);
+        let (x, y, theta) = (rng.within(0.05, 0.5), rng.within(0.05, 0.5), rng.within(0.2, 2.0));
+        let spec = Specification {
+            velocity_bounds: pdc_core::VelocityBounds {
+                v_min,
+                v_max: v_min + rng.within(0.1, 1.5),
+                w_max: rng.within(0.2, 3.0),
+            },
+            error_box: pdc_core::ErrorBox { x, y, theta },
+            decay_rate: rng.within(0.0, 0.5),
+            input_limit: pdc_core::InputLimit {
+                sigma_squared: rng.within(0.5, 20.0),
+                initial_error: [
+                    rng.within(-1.0, 1.0) * x,
+                    rng.within(-1.0, 1.0) * y,
+                    rng.within(-1.0, 1.0) * theta,
+                ],
+            },
+            observer: pdc_core::ObserverSpec { decay_rate: rng.within(0.0, 1.0) },
+            delay: pdc_core::DelaySpec { tau: 0.1, predictor_gain: None },
+            require_ellipsoid_in_box: false,
+        };
+        let Ok(valid) = spec.validate() else { continue };
+        let Outcome::Infeasible(report) = synthesize(&valid) else { continue };
+        let lemma1_fails = report.failed.iter().any(|f| f.condition == "lemma1_decay_rate");
+        match lemma1_fails {
+            true if lemma1 < 4 => lemma1 += 1,
+            false if lemma2 < 4 => lemma2 += 1,
+            _ => continue,
+        }
+        let kind = if lemma1_fails { "lemma1" } else { "lemma2" };
+        cases.push((format!("random_{}_{kind}", cases.len()), valid));
+    }
+    let mut group = c.benchmark_group("infeasible_random");
+    group.sample_size(10);
+    for (name, spec) in &cases {
+        group.bench_function(name.as_str(), |b| b.iter(|| black_box(synthesize(black_box(spec)))));
+    }
+    group.finish();
+}
+
+criterion_group!(benches, paper_case, infeasible, random_infeasible);
 criterion_main!(benches);

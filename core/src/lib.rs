@@ -74,7 +74,9 @@ pub mod stages {
     pub use crate::simulation::Plan;
     pub use crate::synthesis::controller_problem;
     pub use crate::synthesis::guarantee_with_fraction;
-    pub use crate::synthesis::pdc::{Encoding, MarginChoice, SigmaSquared};
+    pub use crate::synthesis::pdc::{
+        ControllerCandidate, ControllerProblem, Encoding, MarginChoice, SigmaSquared,
+    };
     pub use crate::synthesis::search::{certified_controller, certified_observer, Search};
     pub use crate::verification::{run_scenarios, Verification};
 }

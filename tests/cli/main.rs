@@ -4,6 +4,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod boundary;
 mod coverage;
 mod frontier;
 mod guarantee;

@@ -15,17 +15,53 @@ fn outcome(spec: Specification) -> Outcome {
     synthesize(&spec.validate().unwrap())
 }
 
-/// Infeasible verdicts must come from the full encoding or the symmetric relaxation (the symmetric
-/// encoding is only a restriction): a full solve that is primal infeasible, or the smallest
-/// sigma^2 (solved to optimality) of the full problem or of the relaxation above the requested one.
+/// Whether the pipeline `POST /v1/gain-tables` runs (synthesis, certificates, exact proof,
+/// verification by simulation) makes a table of `spec`.
+fn makes_a_table(spec: &Specification) -> bool {
+    let text = serde_json::to_string(spec).unwrap();
+    let request = pdc_core::TableSpecification::from_json(&text).unwrap();
+    pdc_core::make_table(request, None, pdc_core::Effort { threads: 2 }).is_ok()
+}
+
+/// An infeasible answer is proven when its refutation re-checks exactly (`recheck_refutation`
+/// recomputes every block's definiteness, every dual equation and the bound from the dual data
+/// alone) and what it proves covers the request: a sigma^2 bound above `sigma_squared`, or no
+/// solution at all. Solver statuses and objectives count for nothing.
 fn proven_by_refutation(report: &pdc_core::Infeasibility, sigma_squared: f64) -> bool {
-    use pdc_core::stages::Verdict;
-    report.solver_runs.iter().any(|r| {
-        (r.stage == "lemma1+2 full" && r.verdict == Verdict::Infeasible)
-            || ((r.stage == "smallest sigma^2 full" || r.stage == "smallest sigma^2 symmetric relaxation")
-                && (r.verdict == Verdict::Infeasible
-                    || (r.verdict == Verdict::Candidate && r.report.objective > sigma_squared)))
-    })
+    let Some(r) = &report.refutation else { return false };
+    pdc_core::recheck_refutation(r).is_ok()
+        && match r.kind {
+            pdc_core::RefutationKind::Infeasible => true,
+            pdc_core::RefutationKind::SigmaSquaredBound => {
+                r.sigma_squared_lower_bound.is_some_and(|b| b > sigma_squared)
+            }
+        }
+}
+
+/// `proven_by_refutation` can fail: a stated bound past the proven one, one dual number changed,
+/// or no refutation at all are not proofs.
+#[test]
+fn a_broken_refutation_is_not_a_proof() {
+    let Outcome::Infeasible(report) = outcome(paper_spec()) else {
+        panic!("the paper's request must be infeasible")
+    };
+    assert!(proven_by_refutation(&report, 5.0));
+    let r = report.refutation.clone().unwrap();
+    let bound = r.sigma_squared_lower_bound.unwrap();
+    // Within 0.1% of the smallest sigma^2 at margin 1e-6 (11.543, an independent solver's).
+    assert!((bound - 11.543).abs() < 1e-3 * 11.543, "{bound}");
+    let mut raised = report.clone();
+    raised.refutation.as_mut().unwrap().sigma_squared_lower_bound = Some(bound * (1.0 + 1e-9));
+    assert!(!proven_by_refutation(&raised, 5.0));
+    let mut changed = report.clone();
+    let entry = &mut changed.refutation.as_mut().unwrap().dual.lemma1[37][0][0];
+    *entry = format!("{}1", entry.split('/').next().unwrap());
+    assert!(!proven_by_refutation(&changed, 5.0));
+    let mut none = report.clone();
+    none.refutation = None;
+    assert!(!proven_by_refutation(&none, 5.0));
+    // A proof of sigma^2 >= 11.54 does not refute a request at 12.
+    assert!(!proven_by_refutation(&report, 12.0));
 }
 
 #[test]
@@ -40,17 +76,20 @@ fn the_paper_request_is_infeasible_with_certified_nearest_settings() {
     let gamma = report.nearest_feasible.decay_rate.expect("a smaller decay rate works");
     assert!(sigma2 > 5.0 && gamma < 0.05 && gamma > 0.0, "{sigma2} {gamma}");
 
-    // The suggested sigma^2 is feasible and 1% below it is not.
+    // The suggested sigma^2 is feasible (a table, through the pipeline POST /v1/gain-tables runs,
+    // verification included) and 1% below it is not.
     let mut at = paper_spec();
     at.input_limit.sigma_squared = sigma2;
     assert!(matches!(outcome(at.clone()), Outcome::Certified(s) if s.certificate.holds));
+    assert!(makes_a_table(&at), "sigma^2 {sigma2}");
     at.input_limit.sigma_squared = 0.99 * sigma2;
     assert!(matches!(outcome(at), Outcome::Infeasible(r) if proven_by_refutation(&r, 0.99 * sigma2)));
 
-    // The suggested decay rate is feasible at sigma^2 = 5 and 1% above it is not.
+    // The suggested decay rate is feasible at sigma^2 = 5 (a table) and 1% above it is not.
     let mut at = paper_spec();
     at.decay_rate = gamma;
     assert!(matches!(outcome(at.clone()), Outcome::Certified(s) if s.certificate.holds));
+    assert!(makes_a_table(&at), "decay rate {gamma}");
     at.decay_rate = 1.01 * gamma;
     assert!(matches!(outcome(at), Outcome::Infeasible(r) if proven_by_refutation(&r, 5.0)));
 }

@@ -18,9 +18,7 @@ use crate::polytope::{Polytope, PremiseBounds};
 use crate::specification::ValidSpec;
 use pdc::ControllerCandidate;
 use pdc::{ControllerProblem, SigmaSquared};
-use search::{
-    certified_controller, certified_controller_or_smallest_sigma, certified_observer, Search, SolverRun,
-};
+use search::{certified_controller, certified_observer, decide_controller, Decision, Search, SolverRun};
 use serde::{Deserialize, Serialize};
 
 /// How the rules are numbered and how memberships are computed, spelled out for controllers.
@@ -215,10 +213,9 @@ fn synthesize_with(spec: &ValidSpec, threads: usize, suggest: Suggest) -> Outcom
     let problem = controller_problem(spec, &polytope);
     let mut runs = Vec::new();
     let mut observer_runs = Vec::new();
-    let mut controller =
-        || certified_controller_or_smallest_sigma(&problem, spec.error_box.bounds(), &mut runs);
+    let mut controller = || decide_controller(&problem, spec.error_box.bounds(), &mut runs);
     let mut observer = || certified_observer(&polytope, spec.observer.decay_rate, &mut observer_runs);
-    let ((controller, smallest), observer) = if threads >= 2 {
+    let (decision, observer) = if threads >= 2 {
         std::thread::scope(|scope| {
             let observer = scope.spawn(observer);
             (controller(), observer.join().expect("a Lemma 3 solve does not panic"))
@@ -227,8 +224,14 @@ fn synthesize_with(spec: &ValidSpec, threads: usize, suggest: Suggest) -> Outcom
         (controller(), observer())
     };
     runs.append(&mut observer_runs);
-    match (controller, observer) {
-        (Search::Certified(c, cc), Search::Certified(o, oc)) => {
+    let Decision { search, smallest, mut tried } = decision;
+    let observer = match observer {
+        Search::Certified(o, oc) => Ok((o, oc)),
+        Search::Refuted(_) => Err("Lemma 3: refuted".to_string()),
+        Search::Undecided(why) => Err(why),
+    };
+    match (search, observer) {
+        (Search::Certified(c, cc), Ok((o, oc))) => {
             let polytope = PolytopeReport::new(&polytope);
             let controller =
                 ControllerGains { gains: c.gains.iter().map(to_rows).collect(), lyapunov_x: to_rows(&c.x) };
@@ -236,7 +239,7 @@ fn synthesize_with(spec: &ValidSpec, threads: usize, suggest: Suggest) -> Outcom
             // The exact proof, of the very numbers the table publishes.
             let exact = prove_exact(&ExactClaim::new(spec, &polytope.premises, &controller, &observer));
             if !exact.holds {
-                return Outcome::Infeasible(Box::new(not_proven(&exact, runs)));
+                return Outcome::Undecided(Box::new(not_proven(&exact, tried, runs)));
             }
             let guarantee = stated_guarantee(spec, problem.polytope, &controller, &mut runs);
             Outcome::Certified(Box::new(Synthesis {
@@ -255,19 +258,27 @@ fn synthesize_with(spec: &ValidSpec, threads: usize, suggest: Suggest) -> Outcom
                 },
             }))
         }
-        (controller, observer) => {
-            let observer_gains = match &observer {
-                Search::Certified(o, _) => Some(observer_gains(o)),
-                _ => None,
-            };
-            let searches = Searches { controller, smallest, observer };
-            let mut report = explain(spec, &problem, searches, runs);
+        // Proven whatever Lemma 3 gave: no certifiable controller exists.
+        (Search::Refuted(refutation), observer) => {
+            let observer = observer.ok().map(|(o, _)| observer_gains(&o));
+            let mut report = explain(spec, &problem, *refutation, smallest, observer.as_ref(), runs);
             if suggest == Suggest::Fraction {
-                if let Some(observer) = observer_gains {
-                    suggest_fraction(spec, &problem, &observer, threads, &mut report);
+                if let Some(observer) = &observer {
+                    suggest_fraction(spec, &problem, observer, threads, &mut report);
                 }
             }
             Outcome::Infeasible(Box::new(report))
+        }
+        (controller, observer) => {
+            let mut reasons = Vec::new();
+            if let Search::Undecided(why) = controller {
+                reasons.push(format!("Lemma 1 + 2: {why}"));
+            }
+            if let Err(why) = observer {
+                tried.push(format!("Lemma 3 by the dense method, then Clarabel: {why}"));
+                reasons.push(why);
+            }
+            Outcome::Undecided(Box::new(Undecided { reason: reasons.join("; "), tried, solver_runs: runs }))
         }
     }
 }
@@ -290,8 +301,7 @@ pub(crate) fn certifies_at(
     let polytope = Polytope::from_spec(&at);
     let problem = controller_problem(&at, &polytope);
     let mut runs = Vec::new();
-    let (Search::Certified(c, cc), _) =
-        certified_controller_or_smallest_sigma(&problem, at.error_box.bounds(), &mut runs)
+    let Search::Certified(c, cc) = decide_controller(&problem, at.error_box.bounds(), &mut runs).search
     else {
         return false;
     };
@@ -412,140 +422,101 @@ pub(crate) fn guarantee_of(spec: &ValidSpec, controller: &ControllerGains) -> Gu
 }
 
 /// The f64 certificate held but the exact proof of the published numbers did not: no gains are
-/// published as certified. With the solver's 2x margin this takes an LMI within f64 noise of the
-/// certified margin, so it should never happen; it is reported as `undecided`, not infeasible.
-fn not_proven(exact: &ExactCertificate, runs: Vec<SolverRun>) -> Infeasibility {
+/// published as certified, and nothing is refuted. With the solver's 2x margin this takes an LMI
+/// within f64 noise of the certified margin, so it should never happen.
+fn not_proven(exact: &ExactCertificate, mut tried: Vec<String>, runs: Vec<SolverRun>) -> Undecided {
     let shown: Vec<&str> = exact.failed.iter().take(5).map(String::as_str).collect();
     let more = exact.failed.len().saturating_sub(shown.len());
-    Infeasibility {
-        margin: refutation::margin_text(),
-        refutation: None,
-        failed: vec![FailedCondition {
-            condition: "undecided".into(),
-            reason: format!(
-                "the f64 certificate holds, but the exact proof of the published numbers fails at {}{}",
-                shown.join(", "),
-                if more > 0 { format!(" and {more} more") } else { String::new() }
-            ),
-        }],
-        nearest_feasible: NearestFeasible::default(),
-        solver_runs: runs,
-    }
+    let reason = format!(
+        "the f64 certificate holds, but the exact proof of the published numbers fails at {}{}",
+        shown.join(", "),
+        if more > 0 { format!(" and {more} more") } else { String::new() }
+    );
+    tried.push(reason.clone());
+    Undecided { reason, tried, solver_runs: runs }
 }
 
-/// How the searches of an infeasible request ended.
-struct Searches<C, K, O, L> {
-    controller: Search<C, K>,
-    /// The full problem's smallest sigma^2 at the requested decay rate, when it was solved.
-    smallest: Option<ControllerCandidate>,
-    observer: Search<O, L>,
-}
-
-fn explain<C, K, O, L>(
+/// The infeasibility report of a refuted request: which condition fails (each claim backed by a
+/// refutation or a certified point), the nearest settings a synthesis certifies, and the proof.
+fn explain(
     spec: &ValidSpec,
     problem: &ControllerProblem,
-    searches: Searches<C, K, O, L>,
+    refutation: Refutation,
+    smallest: Option<ControllerCandidate>,
+    observer: Option<&ObserverGains>,
     runs: Vec<SolverRun>,
 ) -> Infeasibility {
-    let Searches { controller, smallest, observer } = searches;
-    let mut failed = Vec::new();
-    let mut nearest = NearestFeasible::default();
     let mut scratch = Vec::new();
     let b = spec.error_box.bounds();
-    match controller {
-        Search::Certified(..) => {}
-        Search::Undecided(why) => failed
-            .push(FailedCondition { condition: "undecided".into(), reason: format!("Lemma 1 + 2: {why}") }),
-        Search::Infeasible => {
-            // The smallest sigma^2 the decay-rate search starts from: the full problem's when it
-            // was solved, else the symmetric restriction's.
-            let mut known: Option<nearest::Optimum> =
-                smallest.as_ref().filter(|o| o.verdict == lmi::Verdict::Candidate).map(Into::into);
-            nearest.sigma_squared = match &smallest {
-                Some(optimum) => nearest::sigma_from_optimum(problem, optimum, b, &mut scratch),
-                None => match nearest::symmetric_smallest_sigma_squared(problem, b, &mut scratch) {
-                    nearest::Restricted::Found(s) => {
-                        known = Some(s.optimum);
-                        Some(s.suggestion)
-                    }
-                    _ => nearest::smallest_sigma_squared(problem, b, &mut scratch),
-                },
-            };
-            // A certified suggestion is a certified solution of Lemma 1 (and of the box, when
-            // imposed): without a box the failing condition can only be Lemma 2's input limit.
-            failed.push(if nearest.sigma_squared.is_some() && problem.ellipsoid_box.is_none() {
-                lemma2_failure(spec)
-            } else {
-                controller_failure(spec, problem, b, &mut scratch)
-            });
-            nearest.decay_rate = nearest::largest_decay_rate_from(problem, b, known, &mut scratch);
-        }
+    let (failed, refutation) = diagnose(spec, problem, refutation, &mut scratch);
+    let confirm = |gamma: f64, sigma_squared: f64| {
+        observer.is_some_and(|o| certifies_at(spec, gamma, sigma_squared, o))
+    };
+    let mut nearest = NearestFeasible::default();
+    if refutation.kind == refutation::RefutationKind::SigmaSquaredBound {
+        // The optimum the dual point came with (the dense method's, when its point proved the
+        // bound, sits a little above the true optimum): the suggestion is confirmed either way.
+        let optimum = smallest.as_ref().map_or(f64::NAN, |o| o.sigma_squared);
+        nearest.sigma_squared = nearest::suggest_sigma_squared(optimum, &|s| confirm(spec.decay_rate, s));
     }
-    match observer {
-        Search::Certified(..) => {}
-        Search::Undecided(why) => {
-            failed.push(FailedCondition { condition: "undecided".into(), reason: format!("Lemma 3: {why}") })
-        }
-        Search::Infeasible => {
-            failed.push(FailedCondition {
-                condition: "lemma3_observer".into(),
-                reason: format!(
-                    "no TS observer reaches the observer decay rate {} on this polytope",
-                    spec.observer.decay_rate
-                ),
-            });
-            nearest.observer_decay_rate = nearest::largest_observer_decay_rate(
-                problem.polytope,
-                spec.observer.decay_rate,
-                &mut scratch,
-            );
-        }
-    }
+    let known = smallest.as_ref().filter(|o| o.verdict == lmi::Verdict::Candidate);
+    nearest.decay_rate =
+        nearest::largest_decay_rate_from(problem, b, known.map(Into::into), &confirm, &mut scratch);
     Infeasibility {
         margin: refutation::margin_text(),
-        failed,
-        refutation: None,
+        failed: vec![failed],
+        refutation: Some(refutation),
         nearest_feasible: nearest,
         solver_runs: runs,
     }
 }
 
-/// Tells which part of Lemma 1 + 2 (+ box) has no solution, by dropping parts in turn.
-fn controller_failure(
+/// Which part of Lemma 1 + 2 (+ box) has no solution, each claim backed: "Lemma 1 fails" by an
+/// exact refutation of Lemma 1 alone (which then is the answer's proof: it says more), "the box
+/// fails" by certified gains without it.
+fn diagnose(
     spec: &ValidSpec,
     problem: &ControllerProblem,
-    b: [f64; 3],
+    refutation: Refutation,
     runs: &mut Vec<SolverRun>,
-) -> FailedCondition {
-    let lemma1 = ControllerProblem {
-        sigma_squared: SigmaSquared::Unconstrained,
-        ellipsoid_box: None,
-        ..problem.clone()
-    };
-    if !certified_controller(&lemma1, b, runs).is_certified() {
-        return FailedCondition {
-            condition: "lemma1_decay_rate".into(),
-            reason: format!(
-                "no PDC gains reach the decay rate {} on this polytope, whatever the input limit{}",
-                spec.decay_rate,
-                if problem.ellipsoid_box.is_some() {
-                    " (so no fraction of e(0) can be covered either: a smaller decay rate is the change that helps)"
-                } else {
-                    ""
-                }
-            ),
-        };
+) -> (FailedCondition, Refutation) {
+    let b = spec.error_box.bounds();
+    if refutation.kind == refutation::RefutationKind::Infeasible {
+        if let Some(lemma1) = search::refute_lemma1(problem, runs) {
+            return (lemma1_failure(spec, problem), lemma1);
+        }
     }
     if problem.ellipsoid_box.is_some() {
         let without_box = ControllerProblem { ellipsoid_box: None, ..problem.clone() };
         if certified_controller(&without_box, b, runs).is_certified() {
-            return FailedCondition {
-                condition: "ellipsoid_in_box".into(),
-                reason: "Lemma 1 + 2 hold, but no invariant ellipsoid that meets them fits inside the error box: no certificate covers the initial error e(0), which require_ellipsoid_in_box asks of the proof".into(),
-            };
+            return (
+                FailedCondition {
+                    condition: "ellipsoid_in_box".into(),
+                    reason: "Lemma 1 + 2 hold, but no invariant ellipsoid that meets them fits inside the error box: no certificate covers the initial error e(0), which require_ellipsoid_in_box asks of the proof".into(),
+                },
+                refutation,
+            );
         }
     }
-    lemma2_failure(spec)
+    if refutation.kind == refutation::RefutationKind::Infeasible {
+        return (lemma1_failure(spec, problem), refutation);
+    }
+    (lemma2_failure(spec), refutation)
+}
+
+fn lemma1_failure(spec: &ValidSpec, problem: &ControllerProblem) -> FailedCondition {
+    FailedCondition {
+        condition: "lemma1_decay_rate".into(),
+        reason: format!(
+            "no PDC gains reach the decay rate {} on this polytope, whatever the input limit{}",
+            spec.decay_rate,
+            if problem.ellipsoid_box.is_some() {
+                " (so no fraction of e(0) can be covered either: a smaller decay rate is the change that helps)"
+            } else {
+                ""
+            }
+        ),
+    }
 }
 
 fn lemma2_failure(spec: &ValidSpec) -> FailedCondition {

@@ -10,9 +10,8 @@
 //! Every value suggested here has been certified, not only solved.
 
 use super::pdc::{ControllerCandidate, ControllerProblem, Encoding, SigmaSquared};
-use super::search::{certified_controller, certified_observer, certify_candidate, SolverRun};
+use super::search::{certified_controller, certify_candidate, SolverRun};
 use crate::lmi::{SolverSettings, Verdict};
-use crate::polytope::Polytope;
 
 /// Relative resolution of the decay-rate searches.
 pub(crate) const BISECTION_RELATIVE_TOLERANCE: f64 = 1e-3;
@@ -54,12 +53,6 @@ pub(crate) enum Restricted<T> {
     Asymmetric,
 }
 
-/// A suggested sigma^2 and the optimum it was made from.
-pub(crate) struct SigmaSuggestion {
-    pub suggestion: f64,
-    pub optimum: Optimum,
-}
-
 /// A smallest sigma^2 at the requested decay rate, already solved, and how fast it grows with the
 /// decay rate there (when the solve gave it): where the root-find for the largest decay rate starts.
 #[derive(Clone, Copy, Debug)]
@@ -72,30 +65,6 @@ pub(crate) struct Optimum {
 impl From<&ControllerCandidate> for Optimum {
     fn from(c: &ControllerCandidate) -> Self {
         Self { sigma_squared: c.sigma_squared, slope: c.decay_rate_slope, lower_bound: c.lower_bound }
-    }
-}
-
-/// The smallest certified sigma^2 of Lemma 1 + 2 at `at.decay_rate` by the symmetric restriction:
-/// its optimum (the full problem's optimum is at or below it, by 1e-6 relative on the paper's
-/// polytope, and the relaxation's within 1.5% below; `core/tests/frontier.rs` holds every frontier
-/// point within 1% of infeasible), plus the headroom. Half the variables of the full problem, so
-/// about 2.5 times faster.
-pub(crate) fn symmetric_smallest_sigma_squared(
-    at: &ControllerProblem,
-    error_box: [f64; 3],
-    runs: &mut Vec<SolverRun>,
-) -> Restricted<SigmaSuggestion> {
-    match symmetric_optimum(at, runs) {
-        Restricted::Found(optimum) => {
-            match confirm_suggestion(at, optimum.sigma_squared, &[1.0, RETRY_HEADROOM], error_box, runs) {
-                Some(suggestion) => {
-                    Restricted::Found(SigmaSuggestion { suggestion, optimum: (&optimum).into() })
-                }
-                None => Restricted::NotFound,
-            }
-        }
-        Restricted::NotFound => Restricted::NotFound,
-        Restricted::Asymmetric => Restricted::Asymmetric,
     }
 }
 
@@ -223,30 +192,33 @@ pub(crate) fn sigma_from_optimum(
     None
 }
 
-/// The largest decay rate below the requested one for which Lemma 1 + 2 hold at the requested sigma^2.
-#[allow(
-    dead_code,
-    reason = "the frontier sweep calls it; `synthesize` reuses a solve via `largest_decay_rate_from`"
-)]
-pub(crate) fn largest_decay_rate(
-    problem: &ControllerProblem,
-    error_box: [f64; 3],
-    runs: &mut Vec<SolverRun>,
-) -> Option<f64> {
-    largest_decay_rate_from(problem, error_box, None, runs)
+/// Confirms a suggestion: whether a synthesis at (decay rate, sigma^2) certifies through the
+/// pipeline's own search and both certificates (`synthesis::certifies_at`).
+pub(crate) type Confirm<'a> = dyn Fn(f64, f64) -> bool + 'a;
+
+/// The suggested sigma^2 from the smallest one at the certified margin: with the headroom, then
+/// the retry's, the first that `confirm` certifies (within 0.5% of the optimum).
+pub(crate) fn suggest_sigma_squared(optimum: f64, confirm: &dyn Fn(f64) -> bool) -> Option<f64> {
+    if !optimum.is_finite() || optimum <= 0.0 {
+        return None;
+    }
+    let suggestion = optimum * (1.0 + SIGMA_HEADROOM);
+    [1.0, RETRY_HEADROOM].iter().map(|f| suggestion * f).find(|&s| confirm(s))
 }
 
-/// [`largest_decay_rate`], given the smallest sigma^2 at the requested decay rate when it is known
-/// already (`known`: the full problem's, or the symmetric restriction's, which the probes use
-/// anyway), which saves a solve.
+/// The largest decay rate below the requested one for which Lemma 1 + 2 hold at the requested
+/// sigma^2, confirmed by `confirm`, given the smallest sigma^2 at the requested decay rate when it
+/// is known already (`known`, which saves a solve). The probes only steer; the answer is the
+/// one `confirm` certifies.
 pub(crate) fn largest_decay_rate_from(
     problem: &ControllerProblem,
     error_box: [f64; 3],
     known: Option<Optimum>,
+    confirm: &Confirm,
     runs: &mut Vec<SolverRun>,
 ) -> Option<f64> {
     let SigmaSquared::Fixed(requested) = problem.sigma_squared else {
-        return bisect_decay_rate(problem, error_box, runs);
+        return bisect_decay_rate(problem, requested_or_nan(problem), confirm);
     };
     let roots = Roots { problem, requested };
     let top = match known {
@@ -255,21 +227,22 @@ pub(crate) fn largest_decay_rate_from(
     };
     if top.excess <= 0.0 {
         // The solver finds the requested rate feasible after all: no smooth crossing to look for.
-        return bisect_decay_rate(problem, error_box, runs);
+        return bisect_decay_rate(problem, requested, confirm);
     }
-    roots.largest(top, error_box, runs).or_else(|| bisect_decay_rate(problem, error_box, runs))
+    let _ = error_box;
+    roots.largest(top, confirm, runs).or_else(|| bisect_decay_rate(problem, requested, confirm))
 }
 
-/// The plain bisection, each step certified: the fallback when the root-find cannot conclude.
-fn bisect_decay_rate(
-    problem: &ControllerProblem,
-    error_box: [f64; 3],
-    runs: &mut Vec<SolverRun>,
-) -> Option<f64> {
-    largest_feasible(problem.decay_rate, |gamma| {
-        let trial = ControllerProblem { decay_rate: gamma, ..problem.clone() };
-        certified_controller(&trial, error_box, runs).is_certified()
-    })
+fn requested_or_nan(problem: &ControllerProblem) -> f64 {
+    match problem.sigma_squared {
+        SigmaSquared::Fixed(s) => s,
+        _ => f64::NAN,
+    }
+}
+
+/// The plain bisection, each step confirmed: the fallback when the root-find cannot conclude.
+fn bisect_decay_rate(problem: &ControllerProblem, requested: f64, confirm: &Confirm) -> Option<f64> {
+    largest_feasible(problem.decay_rate, |gamma| confirm(gamma, requested))
 }
 
 /// One evaluation of the root-find: `excess = ln(s*(gamma) / requested)`, `+inf` where no sigma^2
@@ -332,7 +305,7 @@ impl Roots<'_, '_> {
     /// is certified, and 1% above it the symmetric relaxation refutes it, or else one resolution
     /// step above it the full problem does. The probes use the symmetric encoding (half the cones);
     /// its "infeasible" proves nothing, so only a refutation ends the search.
-    fn largest(&self, top: Probe, error_box: [f64; 3], runs: &mut Vec<SolverRun>) -> Option<f64> {
+    fn largest(&self, top: Probe, confirm: &Confirm, runs: &mut Vec<SolverRun>) -> Option<f64> {
         let mut lo = Probe {
             gamma: 0.0,
             excess: f64::NEG_INFINITY,
@@ -360,7 +333,7 @@ impl Roots<'_, '_> {
             }
             (lo, encoding) = (confirm, Encoding::Full);
         }
-        self.certified(lo, error_box, runs)
+        (lo.gamma > 0.0 && confirm(lo.gamma, self.requested)).then_some(lo.gamma)
     }
 
     /// Whether `encoding` (the full problem or the relaxation) refutes the requested sigma^2 at
@@ -405,14 +378,6 @@ impl Roots<'_, '_> {
         }
         lo
     }
-
-    /// Certifies the bracket's lower end at the requested sigma^2 by the search a synthesis at
-    /// that decay rate runs (its probe's own point could certify it too, but a suggestion is for a
-    /// synthesis to take, so it must be one a synthesis certifies).
-    fn certified(&self, lo: Probe, error_box: [f64; 3], runs: &mut Vec<SolverRun>) -> Option<f64> {
-        let fixed = self.at(lo.gamma, SigmaSquared::Fixed(self.requested));
-        certified_controller(&fixed, error_box, runs).is_certified().then_some(lo.gamma)
-    }
 }
 
 /// The next decay rate to try: a Newton step on ln s* from the upper end where its solve gave the
@@ -435,13 +400,4 @@ fn estimate(lo: &Probe, hi: &Probe, w_lo: f64, w_hi: f64) -> f64 {
     }
     let (f_lo, f_hi) = (w_lo * lo.excess, w_hi * hi.excess);
     lo.gamma - f_lo * (hi.gamma - lo.gamma) / (f_hi - f_lo)
-}
-
-/// The largest observer decay rate below `alpha` for which Lemma 3 holds.
-pub(crate) fn largest_observer_decay_rate(
-    polytope: &Polytope,
-    alpha: f64,
-    runs: &mut Vec<SolverRun>,
-) -> Option<f64> {
-    largest_feasible(alpha, |a| certified_observer(polytope, a, runs).is_certified())
 }

@@ -96,6 +96,11 @@ pub struct ControllerCandidate {
     /// point, checked rather than trusted ([`LmiProblem::verified_lower_bound`]): what a
     /// refutation rests on. `None` where the check fails.
     pub lower_bound: Option<f64>,
+    /// The solve's dual point (svec order, the blocks of [`ControllerProblem::build`]): what an
+    /// exact refutation is made from.
+    pub dual: Vec<f64>,
+    /// For [`MarginChoice::Largest`], the margin the solve reached.
+    pub margin: Option<f64>,
     pub report: SolverReport,
 }
 
@@ -197,6 +202,7 @@ impl ControllerProblem<'_> {
         let decay_rate_slope =
             minimized.then(|| self.decay_rate_slope(encoding, &problem, &sol.x, &sol.z)).flatten();
         let lower_bound = minimized.then(|| problem.verified_lower_bound(&sol.z)).flatten();
+        let margin = layout.margin.map(|t| sol.x[t]);
         Some(ControllerCandidate {
             verdict,
             gains,
@@ -204,6 +210,8 @@ impl ControllerProblem<'_> {
             sigma_squared,
             decay_rate_slope,
             lower_bound,
+            dual: sol.z,
+            margin,
             report: sol.report,
         })
     }

@@ -2,15 +2,18 @@
 //!
 //! Each search tries the cheap encoding with the dense method first and escalates (Clarabel at
 //! early-stop accuracy, at its default tolerances, then the full encoding) only when the
-//! certificate fails or the cheap encoding finds nothing; the symmetric restriction's
-//! "infeasible" proves nothing, and the dense method never says it.
+//! certificate fails or the cheap encoding finds nothing. No solver status refutes: only an
+//! exact refutation ([`crate::certificate::refutation`]) from the full problem's dual point at
+//! the certified margin does, and what neither certifies nor refutes is undecided.
 
 use super::observer::{solve_observer, ObserverCandidate};
-use super::pdc::{ControllerCandidate, ControllerProblem, Encoding, SigmaSquared};
+use super::pdc::{ControllerCandidate, ControllerProblem, Encoding, MarginChoice, SigmaSquared};
+use super::PolytopeReport;
+use crate::certificate::refutation::{self, Refutation, RefutationKind, RefutedConditions};
 use crate::certificate::{
     certify_controller, certify_observer, ControllerCertificate, ControllerClaim, ObserverCertificate,
 };
-use crate::lmi::{SolverReport, SolverSettings, Verdict};
+use crate::lmi::{Method, SolverReport, SolverSettings, Verdict};
 use crate::polytope::Polytope;
 use serde::{Deserialize, Serialize};
 
@@ -29,9 +32,10 @@ pub struct SolverRun {
 #[derive(Clone, Debug)]
 pub enum Search<C, K> {
     Certified(C, K),
-    /// The solver proved primal infeasibility of the full conditions.
-    Infeasible,
-    /// No certified answer and no proof of infeasibility (numerical trouble).
+    /// Proven: an exact refutation (re-checked) says no certifiable point exists. A solver's
+    /// status alone never ends a search here.
+    Refuted(Box<Refutation>),
+    /// No certified answer and no proof that none exists: what was tried.
     Undecided(String),
 }
 
@@ -42,7 +46,7 @@ impl<C, K> Search<C, K> {
 }
 
 /// The settings each attempt tries in turn: the dense method, then Clarabel's early stop and its
-/// defaults (the only ones whose "infeasible" counts).
+/// defaults.
 const ACCURACIES: [SolverSettings; 3] =
     [SolverSettings::DENSE, SolverSettings::FAST, SolverSettings::ACCURATE];
 
@@ -78,7 +82,8 @@ pub(crate) fn certify_candidate(
     cert
 }
 
-/// One encoding, with each of `accuracies` in turn.
+/// One encoding, with each of `accuracies` in turn. A solver's "infeasible" ends the attempt
+/// (a more accurate solve would say the same) but refutes nothing.
 fn attempt(
     problem: &ControllerProblem,
     encoding: Encoding,
@@ -98,7 +103,7 @@ fn attempt(
         runs.push(SolverRun { stage, verdict, certified, report: candidate.report.clone() });
         match (verdict, certificate) {
             (_, Some(cert)) if cert.holds => return Search::Certified(candidate, cert),
-            (Verdict::Infeasible, _) => return Search::Infeasible,
+            (Verdict::Infeasible, _) if settings.method == Method::Clarabel => break,
             _ => {}
         }
     }
@@ -109,7 +114,8 @@ fn undecided<C, K>(last: &str) -> Search<C, K> {
     Search::Undecided(format!("the solver ended with status {last} and its answer did not pass the re-check"))
 }
 
-/// Lemma 1 + 2, certified against `error_box` (which the certificate reports on).
+/// Lemma 1 + 2, certified against `error_box` (which the certificate reports on): a search for a
+/// point, which never refutes.
 pub fn certified_controller(
     problem: &ControllerProblem,
     error_box: [f64; 3],
@@ -117,91 +123,234 @@ pub fn certified_controller(
 ) -> Search<ControllerCandidate, ControllerCertificate> {
     let last = match attempt(problem, Encoding::Symmetric, &ACCURACIES, error_box, runs) {
         Search::Certified(c, k) => return Search::Certified(c, k),
-        // The symmetric restriction's infeasibility proves nothing: the full problem decides.
-        Search::Infeasible => String::from("no solver run"),
+        Search::Refuted(r) => return Search::Refuted(r),
         Search::Undecided(last) => last,
     };
     match attempt(problem, Encoding::Full, &ACCURACIES, error_box, runs) {
         Search::Certified(c, k) => Search::Certified(c, k),
-        Search::Infeasible => Search::Infeasible,
+        Search::Refuted(r) => Search::Refuted(r),
         Search::Undecided(full) => undecided(if full == "no solver run" { &last } else { &full }),
     }
 }
 
-/// Stage name of the full problem's smallest-sigma^2 solve in the solver runs.
+/// Stage name of the full problem's smallest-sigma^2 solve at the certified margin.
 pub(crate) const SMALLEST_SIGMA_STAGE: &str = "smallest sigma^2 full";
 
-/// Stage name of the symmetric relaxation's smallest-sigma^2 solve.
-pub(crate) const SMALLEST_SIGMA_RELAXATION_STAGE: &str = "smallest sigma^2 symmetric relaxation";
+/// Stage name of the solve of the point with the most room at the requested sigma^2.
+pub(crate) const LARGEST_MARGIN_STAGE: &str = "largest margin full";
 
-/// Whether the smallest sigma^2 of the full problem or of a relaxation of it refutes `requested`:
-/// Clarabel found no solution at all, or the solve's checked lower bound exceeds `requested`
-/// (closer calls are left to a fixed-sigma^2 solve of the full problem).
-fn refutes(optimum: &ControllerCandidate, requested: f64) -> bool {
-    match optimum.verdict {
-        // Lemma 1 (with the box, when imposed) has no solution at any sigma^2.
-        Verdict::Infeasible => true,
-        Verdict::Candidate => optimum.lower_bound.is_some_and(|b| b > requested),
-        Verdict::Undecided => false,
+/// The exact refutation a solve's dual point makes, if it makes one: from an optimum of the
+/// smallest sigma^2 (a bound), or from a solver's ray of infeasibility. `conditions` describes
+/// the problem `problem` poses (Lemma 2 when it has sigma^2, the box when imposed).
+pub(crate) fn refutation_from(
+    problem: &ControllerProblem,
+    solved: &ControllerCandidate,
+) -> Result<Refutation, String> {
+    // Any dual point is worth checking: the dense method at the certified margin stalls on its
+    // dual residual (3e-7 on the paper's request, where it asks 1e-7) at a gap of 7e-8, and its
+    // point, corrected exactly, still proves a bound. The check decides, not the status.
+    let kind = match solved.verdict {
+        Verdict::Infeasible => RefutationKind::Infeasible,
+        _ if problem.sigma_squared == SigmaSquared::Minimize => RefutationKind::SigmaSquaredBound,
+        _ => {
+            return Err(format!(
+                "the solve ended {}: no ray of infeasibility to refute with",
+                solved.report.status
+            ))
+        }
+    };
+    if solved.dual.is_empty() || !solved.dual.iter().all(|v| v.is_finite()) {
+        return Err(format!("the solve ended {} without a finite dual point", solved.report.status));
+    }
+    let premises = PolytopeReport::new(problem.polytope).premises;
+    let lemma2 = problem.sigma_squared != SigmaSquared::Unconstrained;
+    // Lemma 1 alone is homogeneous: X >= I fixes its scale (as `ControllerProblem::build` does).
+    let floor =
+        if lemma2 || problem.ellipsoid_box.is_some() { refutation::margin_text() } else { "1".into() };
+    let conditions = RefutedConditions {
+        premises,
+        decay_rate: problem.decay_rate,
+        initial_error: lemma2.then_some(problem.initial_error),
+        ellipsoid_box: problem.ellipsoid_box,
+        x_floor: floor,
+    };
+    refutation::refute(kind, conditions, &solved.dual)
+}
+
+/// The smallest sigma^2 of the full problem at the certified margin: the dense method, Clarabel
+/// accurately where it does not converge or where its dual point proves nothing. Returns the
+/// optimum (for the suggestions) and the exact refutation it makes, if any.
+pub(crate) fn smallest_sigma_decided(
+    problem: &ControllerProblem,
+    runs: &mut Vec<SolverRun>,
+    tried: &mut Vec<String>,
+) -> (Option<ControllerCandidate>, Option<Result<Refutation, String>>) {
+    let minimize = ControllerProblem {
+        sigma_squared: SigmaSquared::Minimize,
+        margin: MarginChoice::Certified,
+        ..problem.clone()
+    };
+    let mut best: (Option<ControllerCandidate>, Option<Result<Refutation, String>>) = (None, None);
+    for settings in [SolverSettings::DENSE, SolverSettings::ACCURATE] {
+        let Some(solved) = minimize.solve(Encoding::Full, settings) else { break };
+        runs.push(SolverRun {
+            stage: SMALLEST_SIGMA_STAGE.into(),
+            verdict: solved.verdict,
+            certified: false,
+            report: solved.report.clone(),
+        });
+        let refutation = refutation_from(&minimize, &solved);
+        tried.push(format!(
+            "smallest sigma^2 at margin {} (full encoding, {:?}): {}{}",
+            refutation::margin_text(),
+            settings.method,
+            solved.report.status,
+            match &refutation {
+                Ok(r) => format!(", refutation proven: {}", r.statement),
+                Err(why) => format!(", no refutation ({why})"),
+            }
+        ));
+        let proven = refutation.is_ok();
+        let better = best.0.as_ref().is_none_or(|b| b.verdict != Verdict::Candidate);
+        if better && solved.sigma_squared.is_finite() {
+            best.0 = Some(solved);
+        }
+        best.1 = Some(refutation);
+        if proven {
+            break;
+        }
+    }
+    best
+}
+
+/// An exact refutation of Lemma 1 alone at `problem.decay_rate` (no box, any input): from
+/// Clarabel's ray of infeasibility of the full problem at the certified margin, made exact.
+/// `None` where Clarabel finds a point or its ray proves nothing.
+pub(crate) fn refute_lemma1(problem: &ControllerProblem, runs: &mut Vec<SolverRun>) -> Option<Refutation> {
+    let lemma1 = ControllerProblem {
+        sigma_squared: SigmaSquared::Unconstrained,
+        ellipsoid_box: None,
+        margin: MarginChoice::Certified,
+        ..problem.clone()
+    };
+    let solved = lemma1.solve(Encoding::Full, SolverSettings::ACCURATE)?;
+    runs.push(SolverRun {
+        stage: "lemma1 full".into(),
+        verdict: solved.verdict,
+        certified: false,
+        report: solved.report.clone(),
+    });
+    refutation_from(&lemma1, &solved).ok()
+}
+
+/// Whether a refutation proves the request at `requested` sigma^2 infeasible.
+fn refutes(refutation: &Refutation, requested: f64) -> bool {
+    match refutation.kind {
+        RefutationKind::Infeasible => true,
+        RefutationKind::SigmaSquaredBound => {
+            refutation.sigma_squared_lower_bound.is_some_and(|b| b > requested)
+        }
     }
 }
 
-/// [`certified_controller`] for a fixed sigma^2, deciding with accurate solves of the smallest
-/// sigma^2 where the dense method finds no certified point of the symmetric restriction: the
-/// symmetric relaxation's first, then the full problem's. Either refutes the request (a checked
-/// lower bound on its smallest sigma^2 above it, or no solution at all); the full problem's, when
-/// it was solved, is also where the nearest feasible settings start, so it is returned for them. Clarabel is not asked about
-/// the restriction: its "infeasible" would prove nothing, and a feasible request the dense method
-/// misses still gets its table from the full problem's search below.
-pub(crate) fn certified_controller_or_smallest_sigma(
+/// The point with the most room at the requested sigma^2 (one margin variable on every LMI,
+/// maximised): where it beats the certified margin, its gains certify; it finds the points
+/// between s*(1e-6) and s*(2e-6) that the search margin misses.
+fn largest_margin_point(
     problem: &ControllerProblem,
     error_box: [f64; 3],
     runs: &mut Vec<SolverRun>,
-) -> (Search<ControllerCandidate, ControllerCertificate>, Option<ControllerCandidate>) {
+    tried: &mut Vec<String>,
+) -> Option<(ControllerCandidate, ControllerCertificate)> {
+    let roomy = ControllerProblem { margin: MarginChoice::Largest, ..problem.clone() };
+    for settings in [SolverSettings::DENSE, SolverSettings::ACCURATE] {
+        let candidate = roomy.solve(Encoding::Full, settings)?;
+        let certificate = (candidate.verdict == Verdict::Candidate)
+            .then(|| certify_candidate(problem, &candidate, error_box));
+        let certified = certificate.as_ref().is_some_and(|c| c.holds);
+        runs.push(SolverRun {
+            stage: LARGEST_MARGIN_STAGE.into(),
+            verdict: candidate.verdict,
+            certified,
+            report: candidate.report.clone(),
+        });
+        tried.push(format!(
+            "the point with the most room at the requested sigma^2 (full encoding, {:?}): {}, margin {:.3e}, {}",
+            settings.method,
+            candidate.report.status,
+            candidate.margin.unwrap_or(f64::NAN),
+            if certified { "certified" } else { "not certified at the margin" }
+        ));
+        if let Some(cert) = certificate.filter(|c| c.holds) {
+            return Some((candidate, cert));
+        }
+    }
+    None
+}
+
+/// How the decision on a fixed-sigma^2 request ended.
+pub(crate) struct Decision {
+    pub search: Search<ControllerCandidate, ControllerCertificate>,
+    /// The full problem's smallest sigma^2 at the certified margin, when it was solved: where the
+    /// nearest feasible settings start.
+    pub smallest: Option<ControllerCandidate>,
+    /// What was tried, for an undecided answer.
+    pub tried: Vec<String>,
+}
+
+/// [`certified_controller`] for a fixed sigma^2, deciding: the dense method on the symmetric
+/// restriction first (most feasible requests end there); else the smallest sigma^2 of the full
+/// problem at the certified margin, whose dual point, made exact, refutes the request when its
+/// bound exceeds it (or, where the solver finds no solution at all, its ray proves that); else
+/// the point with the most room at the requested sigma^2, then the full search. Undecided only
+/// when none of these settles it.
+pub(crate) fn decide_controller(
+    problem: &ControllerProblem,
+    error_box: [f64; 3],
+    runs: &mut Vec<SolverRun>,
+) -> Decision {
+    let mut tried = Vec::new();
     let SigmaSquared::Fixed(requested) = problem.sigma_squared else {
-        return (certified_controller(problem, error_box, runs), None);
+        let search = certified_controller(problem, error_box, runs);
+        return Decision { search, smallest: None, tried };
     };
     if let Search::Certified(c, k) =
         attempt(problem, Encoding::Symmetric, &[SolverSettings::DENSE], error_box, runs)
     {
-        return (Search::Certified(c, k), None);
+        return Decision { search: Search::Certified(c, k), smallest: None, tried };
     }
-    let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..problem.clone() };
-    // The symmetric relaxation (half the full problem's cones) refutes most infeasible requests:
-    // its smallest sigma^2 is at most 1.5% below the full problem's on the paper's polytope.
-    let record = |runs: &mut Vec<SolverRun>, c: &ControllerCandidate| {
-        runs.push(SolverRun {
-            stage: SMALLEST_SIGMA_RELAXATION_STAGE.into(),
-            verdict: c.verdict,
-            certified: false,
-            report: c.report.clone(),
-        })
-    };
-    let relaxed = minimize
-        .solve_dense_first(Encoding::SymmetricRelaxation, SolverSettings::ACCURATE, |c| record(runs, c));
-    if let Some(relaxed) = relaxed {
-        if refutes(&relaxed, requested) {
-            return (Search::Infeasible, None);
+    tried.push(
+        "the symmetric restriction by the dense method at the search margin: no certified point".into(),
+    );
+    let (smallest, refutation) = smallest_sigma_decided(problem, runs, &mut tried);
+    if let Some(Ok(r)) = refutation {
+        if refutes(&r, requested) {
+            return Decision { search: Search::Refuted(Box::new(r)), smallest, tried };
         }
     }
-    let Some(optimum) = minimize.solve(Encoding::Full, SolverSettings::ACCURATE) else {
-        return (certified_controller(problem, error_box, runs), None);
-    };
-    runs.push(SolverRun {
-        stage: SMALLEST_SIGMA_STAGE.into(),
-        verdict: optimum.verdict,
-        certified: false,
-        report: optimum.report.clone(),
-    });
-    if refutes(&optimum, requested) {
-        return (Search::Infeasible, Some(optimum));
+    if let Some((c, k)) = largest_margin_point(problem, error_box, runs, &mut tried) {
+        return Decision { search: Search::Certified(c, k), smallest, tried };
     }
-    let search = match attempt(problem, Encoding::Full, &ACCURACIES, error_box, runs) {
+    let search = match attempt(problem, Encoding::Full, &ACCURACIES[1..], error_box, runs) {
         Search::Certified(c, k) => Search::Certified(c, k),
-        Search::Infeasible => Search::Infeasible,
-        Search::Undecided(last) => undecided(&last),
+        Search::Refuted(r) => Search::Refuted(r),
+        Search::Undecided(last) => {
+            tried.push(format!(
+                "the full encoding by Clarabel at the search margin: {last}, no certified point"
+            ));
+            Search::Undecided(format!(
+                "no certified point at sigma^2 = {requested}, and no exact refutation below it{}",
+                match &smallest {
+                    Some(s) if s.verdict == Verdict::Candidate => format!(
+                        " (the smallest sigma^2 at the certified margin is about {:.6}, within the solver's reach of the request)",
+                        s.sigma_squared
+                    ),
+                    _ => String::new(),
+                }
+            ))
+        }
     };
-    (search, Some(optimum))
+    Decision { search, smallest, tried }
 }
 
 /// Lemma 3 at observer decay rate `alpha`, certified.
@@ -223,11 +372,13 @@ pub fn certified_observer(
             certified,
             report: candidate.report.clone(),
         });
-        match (candidate.verdict, certificate) {
-            (_, Some(cert)) if cert.holds => return Search::Certified(candidate, cert),
-            (Verdict::Infeasible, _) => return Search::Infeasible,
-            _ => {}
+        // Lemma 3 with C = I holds at every decay rate (P = I, N_j = c I for c large), so a
+        // solver's "infeasible" here is numerical trouble, never an answer.
+        if let Some(cert) = certificate.filter(|c| c.holds) {
+            return Search::Certified(candidate, cert);
         }
     }
-    Search::Undecided(format!("the solver ended with status {last} and its answer did not pass the re-check"))
+    Search::Undecided(format!(
+        "Lemma 3: the solver ended with status {last} and its answer did not pass the re-check"
+    ))
 }
