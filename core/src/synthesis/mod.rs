@@ -535,8 +535,9 @@ mod tests {
     use crate::input::from_json;
     use crate::specification::Specification;
 
-    /// Lemma 3 on its own thread changes nothing but the time: the same gains, Lyapunov matrices
-    /// and verdicts, the solver runs in the same order, for a feasible and an infeasible request.
+    /// Lemma 3 on its own thread changes nothing but the time: the same gains, Lyapunov matrices,
+    /// guarantee, refutation and suggestions, the solver runs in the same order, on 1, 2 and 4
+    /// threads, for a feasible and an infeasible request.
     #[test]
     fn two_threads_give_the_same_outcome_as_one() {
         for text in [
@@ -553,17 +554,25 @@ mod tests {
                 };
                 runs.iter().map(|r| format!("{} {:?} {}", r.stage, r.verdict, r.report.iterations)).collect()
             };
-            let (one, two) = (synthesize_on(&spec, 1), synthesize_on(&spec, 2));
-            assert_eq!(stages(&one), stages(&two));
-            match (&one, &two) {
-                (Outcome::Certified(a), Outcome::Certified(b)) => {
-                    assert_eq!((&a.controller, &a.observer), (&b.controller, &b.observer));
-                    assert!(a.certificate.holds && b.certificate.holds);
+            let one = synthesize_on(&spec, 1);
+            for threads in [2, 4] {
+                let other = synthesize_on(&spec, threads);
+                assert_eq!(stages(&one), stages(&other));
+                match (&one, &other) {
+                    (Outcome::Certified(a), Outcome::Certified(b)) => {
+                        assert_eq!(
+                            (&a.controller, &a.observer, &a.guarantee),
+                            (&b.controller, &b.observer, &b.guarantee)
+                        );
+                        assert!(a.certificate.holds && b.certificate.holds);
+                    }
+                    (Outcome::Infeasible(a), Outcome::Infeasible(b)) => {
+                        assert_eq!((&a.failed, &a.nearest_feasible), (&b.failed, &b.nearest_feasible));
+                        assert_eq!(a.refutation, b.refutation);
+                        assert!(a.refutation.is_some(), "an infeasible answer carries its proof");
+                    }
+                    _ => panic!("the outcomes differ in kind on {threads} threads"),
                 }
-                (Outcome::Infeasible(a), Outcome::Infeasible(b)) => {
-                    assert_eq!((&a.failed, &a.nearest_feasible), (&b.failed, &b.nearest_feasible));
-                }
-                _ => panic!("the outcomes differ in kind"),
             }
             assert!(!stages(&one).is_empty());
         }
