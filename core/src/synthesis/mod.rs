@@ -456,10 +456,12 @@ fn explain(
     if refutation.kind == refutation::RefutationKind::SigmaSquaredBound {
         // The optimum the dual point came with (the dense method's, when its point proved the
         // bound, sits a little above the true optimum): the suggestion is confirmed either way.
-        let optimum = smallest.as_ref().map_or(f64::NAN, |o| o.sigma_squared);
+        // The proven bound is below the optimum: the larger of the two is the better start.
+        let solved = smallest.as_ref().map_or(f64::NAN, |o| o.sigma_squared);
+        let optimum = refutation.sigma_squared_lower_bound.map_or(solved, |b| solved.max(b));
         nearest.sigma_squared = nearest::suggest_sigma_squared(optimum, &|s| confirm(spec.decay_rate, s));
     }
-    let known = smallest.as_ref().filter(|o| o.verdict == lmi::Verdict::Candidate);
+    let known = smallest.as_ref().filter(|o| o.verdict != lmi::Verdict::Infeasible && o.sigma_squared.is_finite());
     nearest.decay_rate =
         nearest::largest_decay_rate_from(problem, b, known.map(Into::into), &confirm, &mut scratch);
     Infeasibility {

@@ -198,7 +198,12 @@ impl ControllerProblem<'_> {
         } else {
             Verdict::Undecided
         };
-        let minimized = self.sigma_squared == SigmaSquared::Minimize && verdict == Verdict::Candidate;
+        // A dense solve that stalled on its dual residual near the optimum still steers: its slope
+        // and checked bound are worth having (the bound is checked, the slope only steers).
+        let minimized = self.sigma_squared == SigmaSquared::Minimize
+            && sol.verdict != Verdict::Infeasible
+            && sigma_squared.is_finite()
+            && (verdict == Verdict::Candidate || settings.method == crate::lmi::Method::Dense);
         let decay_rate_slope =
             minimized.then(|| self.decay_rate_slope(encoding, &problem, &sol.x, &sol.z)).flatten();
         let lower_bound = minimized.then(|| problem.verified_lower_bound(&sol.z)).flatten();
