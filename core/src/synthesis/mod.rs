@@ -461,7 +461,8 @@ fn explain(
         let optimum = refutation.sigma_squared_lower_bound.map_or(solved, |b| solved.max(b));
         nearest.sigma_squared = nearest::suggest_sigma_squared(optimum, &|s| confirm(spec.decay_rate, s));
     }
-    let known = smallest.as_ref().filter(|o| o.verdict != lmi::Verdict::Infeasible && o.sigma_squared.is_finite());
+    let known =
+        smallest.as_ref().filter(|o| o.verdict != lmi::Verdict::Infeasible && o.sigma_squared.is_finite());
     nearest.decay_rate =
         nearest::largest_decay_rate_from(problem, b, known.map(Into::into), &confirm, &mut scratch);
     Infeasibility {
@@ -484,6 +485,9 @@ fn diagnose(
 ) -> (FailedCondition, Refutation) {
     let b = spec.error_box.bounds();
     if refutation.kind == refutation::RefutationKind::Infeasible {
+        if refutation.conditions.initial_error.is_none() {
+            return (lemma1_failure(spec, problem), refutation);
+        }
         if let Some(lemma1) = search::refute_lemma1(problem, runs) {
             return (lemma1_failure(spec, problem), lemma1);
         }

@@ -199,7 +199,14 @@ pub(crate) fn smallest_sigma_decided(
             certified: false,
             report: solved.report.clone(),
         });
-        let refutation = refutation_from(&minimize, &solved);
+        let refutation = match lemma1_ray(&minimize, &solved) {
+            // Without the box, a ray of infeasibility of Lemma 1 + 2 is one of Lemma 1 alone (see
+            // `lemma1_ray`): the stronger statement, at no extra solve.
+            Some((lemma1, ray)) => {
+                refutation_from(&lemma1, &ray).or_else(|_| refutation_from(&minimize, &solved))
+            }
+            None => refutation_from(&minimize, &solved),
+        };
         tried.push(format!(
             "smallest sigma^2 at margin {} (full encoding, {:?}): {}{}",
             refutation::margin_text(),
@@ -221,6 +228,42 @@ pub(crate) fn smallest_sigma_decided(
         }
     }
     best
+}
+
+/// Lemma 1 alone, with its ray of infeasibility, from a ray of the smallest-sigma^2 problem
+/// without the box. Lemma 2 cannot make that problem infeasible (sigma^2 is free and X scales),
+/// and in its ray the sigma^2 equation `sum tr Z22_i = 0` forces every Z22_i, hence every Z12_i,
+/// to vanish: the input blocks and the initial-error block only add positive semidefinite terms
+/// to X's equation. Folding them into X's floor (its dual `Z_x + sum Z11_i + Z_e[1.., 1..]`) leaves
+/// a ray of Lemma 1 with X >= I. `None` where the layout does not apply.
+fn lemma1_ray<'a>(
+    problem: &ControllerProblem<'a>,
+    solved: &ControllerCandidate,
+) -> Option<(ControllerProblem<'a>, ControllerCandidate)> {
+    let rules = crate::polytope::RULES;
+    let (floor, tuan, initial, input) = (6, rules * rules * 6, 10, 15);
+    if solved.verdict != Verdict::Infeasible
+        || problem.ellipsoid_box.is_some()
+        || problem.sigma_squared == SigmaSquared::Unconstrained
+        || solved.dual.len() != floor + tuan + initial + rules * input
+    {
+        return None;
+    }
+    let z = &solved.dual;
+    let mut x_floor: Vec<f64> = z[..floor].to_vec();
+    // svec of a 3x3 is the first six entries of the svec of a 5x5 (upper triangle by columns);
+    // the initial-error block's X is its rows and columns 1..=3.
+    let e = floor + tuan;
+    let initial_x = [z[e + 2], z[e + 4], z[e + 5], z[e + 7], z[e + 8], z[e + 9]];
+    for (k, v) in x_floor.iter_mut().enumerate() {
+        *v += initial_x[k];
+        for i in 0..rules {
+            *v += z[e + initial + i * input + k];
+        }
+    }
+    x_floor.extend_from_slice(&z[floor..floor + tuan]);
+    let lemma1 = ControllerProblem { sigma_squared: SigmaSquared::Unconstrained, ..problem.clone() };
+    Some((lemma1, ControllerCandidate { dual: x_floor, ..solved.clone() }))
 }
 
 /// An exact refutation of Lemma 1 alone at `problem.decay_rate` (no box, any input): from
