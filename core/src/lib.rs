@@ -67,6 +67,7 @@ pub use trajectory::{fit, TrajectoryReport, TrajectoryRequest};
 /// checking one of them. The pipeline is the way to a table.
 pub mod stages {
     pub use crate::certificate::exact::{ldl_positive_definite, prove_exact, ExactCertificate, ExactClaim};
+    pub use crate::certificate::refutation::bench_support::DualInput;
     pub use crate::certificate::{certify_controller, certify_observer, ControllerClaim};
     pub use crate::given_gains::GainSet;
     pub use crate::lmi::{Method, SolverSettings, Verdict};

@@ -266,7 +266,7 @@ struct Scale {
 /// An f64 as an exact dyadic rational `numerator / 2^k`, checked exact: `(numerator, k)`.
 /// IEEE 754 decoding gives `v = sign mantissa 2^exponent` exactly (what [`BigRational::from_float`]
 /// does, without its gcd); the check multiplies back in f64, where powers of two scale exactly.
-fn dyadic(v: f64) -> Option<(BigInt, u64)> {
+pub(crate) fn dyadic(v: f64) -> Option<(BigInt, u64)> {
     if !v.is_finite() {
         return None;
     }
@@ -363,14 +363,15 @@ struct Integers {
     ellipsoid_box: Option<Vec<BigInt>>,
 }
 
-fn read(claim: &ExactClaim) -> Result<Integers, String> {
-    let mut rd = Reader { values: Vec::new(), error: None };
-    if claim.premises.len() != 4 || claim.premises.iter().zip(PREMISES).any(|(p, name)| p.name != name) {
-        let names: Vec<&str> = claim.premises.iter().map(|p| p.name.as_str()).collect();
+/// Checks the premise names and reads their bounds into `rd`, mu_min lowered: the indices of
+/// each premise's (lo, hi).
+fn read_premises(rd: &mut Reader, premises: &[PremiseBounds]) -> Result<Vec<(usize, usize)>, String> {
+    if premises.len() != 4 || premises.iter().zip(PREMISES).any(|(p, name)| p.name != name) {
+        let names: Vec<&str> = premises.iter().map(|p| p.name.as_str()).collect();
         return Err(format!("premises: expected {PREMISES:?}, the table has {names:?}"));
     }
     let mut bounds = Vec::new();
-    for (p, pb) in claim.premises.iter().enumerate() {
+    for (p, pb) in premises.iter().enumerate() {
         let lo = rd.number(|| format!("premises[{p}].lo"), pb.lo);
         let hi = rd.number(|| format!("premises[{p}].hi"), pb.hi);
         bounds.push((lo, hi));
@@ -380,6 +381,24 @@ fn read(claim: &ExactClaim) -> Result<Integers, String> {
     let (n, e) = rd.values[mu_lo].clone();
     let lowered = &n * ((BigInt::one() << MU_MIN_ROUNDING_BITS) - n.signum());
     rd.values[mu_lo] = (lowered, e + u64::from(MU_MIN_ROUNDING_BITS));
+    Ok(bounds)
+}
+
+/// The premise bounds exactly as the proof reads them (w_r, v_r_sinc_e_theta, e_y, e_x; each
+/// `(lo, hi)` as `(numerator, k)` with value `numerator / 2^k`), mu_min lowered by a relative
+/// 2^-40: the polytope a refutation is about too.
+pub(crate) fn proven_premises(premises: &[PremiseBounds]) -> Result<Vec<[(BigInt, u64); 2]>, String> {
+    let mut rd = Reader { values: Vec::new(), error: None };
+    let bounds = read_premises(&mut rd, premises)?;
+    if let Some(e) = rd.error {
+        return Err(e);
+    }
+    Ok(bounds.iter().map(|&(lo, hi)| [rd.values[lo].clone(), rd.values[hi].clone()]).collect())
+}
+
+fn read(claim: &ExactClaim) -> Result<Integers, String> {
+    let mut rd = Reader { values: Vec::new(), error: None };
+    let bounds = read_premises(&mut rd, claim.premises)?;
     let f = rd.matrices("controller.gains", claim.controller_gains, 2, 3);
     let x = rd.matrix("controller.lyapunov_x", claim.lyapunov_x, 3, 3);
     let k = rd.matrices("observer.gains", claim.observer_gains, 3, 3);
@@ -432,7 +451,7 @@ fn read(claim: &ExactClaim) -> Result<Integers, String> {
 }
 
 /// The upper triangle (00, 01, 02, 11, 12, 22) of a symmetric 3x3 integer matrix.
-type Sym3 = [BigInt; 6];
+pub(crate) type Sym3 = [BigInt; 6];
 const UPPER: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
 
 /// `k (h + h')` of a 3x3 `h`.
@@ -443,7 +462,7 @@ fn sym_sum(h: &Mat, k: &BigInt) -> Sym3 {
 /// Positive definiteness of a symmetric 3x3 integer matrix by the same fraction-free elimination
 /// as [`integer_positive_definite`], unrolled: the pivots `s00`, `s00 s11 - s01^2` and, for the
 /// last, `s00` times the determinant (the exact division by `s00 > 0` does not change its sign).
-fn sym3_positive_definite(s: &Sym3) -> bool {
+pub(crate) fn sym3_positive_definite(s: &Sym3) -> bool {
     if !s[0].is_positive() {
         return false;
     }

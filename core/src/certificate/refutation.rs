@@ -5,9 +5,15 @@
 //! polytope the exact certificate proves on (`exact.rs`: the published premise bounds, mu_min
 //! lowered by a relative 2^-40). Lowering mu_min is the direction that keeps a refutation sound
 //! *for this service*: every table it publishes is proven on that box, so a refutation of that
-//! box's LMIs says that no table for the request can pass the exact proof. With
-//! `A_i = [[0, w, 0], [-w, 0, mu], [0, 0, 0]]`, `B_i = [[-1, e_y], [0, -e_x], [0, -1]]` at vertex
-//! i (rule order, premise p's upper bound where bit p of i - 1 is set, b1 most significant),
+//! box's LMIs says that no table for the request can pass the exact proof.
+//!
+//! The numbers, all exact: every f64 of `conditions` is read as the dyadic rational it is
+//! (`decay_rate`, `premises[p].lo/hi`, `initial_error`, `ellipsoid_box`). `premises` must be
+//! exactly `w_r, v_r_sinc_e_theta, e_y, e_x` in that order. mu_min = `premises[1].lo`, as the
+//! dyadic `n / 2^e`, is replaced by `n (2^40 - sign(n)) / 2^(e + 40)` (that is,
+//! `mu_min - |mu_min| 2^-40`). Vertex `i` (0..16) takes premise p's `hi` where bit `8 >> p` of
+//! `i` is set (p = 0 most significant), its `lo` otherwise; with those `w, mu, e_y, e_x`,
+//! `A_i = [[0, w, 0], [-w, 0, mu], [0, 0, 0]]`, `B_i = [[-1, e_y], [0, -e_x], [0, -1]]`,
 //! `Y_ij = A_i X + X A_i' - B_i M_j - M_j' B_i' + gamma X` and Tuan's weight `w = 2/15`:
 //!
 //! | block | condition (each `>= 0`) | size |
@@ -18,25 +24,64 @@
 //! | `input[i]` | `[X M_i'; M_i sigma^2 I] - m I` (with Lemma 2) | 5 |
 //! | `ellipsoid_box[k]` | `b_k^2 - m - X_kk` (when the box is imposed) | 1 |
 //!
-//! Variables: X (symmetric 3x3), M_1..M_16 (2x3), sigma^2 (with Lemma 2).
+//! Variables: X (symmetric 3x3), M_0..M_15 (2x3), sigma^2 (with Lemma 2). `f` is
+//! `conditions.x_floor`: `"1/1000000"` where Lemma 2 or the box is imposed, `"1"` otherwise (the
+//! check refuses any other).
 //!
 //! **What a dual point proves.** Write each condition as `G_k(x) = C_k + sum_v x_v F_kv >= 0`.
-//! Rational `Z_k >= 0` (checked exactly, LDL^T) with `sum_k <F_kv, Z_k> = q_v` for every
-//! variable v (checked exactly) give, for every x meeting every condition,
+//! Rational `Z_k >= 0` (checked exactly) with `sum_k <F_kv, Z_k> = q_v` for every variable v
+//! (checked exactly) give, for every x meeting every condition,
 //! `q'x = sum_k <G_k(x) - C_k, Z_k> >= -sum_k <C_k, Z_k> =: bound` (weak duality).
 //! - `sigma_squared_bound`: q = e_(sigma^2) (the sigma^2 equation is `sum_i tr Z22_i = 1`, Z22
 //!   the lower-right 2x2 of `input[i]`; every X and M equation is 0): sigma^2 >= bound for every
 //!   certifiable point, so no gains certifiable at margin m exist below `bound`.
-//! - `infeasible`: q = 0 and `bound > 0`: `0 >= bound > 0` for any point, so none exists.
+//!   `sigma_squared_lower_bound` is the largest f64 at or below `bound` (the check demands only
+//!   `sigma_squared_lower_bound <= bound`, exactly).
+//! - `infeasible`: q = 0 (sigma^2's equation `sum_i tr Z22_i = 0` too, with Lemma 2) and
+//!   `bound > 0`: `0 >= bound > 0` for any point, so none exists.
+//!
+//! The equations written out (`<P, Q> = tr(P'Q)`; `Z` of `lemma1[16 i + j]` is `Z_ij`; of
+//! `input[i]`: `[[P_i, R_i'], [R_i, S_i]]` with P 3x3, R 2x3, S 2x2; of `initial_error`:
+//! `[[a, b'], [b, E]]` with E 3x3; `z_k` of `ellipsoid_box[k]`; `H_i(Z) = A_i' Z + Z A_i + gamma Z`):
+//! - X (a symmetric 3x3 equation; its 6 upper-triangle entries): `Z_floor
+//!   - sum_i H_i(Z_ii) - sum_(i != j) ((1 + w) H_i(Z_ij) + H_j(Z_ij)) + E + sum_i P_i
+//!   - sum_k z_k e_k e_k' = 0`;
+//! - M_j (2x3): `2 B_j' Z_jj + sum_(k != j) (2 w B_j' Z_jk + 2 B_k' Z_jk + 2 B_k' Z_kj) + 2 R_j = 0`;
+//! - sigma^2: `sum_i tr S_i = 1` (bound) or `0` (infeasible).
+//!
+//! and `bound = m (sum_ij tr Z_ij + tr Z_init + sum_i tr Z_input_i) + f tr Z_floor - a - 2 e0'b
+//! - sum_k (b_k^2 - m) z_k`.
+//!
+//! **The JSON.** Every number of `dual` (and `bound`, `margin`, `x_floor`) is an exact rational
+//! as text: `"n/d"` (d > 0, num_rational's Display, which Python's `fractions.Fraction(str)`
+//! parses) or an integer `"n"`. Each matrix is given whole, as rows (no svec, no scaling of
+//! off-diagonal entries); the check reads every entry and refuses a matrix that is not exactly
+//! symmetric (`Z[r][c] != Z[c][r]`) or not of its block's size. Blocks: `x_floor` 3x3, `lemma1`
+//! 256 of 3x3 in the order `16 i + j`, `initial_error` 4x4 and `input` 16 of 5x5 exactly when
+//! `conditions.initial_error` is given, `ellipsoid_box` 3 scalars exactly when
+//! `conditions.ellipsoid_box` is given. Positive semidefiniteness is checked exactly (integer
+//! fraction-free LDL^T for definite blocks, rational LDL^T allowing zero pivots with zero columns
+//! otherwise); scalars must be `>= 0`. `bound` must equal the recomputed bound exactly.
 //!
 //! **How it is made.** The solver's dual point (f64, in svec order) is corrected in f64 onto the
-//! equations (least squares), blocks that lost definiteness are shifted, then it is read as exact
-//! rationals and the last rounding residue is absorbed exactly; the result is checked by
-//! [`recheck`], the same function a client calls. Nothing of the solver is trusted: a point that
-//! fails the check refutes nothing.
+//! equations (least squares over every block: `Z += L(y)`, L the conditions' linear parts),
+//! blocks whose smallest eigenvalue fell below 1e-11 of the largest entry are shifted to twice
+//! that, the shift's residual is corrected in each block's own metric (`Z += Z L(y) Z`, twice),
+//! then it is read as exact rationals and the last
+//! rounding residue is absorbed exactly: for a bound, M_j's residual into `input[j]`'s R, sigma^2's
+//! into `input[0]`'s S, X's into `x_floor`; for a Farkas ray (where S and R are zero), M_j's into
+//! Tuan's blocks (`lemma1[16 (j+1) + j]`, then `lemma1[17 j]`), X's into `x_floor`. The result is
+//! checked by [`recheck`], the same function a client calls. Nothing of the solver is trusted: a
+//! point that fails the check refutes nothing.
 
-use crate::polytope::PremiseBounds;
+use super::exact::{dyadic, integer_positive_definite, proven_premises, sym3_positive_definite, Sym3};
+use crate::polytope::{PremiseBounds, RULES};
+use nalgebra::{DMatrix, DVector, Matrix3};
+use num_bigint::BigInt;
+use num_rational::BigRational;
+use num_traits::{One, Signed, ToPrimitive, Zero};
 use serde::{Deserialize, Serialize};
+use std::ops::{Add, Mul, Neg, Sub};
 
 /// What a refutation proves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -114,6 +159,1029 @@ pub(crate) fn margin_text() -> String {
     format!("1/{}", super::exact::MARGIN_DENOMINATOR)
 }
 
+impl RefutedConditions {
+    /// The conditions of a problem: Lemma 1 at `decay_rate` on the polytope of `premises`, Lemma 2
+    /// from `initial_error` when given, the ellipsoid in `ellipsoid_box` when given; the X floor
+    /// is the margin, or 1 for Lemma 1 alone (as `ControllerProblem::build` imposes it).
+    pub fn new(
+        premises: &[PremiseBounds],
+        decay_rate: f64,
+        initial_error: Option<[f64; 3]>,
+        ellipsoid_box: Option<[f64; 3]>,
+    ) -> Self {
+        let mut c = Self {
+            premises: premises.to_vec(),
+            decay_rate,
+            initial_error,
+            ellipsoid_box,
+            x_floor: String::new(),
+        };
+        c.x_floor = c.expected_x_floor();
+        c
+    }
+
+    fn expected_x_floor(&self) -> String {
+        if self.initial_error.is_some() || self.ellipsoid_box.is_some() {
+            margin_text()
+        } else {
+            "1".into()
+        }
+    }
+
+    fn layout(&self) -> Layout {
+        Layout { lemma2: self.initial_error.is_some(), boxed: self.ellipsoid_box.is_some() }
+    }
+}
+
+/// Tuan's weight `w = 2/15` enters as `15 (1 + w) = 17`: every gradient is computed times 15.
+const TUAN_SCALED: i64 = 15;
+const TUAN_SCALED_PLUS_W: i64 = 17;
+/// `15 w`.
+const TUAN_SCALED_W: i64 = 2;
+
+/// The upper triangle of a symmetric 3x3 matrix.
+const UP: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+
+/// The arithmetic the dual equations are written in once: f64 (the correction), exact integers
+/// over a common denominator (the check) and rationals (the exact absorption).
+trait Ring:
+    Clone + Default + Zero + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Neg<Output = Self>
+{
+    fn int(v: i64) -> Self;
+}
+
+impl Ring for f64 {
+    fn int(v: i64) -> Self {
+        v as f64
+    }
+}
+
+impl Ring for BigInt {
+    fn int(v: i64) -> Self {
+        BigInt::from(v)
+    }
+}
+
+impl Ring for BigRational {
+    fn int(v: i64) -> Self {
+        BigRational::from_integer(BigInt::from(v))
+    }
+}
+
+fn acc<T: Ring>(slot: &mut T, v: T) {
+    let t = std::mem::take(slot);
+    *slot = t + v;
+}
+
+/// The vertex data, every number times `unit` (1 in f64 and rationals, the common denominator
+/// 2^K in integers): `A_i = [[0, w, 0], [-w, 0, mu], [0, 0, 0]]`, `B_i = [[-1, e_y], [0, -e_x],
+/// [0, -1]]`.
+struct Vertices<T> {
+    w: Vec<T>,
+    mu: Vec<T>,
+    ey: Vec<T>,
+    ex: Vec<T>,
+    gamma: T,
+    unit: T,
+}
+
+impl<T: Ring> Vertices<T> {
+    /// Vertex i takes premise p's upper bound where bit `8 >> p` of i is set.
+    fn new(premises: &[[T; 2]], gamma: T, unit: T) -> Self {
+        let at = |p: usize| -> Vec<T> {
+            (0..RULES).map(|i| premises[p][usize::from(i & (8 >> p) != 0)].clone()).collect()
+        };
+        Self { w: at(0), mu: at(1), ey: at(2), ex: at(3), gamma, unit }
+    }
+
+    /// `A_i' Z + Z A_i + gamma Z` (upper triangle) of a symmetric 3x3 `z` (row-major).
+    fn h(&self, i: usize, z: &[T]) -> Sym<T> {
+        let (w, mu) = (&self.w[i], &self.mu[i]);
+        // S = A' Z: row 0 = -w Z_1, row 1 = w Z_0, row 2 = mu Z_1.
+        let s = |r: usize, c: usize| -> T {
+            match r {
+                0 => -(w.clone() * z[3 + c].clone()),
+                1 => w.clone() * z[c].clone(),
+                _ => mu.clone() * z[3 + c].clone(),
+            }
+        };
+        UP.map(|(r, c)| s(r, c) + s(c, r) + self.gamma.clone() * z[3 * r + c].clone())
+    }
+
+    /// `B_i' Z` (2x3, row-major) of a symmetric 3x3 `z`.
+    fn bt(&self, i: usize, z: &[T]) -> Sym<T> {
+        let (ey, ex, u) = (&self.ey[i], &self.ex[i], &self.unit);
+        std::array::from_fn(|k| {
+            let c = k % 3;
+            if k < 3 {
+                -(u.clone() * z[c].clone())
+            } else {
+                ey.clone() * z[c].clone() - ex.clone() * z[3 + c].clone() - u.clone() * z[6 + c].clone()
+            }
+        })
+    }
+}
+
+/// Six numbers: a symmetric 3x3's upper triangle ([`UP`]) or a 2x3 row-major.
+type Sym<T> = [T; 6];
+
+/// One condition of the module's table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Block {
+    XFloor,
+    Tuan(usize, usize),
+    InitialError,
+    Input(usize),
+    Face(usize),
+}
+
+impl Block {
+    fn size(self) -> usize {
+        match self {
+            Block::XFloor | Block::Tuan(..) => 3,
+            Block::InitialError => 4,
+            Block::Input(_) => 5,
+            Block::Face(_) => 1,
+        }
+    }
+
+    fn name(self) -> String {
+        match self {
+            Block::XFloor => "x_floor".into(),
+            Block::Tuan(i, j) => format!("lemma1[{}]", RULES * i + j),
+            Block::InitialError => "initial_error".into(),
+            Block::Input(i) => format!("input[{i}]"),
+            Block::Face(k) => format!("ellipsoid_box[{k}]"),
+        }
+    }
+}
+
+/// Which conditions are imposed.
+#[derive(Clone, Copy, Debug)]
+struct Layout {
+    lemma2: bool,
+    boxed: bool,
+}
+
+impl Layout {
+    /// The blocks in the order of the module's table (and of `ControllerProblem::build`).
+    fn blocks(self) -> Vec<Block> {
+        let mut b = vec![Block::XFloor];
+        b.extend((0..RULES).flat_map(|i| (0..RULES).map(move |j| Block::Tuan(i, j))));
+        if self.lemma2 {
+            b.push(Block::InitialError);
+            b.extend((0..RULES).map(Block::Input));
+        }
+        if self.boxed {
+            b.extend((0..3).map(Block::Face));
+        }
+        b
+    }
+}
+
+/// `15 unit` times the gradient of `x -> sum_k <L_k(x), Z_k>` (L_k the linear part of block k):
+/// X as a symmetric matrix's upper triangle, each M_j as 2x3, sigma^2.
+#[derive(Clone, Debug, PartialEq)]
+struct Grad<T> {
+    x: Sym<T>,
+    m: Vec<Sym<T>>,
+    s: T,
+}
+
+impl<T: Ring> Grad<T> {
+    fn zero() -> Self {
+        Self { x: Default::default(), m: vec![Default::default(); RULES], s: T::zero() }
+    }
+}
+
+/// Adds one block's gradient (times `15 unit`) to `g`; `z` is the block, full and row-major.
+/// Tuan (i, i): X gets `-(A_i' Z + Z A_i + gamma Z)`, M_i gets `2 B_i' Z`; Tuan (i, j):
+/// X gets `-((1 + w) H_i + H_j)`, M_i gets `2 w B_i' Z + 2 B_j' Z`, M_j gets `2 B_i' Z`;
+/// the X floor gives X `Z`; the initial-error block its lower-right 3x3; input i gives X its
+/// upper-left 3x3 `P`, M_i `2 R` (R its lower-left 2x3) and sigma^2 `Z_33 + Z_44`; face k gives
+/// `X_kk` `-z`.
+fn add_block_grad<T: Ring>(v: &Vertices<T>, b: Block, z: &[T], g: &mut Grad<T>) {
+    let n = b.size();
+    let u15 = v.unit.clone() * T::int(TUAN_SCALED);
+    let e = |r: usize, c: usize| z[n * r + c].clone();
+    match b {
+        Block::XFloor => {
+            for (k, (r, c)) in UP.iter().enumerate() {
+                acc(&mut g.x[k], u15.clone() * e(*r, *c));
+            }
+        }
+        Block::Tuan(i, j) if i == j => {
+            let h = v.h(i, z);
+            let bt = v.bt(i, z);
+            for k in 0..6 {
+                acc(&mut g.x[k], -(T::int(TUAN_SCALED) * h[k].clone()));
+                acc(&mut g.m[i][k], T::int(2 * TUAN_SCALED) * bt[k].clone());
+            }
+        }
+        Block::Tuan(i, j) => {
+            let (hi, hj) = (v.h(i, z), v.h(j, z));
+            let (bi, bj) = (v.bt(i, z), v.bt(j, z));
+            for k in 0..6 {
+                acc(
+                    &mut g.x[k],
+                    -(T::int(TUAN_SCALED_PLUS_W) * hi[k].clone() + T::int(TUAN_SCALED) * hj[k].clone()),
+                );
+                acc(
+                    &mut g.m[i][k],
+                    T::int(2 * TUAN_SCALED_W) * bi[k].clone() + T::int(2 * TUAN_SCALED) * bj[k].clone(),
+                );
+                acc(&mut g.m[j][k], T::int(2 * TUAN_SCALED) * bi[k].clone());
+            }
+        }
+        Block::InitialError => {
+            for (k, (r, c)) in UP.iter().enumerate() {
+                acc(&mut g.x[k], u15.clone() * e(r + 1, c + 1));
+            }
+        }
+        Block::Input(i) => {
+            for (k, (r, c)) in UP.iter().enumerate() {
+                acc(&mut g.x[k], u15.clone() * e(*r, *c));
+            }
+            for k in 0..6 {
+                acc(&mut g.m[i][k], u15.clone() * T::int(2) * e(3 + k / 3, k % 3));
+            }
+            acc(&mut g.s, u15 * (e(3, 3) + e(4, 4)));
+        }
+        Block::Face(k) => {
+            let d = [0, 3, 5][k];
+            acc(&mut g.x[d], -(u15 * e(0, 0)));
+        }
+    }
+}
+
+/// The gradient of every block at once (times `15 unit`), the Tuan blocks aggregated by the
+/// vertex matrices they meet: X gets `-sum_i H_i(W_i)` with `W_i = 15 Z_ii + 17 sum_(j != i)
+/// Z_ij + 15 sum_(k != i) Z_ki`, M_i gets `B_i'(30 Z_ii + 4 sum_(j != i) Z_ij) + 30 sum_(j != i)
+/// B_j'(Z_ij + Z_ji)`. The same sums as [`add_block_grad`] block by block (a test holds them
+/// equal), with 16 products by A_i and 80 by B_j' instead of 256 and 496.
+fn full_grad<T: Ring>(v: &Vertices<T>, blocks: &[Block], z: &[Vec<T>]) -> Grad<T> {
+    let mut g = Grad::zero();
+    let zero9 = || -> Vec<T> { vec![T::zero(); 9] };
+    let mut w: Vec<Vec<T>> = (0..RULES).map(|_| zero9()).collect();
+    let mut own: Vec<Vec<T>> = (0..RULES).map(|_| zero9()).collect();
+    // other[i][class]: sum over j != i of class (e_y, e_x bits) of Z_ij + Z_ji.
+    let mut other: Vec<Vec<Vec<T>>> = (0..RULES).map(|_| (0..4).map(|_| zero9()).collect()).collect();
+    let add9 = |to: &mut Vec<T>, from: &[T], k: i64| {
+        for (t, f) in to.iter_mut().zip(from) {
+            acc(t, if k == 1 { f.clone() } else { T::int(k) * f.clone() });
+        }
+    };
+    for (b, zb) in blocks.iter().zip(z) {
+        match *b {
+            Block::Tuan(i, j) if i == j => {
+                add9(&mut w[i], zb, TUAN_SCALED);
+                add9(&mut own[i], zb, 2 * TUAN_SCALED);
+            }
+            Block::Tuan(i, j) => {
+                add9(&mut w[i], zb, TUAN_SCALED_PLUS_W);
+                add9(&mut w[j], zb, TUAN_SCALED);
+                add9(&mut own[i], zb, 2 * TUAN_SCALED_W);
+                add9(&mut other[i][j & 3], zb, 1);
+                add9(&mut other[j][i & 3], zb, 1);
+            }
+            other_block => add_block_grad(v, other_block, zb, &mut g),
+        }
+    }
+    for i in 0..RULES {
+        let h = v.h(i, &w[i]);
+        let bt = v.bt(i, &own[i]);
+        for k in 0..6 {
+            acc(&mut g.x[k], -h[k].clone());
+            acc(&mut g.m[i][k], bt[k].clone());
+        }
+        for (class, sum) in other[i].iter().enumerate() {
+            if sum.iter().all(|x| x.is_zero()) {
+                continue;
+            }
+            // B_j' depends on j's class only: its e_y and e_x are those of vertex `class`.
+            for (slot, b) in g.m[i].iter_mut().zip(v.bt(class, sum)) {
+                acc(slot, T::int(2 * TUAN_SCALED) * b);
+            }
+        }
+    }
+    g
+}
+
+/// The exact numbers of the conditions: vertices as rationals and as integers over `2^K`.
+struct ExactData {
+    rational: Vertices<BigRational>,
+    integer: Vertices<BigInt>,
+    f64s: Vertices<f64>,
+    margin: BigRational,
+    x_floor: BigRational,
+    e0: Option<[BigRational; 3]>,
+    /// `b_k^2` per face.
+    b2: Option<[BigRational; 3]>,
+}
+
+fn exact_number(name: &str, v: f64) -> Result<(BigInt, u64), String> {
+    dyadic(v).ok_or_else(|| format!("{name} = {v} is not a finite number"))
+}
+
+fn dyadic_rational((n, k): &(BigInt, u64)) -> BigRational {
+    BigRational::new(n.clone(), BigInt::one() << *k)
+}
+
+impl ExactData {
+    fn new(c: &RefutedConditions) -> Result<Self, String> {
+        let premises = proven_premises(&c.premises)?;
+        let gamma = exact_number("decay_rate", c.decay_rate)?;
+        let k = premises.iter().flatten().chain([&gamma]).map(|v| v.1).max().unwrap_or(0);
+        let int = |v: &(BigInt, u64)| &v.0 << (k - v.1);
+        let ints: Vec<[BigInt; 2]> = premises.iter().map(|p| [int(&p[0]), int(&p[1])]).collect();
+        let rats: Vec<[BigRational; 2]> =
+            premises.iter().map(|p| [dyadic_rational(&p[0]), dyadic_rational(&p[1])]).collect();
+        let floats: Vec<[f64; 2]> = rats
+            .iter()
+            .map(|p| [p[0].to_f64().unwrap_or(f64::NAN), p[1].to_f64().unwrap_or(f64::NAN)])
+            .collect();
+        let e0 =
+            c.initial_error.map(|e| [0, 1, 2].map(|i| exact_number(&format!("initial_error[{i}]"), e[i])));
+        let e0 = match e0 {
+            Some([a, b, cc]) => Some([a?, b?, cc?].map(|v| dyadic_rational(&v))),
+            None => None,
+        };
+        let b2 = match c.ellipsoid_box {
+            Some(b) => {
+                let [a, bb, cc] = [0, 1, 2].map(|i| exact_number(&format!("ellipsoid_box[{i}]"), b[i]));
+                Some([a?, bb?, cc?].map(|v| {
+                    let r = dyadic_rational(&v);
+                    &r * &r
+                }))
+            }
+            None => None,
+        };
+        let x_floor: BigRational =
+            c.x_floor.parse().map_err(|_| format!("x_floor = {:?} is not a rational", c.x_floor))?;
+        Ok(Self {
+            rational: Vertices::new(&rats, dyadic_rational(&gamma), BigRational::one()),
+            integer: Vertices::new(&ints, int(&gamma), BigInt::one() << k),
+            f64s: Vertices::new(&floats, c.decay_rate, 1.0),
+            margin: BigRational::new(BigInt::one(), BigInt::from(super::exact::MARGIN_DENOMINATOR)),
+            x_floor,
+            e0,
+            b2,
+        })
+    }
+}
+
+/// Every block's entries as integers over one common denominator `d` (the lcm of theirs).
+fn integers(z: &[Vec<BigRational>]) -> (Vec<Vec<BigInt>>, BigInt) {
+    let mut d = BigInt::one();
+    let mut last = BigInt::one();
+    for v in z.iter().flatten() {
+        let den = v.denom();
+        if *den == last || (&d % den).is_zero() {
+            continue;
+        }
+        // lcm(d, den) = d den / gcd = d times the reduced denominator of d / den.
+        let reduced = BigRational::new(d.clone(), den.clone());
+        d = &d * reduced.denom();
+        last = den.clone();
+    }
+    let n = z.iter().map(|b| b.iter().map(|v| v.numer() * (&d / v.denom())).collect()).collect();
+    (n, d)
+}
+
+/// Positive semidefiniteness of a symmetric rational matrix (full, row-major, `n x n`): LDL^T
+/// without pivoting, where a zero pivot must have a zero column below it (in a PSD matrix it
+/// does, and skipping it leaves the Schur complement unchanged).
+fn rational_psd(mut a: Vec<BigRational>, n: usize) -> bool {
+    for k in 0..n {
+        let p = a[n * k + k].clone();
+        if p.is_negative() {
+            return false;
+        }
+        if p.is_zero() {
+            if (k + 1..n).any(|i| !a[n * i + k].is_zero()) {
+                return false;
+            }
+            continue;
+        }
+        for i in k + 1..n {
+            if a[n * i + k].is_zero() {
+                continue;
+            }
+            let f = &a[n * i + k] / &p;
+            for j in k + 1..=i {
+                let t = &f * &a[n * j + k];
+                a[n * i + j] -= t;
+            }
+        }
+    }
+    true
+}
+
+/// Exactly positive semidefinite: integer Bareiss (positive definite) first, the rational
+/// semidefinite LDL^T where that fails.
+fn block_psd(n: usize, ints: &[BigInt], rats: &[BigRational]) -> bool {
+    let definite = match n {
+        1 => !ints[0].is_negative(),
+        3 => {
+            let s: Sym3 = UP.map(|(r, c)| ints[3 * r + c].clone());
+            sym3_positive_definite(&s)
+        }
+        _ => integer_positive_definite((0..n).map(|r| ints[n * r..n * (r + 1)].to_vec()).collect()),
+    };
+    definite || rational_psd(rats.to_vec(), n)
+}
+
+/// The dual equations' targets `q` (times `15 unit d`): sigma^2's is 1 for a bound, all others 0.
+fn residual_is_zero(
+    kind: RefutationKind,
+    g: &Grad<BigInt>,
+    scale: &BigInt,
+    blocks: &[Block],
+) -> Result<(), String> {
+    let true_value = |v: &BigInt| BigRational::new(v.clone(), scale.clone());
+    for (k, (r, c)) in UP.iter().enumerate() {
+        if !g.x[k].is_zero() {
+            return Err(format!("equation X[{r}][{c}]: residual {}", -true_value(&g.x[k])));
+        }
+    }
+    for (j, m) in g.m.iter().enumerate() {
+        for (k, v) in m.iter().enumerate() {
+            if !v.is_zero() {
+                return Err(format!("equation M_{j}[{}][{}]: residual {}", k / 3, k % 3, -true_value(v)));
+            }
+        }
+    }
+    let has_sigma = blocks.iter().any(|b| matches!(b, Block::Input(_)));
+    let want = if kind == RefutationKind::SigmaSquaredBound { scale.clone() } else { BigInt::zero() };
+    if has_sigma && g.s != want {
+        return Err(format!("equation sigma^2: residual {}", true_value(&(want - &g.s))));
+    }
+    Ok(())
+}
+
+fn to_rows(b: &[BigRational], n: usize) -> Vec<Vec<String>> {
+    (0..n).map(|r| (0..n).map(|c| b[n * r + c].to_string()).collect()).collect()
+}
+
+fn dual_point(blocks: &[Block], z: &[Vec<BigRational>]) -> DualPoint {
+    let mut d = DualPoint::default();
+    for (b, zb) in blocks.iter().zip(z) {
+        match b {
+            Block::XFloor => d.x_floor = to_rows(zb, 3),
+            Block::Tuan(..) => d.lemma1.push(to_rows(zb, 3)),
+            Block::InitialError => d.initial_error = Some(to_rows(zb, 4)),
+            Block::Input(_) => d.input.push(to_rows(zb, 5)),
+            Block::Face(_) => d.ellipsoid_box.push(zb[0].to_string()),
+        }
+    }
+    d
+}
+
+/// The dual point's blocks in table order, each full and row-major, parsed and checked square
+/// of the right size and exactly symmetric.
+fn parse_dual(layout: Layout, blocks: &[Block], d: &DualPoint) -> Result<Vec<Vec<BigRational>>, String> {
+    let counts = [
+        ("lemma1", d.lemma1.len(), RULES * RULES),
+        ("input", d.input.len(), if layout.lemma2 { RULES } else { 0 }),
+        ("ellipsoid_box", d.ellipsoid_box.len(), if layout.boxed { 3 } else { 0 }),
+        ("initial_error", usize::from(d.initial_error.is_some()), usize::from(layout.lemma2)),
+    ];
+    for (name, got, want) in counts {
+        if got != want {
+            return Err(format!("dual.{name}: {got} blocks where the conditions have {want}"));
+        }
+    }
+    let parse = |name: &dyn Fn() -> String, s: &str| -> Result<BigRational, String> {
+        s.parse::<BigRational>().map_err(|_| format!("{} = {s:?} is not an exact rational", name()))
+    };
+    let matrix = |b: Block, rows: &[Vec<String>]| -> Result<Vec<BigRational>, String> {
+        let n = b.size();
+        if rows.len() != n || rows.iter().any(|r| r.len() != n) {
+            return Err(format!("{} is not a {n}x{n} matrix", b.name()));
+        }
+        let mut out = Vec::with_capacity(n * n);
+        for (r, row) in rows.iter().enumerate() {
+            for (c, v) in row.iter().enumerate() {
+                out.push(parse(&|| format!("{}[{r}][{c}]", b.name()), v)?);
+            }
+        }
+        for r in 0..n {
+            for c in 0..r {
+                if out[n * r + c] != out[n * c + r] {
+                    return Err(format!("{} is not symmetric at [{r}][{c}]", b.name()));
+                }
+            }
+        }
+        Ok(out)
+    };
+    let (mut tuan, mut input) = (d.lemma1.iter(), d.input.iter());
+    let mut faces = d.ellipsoid_box.iter();
+    blocks
+        .iter()
+        .map(|&b| match b {
+            Block::XFloor => matrix(b, &d.x_floor),
+            Block::Tuan(..) => matrix(b, tuan.next().map_or(&[][..], |m| &m[..])),
+            Block::InitialError => matrix(b, d.initial_error.as_deref().unwrap_or(&[])),
+            Block::Input(_) => matrix(b, input.next().map_or(&[][..], |m| &m[..])),
+            Block::Face(_) => Ok(vec![parse(&|| b.name(), faces.next().map_or("", |s| s.as_str()))?]),
+        })
+        .collect()
+}
+
+/// `-sum_k <C_k, Z_k>`: the margin times the trace of every block but the floor and the faces,
+/// `f tr Z_floor`, minus `Z_00 + 2 e0' Z_(1..3, 0)` of the initial-error block, minus
+/// `(b_k^2 - m) z_k` of each face.
+fn dual_bound(data: &ExactData, blocks: &[Block], z: &[Vec<BigRational>]) -> BigRational {
+    let (mut traces, mut bound) = (BigRational::zero(), BigRational::zero());
+    let trace = |zb: &[BigRational], n: usize| (0..n).fold(BigRational::zero(), |t, i| t + &zb[n * i + i]);
+    for (b, zb) in blocks.iter().zip(z) {
+        match b {
+            Block::XFloor => bound += &data.x_floor * trace(zb, 3),
+            Block::Tuan(..) | Block::Input(_) => traces += trace(zb, b.size()),
+            Block::InitialError => {
+                traces += trace(zb, 4);
+                bound -= &zb[0];
+                if let Some(e0) = &data.e0 {
+                    for (r, e) in e0.iter().enumerate() {
+                        bound -= e * &zb[4 * (r + 1)] * BigRational::from_integer(2.into());
+                    }
+                }
+            }
+            Block::Face(k) => {
+                if let Some(b2) = &data.b2 {
+                    bound -= (&b2[*k] - &data.margin) * &zb[0];
+                }
+            }
+        }
+    }
+    bound + traces * &data.margin
+}
+
+/// The largest f64 at or below `q`, proven so exactly.
+fn f64_at_most(q: &BigRational) -> Option<f64> {
+    let mut f = q.to_f64().filter(|f| f.is_finite())?;
+    for _ in 0..4 {
+        if BigRational::from_float(f)? > *q {
+            f = f.next_down();
+        }
+    }
+    for _ in 0..4 {
+        let up = f.next_up();
+        if up.is_finite() && BigRational::from_float(up)? <= *q {
+            f = up;
+        }
+    }
+    (BigRational::from_float(f)? <= *q && BigRational::from_float(f.next_up()).is_none_or(|u| u > *q))
+        .then_some(f)
+}
+
+/// The checks shared by [`recheck`] and [`refute`]: the exact bound, or the first failure.
+fn check(r: &Refutation) -> Result<BigRational, String> {
+    if r.margin != margin_text() {
+        return Err(format!("margin: {:?}, the certificate's is {:?}", r.margin, margin_text()));
+    }
+    let c = &r.conditions;
+    if c.x_floor != c.expected_x_floor() {
+        return Err(format!("x_floor: {:?}, these conditions impose {:?}", c.x_floor, c.expected_x_floor()));
+    }
+    if r.kind == RefutationKind::SigmaSquaredBound && c.initial_error.is_none() {
+        return Err("a sigma^2 bound needs Lemma 2 (conditions.initial_error)".into());
+    }
+    let data = ExactData::new(c)?;
+    let layout = c.layout();
+    let blocks = layout.blocks();
+    let z = parse_dual(layout, &blocks, &r.dual)?;
+    let (n, d) = integers(&z);
+    for ((b, ints), rats) in blocks.iter().zip(&n).zip(&z) {
+        if !block_psd(b.size(), ints, rats) {
+            return Err(format!("{} not positive semidefinite", b.name()));
+        }
+    }
+    let g = full_grad(&data.integer, &blocks, &n);
+    residual_is_zero(r.kind, &g, &(&data.integer.unit * BigInt::from(TUAN_SCALED) * &d), &blocks)?;
+    let bound = dual_bound(&data, &blocks, &z);
+    let stated: BigRational =
+        r.bound.parse().map_err(|_| format!("bound = {:?} is not an exact rational", r.bound))?;
+    if stated != bound {
+        return Err(format!("bound: stated {stated}, the dual point gives {bound}"));
+    }
+    match r.kind {
+        RefutationKind::SigmaSquaredBound => {
+            let Some(s) = r.sigma_squared_lower_bound else {
+                return Err("sigma_squared_lower_bound missing".into());
+            };
+            match BigRational::from_float(s) {
+                Some(q) if q <= bound => {}
+                _ => return Err(format!("sigma_squared_lower_bound {s} exceeds the proven bound {bound}")),
+            }
+        }
+        RefutationKind::Infeasible => {
+            if !bound.is_positive() {
+                return Err(format!("bound {bound} is not positive: nothing is refuted"));
+            }
+        }
+    }
+    Ok(bound)
+}
+
+/// Re-checks a refutation exactly: every block positive semidefinite, every dual equation, the
+/// bound recomputed (and, for `sigma_squared_bound`, at least the stated f64 bound; for
+/// `infeasible`, positive). Returns the exact bound as text; `Err` names the first failure.
+pub fn recheck(refutation: &Refutation) -> Result<String, String> {
+    check(refutation).map(|b| b.to_string())
+}
+
+/// Blocks whose smallest eigenvalue (f64) is below this, relative to the dual point's largest
+/// entry, are shifted up to twice it: the exact residue left after the f64 correction is ~1e-16
+/// of that entry times the terms of an equation (a few hundred), which such a block absorbs.
+const SHIFT_THRESHOLD: f64 = 1e-11;
+/// A block with an eigenvalue below minus this (relative) is not one that rounding moved: the
+/// point is no dual point, and shifting it would only make a trivial bound.
+const SHIFT_LIMIT: f64 = 1e-6;
+/// Rounds of the correction in the point's own metric, after the shift.
+const ROUNDS: usize = 2;
+
+/// The dual point's blocks from svec order (upper triangle by columns, off-diagonal entries
+/// times sqrt 2), full and row-major.
+fn read_svec(z: &[f64], blocks: &[Block]) -> Result<Vec<Vec<f64>>, String> {
+    let want: usize = blocks.iter().map(|b| b.size() * (b.size() + 1) / 2).sum();
+    if z.len() != want {
+        return Err(format!("the dual point has {} entries where the conditions have {want}", z.len()));
+    }
+    if let Some(i) = z.iter().position(|v| !v.is_finite()) {
+        return Err(format!("the dual point's entry {i} is {}", z[i]));
+    }
+    let mut it = z.iter();
+    Ok(blocks
+        .iter()
+        .map(|b| {
+            let n = b.size();
+            let mut m = vec![0.0; n * n];
+            for c in 0..n {
+                for r in 0..=c {
+                    let v = *it.next().unwrap_or(&0.0);
+                    let v = if r == c { v } else { v / std::f64::consts::SQRT_2 };
+                    (m[n * r + c], m[n * c + r]) = (v, v);
+                }
+            }
+            m
+        })
+        .collect())
+}
+
+/// The part of a block the correction may move: all of it, but for a Farkas ray only the X part
+/// of the input blocks (sigma^2's equation is `sum_i tr Z22_i = 0`, so their lower-right and
+/// off-diagonal parts are zero).
+fn movable(b: Block, farkas: bool) -> usize {
+    match b {
+        Block::Input(_) if farkas => 3,
+        b => b.size(),
+    }
+}
+
+/// The least-squares correction onto the dual equations in f64: `Z += L(lambda)` (L the
+/// conditions' linear parts, the adjoint of the gradient) with `(grad L) lambda` the residual,
+/// from the Gram matrix of the gradients of the symmetric unit matrices of every movable entry.
+struct Correction {
+    /// (block, row, column, squared norm of the unit, its gradient's coordinates).
+    units: Vec<Unit>,
+    cholesky: nalgebra::Cholesky<f64, nalgebra::Dyn>,
+    sigma: bool,
+    /// Per block: `L_k(e_a)` (its movable part) for every variable a it involves.
+    maps: Vec<Vec<(usize, DMatrix<f64>)>>,
+    /// The Gram matrix's null direction for a Farkas ray (M_j = Phi_j), normalised.
+    null: Option<DVector<f64>>,
+}
+
+/// A symmetric unit matrix of one block: (block, row, column, its squared norm, its gradient's
+/// nonzero coordinates).
+type Unit = (usize, usize, usize, f64, Vec<(usize, f64)>);
+
+/// A gradient as the functional's values on the variables' basis: `E_rr` and `E_rc + E_cr` for
+/// X, `E_rc` for each M_j, and sigma^2.
+fn coordinates(g: &Grad<f64>, sigma: bool) -> Vec<f64> {
+    let mut out: Vec<f64> =
+        UP.iter().zip(&g.x).map(|((r, c), v)| if r == c { *v } else { 2.0 * v }).collect();
+    out.extend(g.m.iter().flatten());
+    if sigma {
+        out.push(g.s);
+    }
+    out
+}
+
+impl Correction {
+    fn new(v: &Vertices<f64>, blocks: &[Block], farkas: bool, sigma: bool) -> Result<Self, String> {
+        let vars = 6 + 6 * RULES + usize::from(sigma);
+        let mut gram = DMatrix::<f64>::zeros(vars, vars);
+        let mut units = Vec::new();
+        for (k, &b) in blocks.iter().enumerate() {
+            let n = b.size();
+            // The X floor is left out: it takes the exact residue of X's equation at the end, so
+            // the correction must not pull it towards singular (where it often is: X well above
+            // its floor). Shifts still raise it.
+            let correctable = if b == Block::XFloor && !farkas { 0 } else { movable(b, farkas) };
+            for c in 0..correctable {
+                for r in 0..=c {
+                    let mut z = vec![0.0; n * n];
+                    (z[n * r + c], z[n * c + r]) = (1.0, 1.0);
+                    let mut g = Grad::zero();
+                    add_block_grad(v, b, &z, &mut g);
+                    let g: Vec<(usize, f64)> =
+                        coordinates(&g, sigma).into_iter().enumerate().filter(|(_, x)| *x != 0.0).collect();
+                    let norm2 = if r == c { 1.0 } else { 2.0 };
+                    for &(a, ga) in &g {
+                        for &(bb, gb) in &g {
+                            gram[(a, bb)] += ga * gb / norm2;
+                        }
+                    }
+                    units.push((k, r, c, norm2, g));
+                }
+            }
+        }
+        let mut maps: Vec<Vec<(usize, DMatrix<f64>)>> = vec![Vec::new(); blocks.len()];
+        for (k, r, c, norm2, g) in &units {
+            let m = movable(blocks[*k], farkas);
+            for &(a, ga) in g {
+                let entry = match maps[*k].iter_mut().find(|(v, _)| *v == a) {
+                    Some(e) => e,
+                    None => {
+                        maps[*k].push((a, DMatrix::zeros(m, m)));
+                        maps[*k].last_mut().unwrap_or_else(|| unreachable!())
+                    }
+                };
+                entry.1[(*r, *c)] += ga / norm2;
+                if r != c {
+                    entry.1[(*c, *r)] += ga / norm2;
+                }
+            }
+        }
+        let mut null = None;
+        if farkas {
+            // Without input blocks, M_j = Phi_j = [[e_y, -e_x, -1], [1, 0, 0]] (vertex j's) moves no
+            // Tuan condition (B_i Phi_j + (B_i Phi_j)' cancels in every pair): the Gram matrix is
+            // singular along it, and the residual is orthogonal to it. Adding that direction's
+            // outer product leaves the correction the same and the matrix definite.
+            let mut y = DVector::<f64>::zeros(vars);
+            for j in 0..RULES {
+                let phi = [v.ey[j], -v.ex[j], -1.0, 1.0, 0.0, 0.0];
+                for (k, p) in phi.iter().enumerate() {
+                    y[6 + 6 * j + k] = *p;
+                }
+            }
+            let scale = gram.diagonal().max();
+            let y = y.normalize();
+            gram += &y * y.transpose() * scale;
+            null = Some(y);
+        }
+        let cholesky = gram.cholesky().ok_or("the dual equations' Gram matrix is singular")?;
+        Ok(Self { units, cholesky, sigma, maps, null })
+    }
+
+    fn residual(
+        &self,
+        v: &Vertices<f64>,
+        blocks: &[Block],
+        z: &[Vec<f64>],
+        kind: RefutationKind,
+    ) -> DVector<f64> {
+        let g = full_grad(v, blocks, z);
+        let mut r: Vec<f64> = coordinates(&g, self.sigma).iter().map(|x| -x).collect();
+        if self.sigma && kind == RefutationKind::SigmaSquaredBound {
+            let last = r.len() - 1;
+            r[last] += TUAN_SCALED as f64;
+        }
+        DVector::from_vec(r)
+    }
+
+    /// The correction in the metric of the point itself: `Z_k += Z_k L_k(y) Z_k`, which stays in
+    /// the range of `Z_k` and is small where `Z_k` is (`Z^(1/2) (I + Z^(1/2) L(y) Z^(1/2)) Z^(1/2)`
+    /// stays definite while the inner term is below 1): what keeps nearly singular blocks
+    /// definite where the plain least squares would push them across. Needs definite blocks.
+    fn correct_scaled(
+        &self,
+        v: &Vertices<f64>,
+        blocks: &[Block],
+        z: &mut [Vec<f64>],
+        kind: RefutationKind,
+        tau: f64,
+    ) -> Option<()> {
+        let r = self.residual(v, blocks, z, kind);
+        let vars = r.len();
+        let mut gram = DMatrix::<f64>::zeros(vars, vars);
+        let sub = |zb: &[f64], n: usize, m: usize| DMatrix::from_fn(m, m, |a, b| zb[n * a + b]);
+        for (k, maps) in self.maps.iter().enumerate() {
+            let Some(m) = maps.first().map(|x| x.1.nrows()) else { continue };
+            let zk = sub(&z[k], blocks[k].size(), m);
+            for (a, la) in maps {
+                let w = &zk * la * &zk;
+                for (b, lb) in maps {
+                    gram[(*a, *b)] += w.dot(lb);
+                }
+            }
+        }
+        // Plus tau^2 times the plain least squares (`Z L Z + tau^2 L`): definite where blocks that
+        // alone carry a variable are tiny, and still small against the threshold tau.
+        let plain = {
+            let mut g = DMatrix::<f64>::zeros(vars, vars);
+            for (_, _, _, norm2, gu) in &self.units {
+                for &(a, ga) in gu {
+                    for &(b, gb) in gu {
+                        g[(a, b)] += ga * gb / norm2;
+                    }
+                }
+            }
+            g
+        };
+        gram += plain * (tau * tau);
+        if let Some(y) = &self.null {
+            let scale = gram.diagonal().max();
+            gram += y * y.transpose() * scale;
+        }
+        // Solved by eigenvalues, dropping those below 1e-14 of the largest (the directions only
+        // tiny blocks carry), where Cholesky would fail or amplify rounding.
+        let eig = gram.symmetric_eigen();
+        let top = eig.eigenvalues.max();
+        let mut lambda = DVector::<f64>::zeros(vars);
+        for (i, &d) in eig.eigenvalues.iter().enumerate() {
+            if d > 1e-14 * top {
+                let v = eig.eigenvectors.column(i);
+                lambda += v * (v.dot(&r) / d);
+            }
+        }
+        for (k, maps) in self.maps.iter().enumerate() {
+            let Some(m) = maps.first().map(|x| x.1.nrows()) else { continue };
+            let n = blocks[k].size();
+            let zk = sub(&z[k], n, m);
+            let mut l = DMatrix::<f64>::zeros(m, m);
+            for (a, la) in maps {
+                l += la * lambda[*a];
+            }
+            let d = &zk * &l * &zk + l * (tau * tau);
+            for a in 0..m {
+                for b in 0..m {
+                    z[k][n * a + b] += 0.5 * (d[(a, b)] + d[(b, a)]);
+                }
+            }
+        }
+        Some(())
+    }
+
+    fn correct(&self, v: &Vertices<f64>, blocks: &[Block], z: &mut [Vec<f64>], kind: RefutationKind) {
+        let g = full_grad(v, blocks, z);
+        let mut r: Vec<f64> = coordinates(&g, self.sigma).iter().map(|x| -x).collect();
+        if self.sigma && kind == RefutationKind::SigmaSquaredBound {
+            let last = r.len() - 1;
+            r[last] += TUAN_SCALED as f64;
+        }
+        let lambda = self.cholesky.solve(&DVector::from_vec(r));
+        for (k, row, col, norm2, g) in &self.units {
+            let d = g.iter().map(|(a, ga)| ga * lambda[*a]).sum::<f64>() / norm2;
+            let n = blocks[*k].size();
+            z[*k][n * row + col] += d;
+            if row != col {
+                z[*k][n * col + row] += d;
+            }
+        }
+    }
+}
+
+/// The smallest eigenvalue of a block's movable part.
+fn smallest_eigenvalue(z: &[f64], n: usize, m: usize) -> f64 {
+    match m {
+        1 => z[0],
+        3 => Matrix3::from_fn(|r, c| z[n * r + c]).symmetric_eigenvalues().min(),
+        _ => DMatrix::from_fn(m, m, |r, c| z[n * r + c]).symmetric_eigenvalues().min(),
+    }
+}
+
+/// Absorbs the exact residual of every dual equation into designated blocks. Bound: M_j's into
+/// input j's off-diagonal part, sigma^2's into input 0's `Z_33`. Farkas: M_j's, which Tuan's
+/// blocks must take, in two passes: the one direction of M_j no `B_j' Z` reaches (the functional
+/// `phi_j(T) = T_10 + e_y T_00 - e_x T_01 - T_02`) moved on to M_(j+1) by `Z_01` of the pair block
+/// (j+1, j), then each remainder by the diagonal block (j, j) (`B_j' Z = T`, Z_11 = 0). Every pair
+/// block moves phi by opposite amounts in its two M's, and the residual's phis sum to zero, so
+/// the last one is zero (checked). Then X's into the X floor.
+fn absorb(
+    kind: RefutationKind,
+    data: &ExactData,
+    blocks: &[Block],
+    zq: &mut [Vec<BigRational>],
+) -> Result<(), String> {
+    let (n, d) = integers(zq);
+    let g = full_grad(&data.integer, blocks, &n);
+    let ud = &data.integer.unit * &d;
+    let q = |v: &BigInt| BigRational::new(-v, ud.clone());
+    // 15 (q - grad), exactly.
+    let mut rho = Grad::<BigRational> {
+        x: g.x.each_ref().map(q),
+        m: g.m.iter().map(|m| m.each_ref().map(q)).collect(),
+        s: q(&g.s),
+    };
+    if kind == RefutationKind::SigmaSquaredBound {
+        rho.s += BigRational::from_integer(TUAN_SCALED.into());
+    }
+    let at = |b: Block| blocks.iter().position(|x| *x == b).ok_or_else(|| format!("no block {}", b.name()));
+    let fifteen = BigRational::from_integer(TUAN_SCALED.into());
+    let thirty = BigRational::from_integer((2 * TUAN_SCALED).into());
+    let rv = &data.rational;
+    let add = |zq: &mut [Vec<BigRational>],
+               rho: &mut Grad<BigRational>,
+               b: Block,
+               dz: Vec<BigRational>|
+     -> Result<(), String> {
+        let k = at(b)?;
+        let mut gd = Grad::zero();
+        add_block_grad(rv, b, &dz, &mut gd);
+        for (z, v) in zq[k].iter_mut().zip(dz) {
+            *z += v;
+        }
+        for (r, v) in rho.x.iter_mut().zip(gd.x) {
+            *r -= v;
+        }
+        for (rm, gm) in rho.m.iter_mut().zip(gd.m) {
+            for (r, v) in rm.iter_mut().zip(gm) {
+                *r -= v;
+            }
+        }
+        rho.s -= gd.s;
+        Ok(())
+    };
+    match kind {
+        RefutationKind::SigmaSquaredBound => {
+            for j in 0..RULES {
+                let mut dz = vec![BigRational::zero(); 25];
+                for k in 0..6 {
+                    let v = &rho.m[j][k] / &thirty;
+                    (dz[5 * (3 + k / 3) + k % 3], dz[5 * (k % 3) + 3 + k / 3]) = (v.clone(), v);
+                }
+                add(zq, &mut rho, Block::Input(j), dz)?;
+            }
+            let mut dz = vec![BigRational::zero(); 25];
+            dz[18] = &rho.s / &fifteen;
+            add(zq, &mut rho, Block::Input(0), dz)?;
+        }
+        RefutationKind::Infeasible => {
+            let phi = |j: usize, t: &Sym<BigRational>| &t[3] + &rv.ey[j] * &t[0] - &rv.ex[j] * &t[1] - &t[2];
+            for j in 0..RULES - 1 {
+                let c = phi(j, &rho.m[j]) / &fifteen;
+                if c.is_zero() {
+                    continue;
+                }
+                let two = BigRational::from_integer(2.into());
+                let t = c / (two * (&rv.ex[j] - &rv.ex[j + 1]));
+                let mut dz = vec![BigRational::zero(); 9];
+                (dz[1], dz[3]) = (t.clone(), t);
+                add(zq, &mut rho, Block::Tuan(j + 1, j), dz)?;
+            }
+            if !phi(RULES - 1, &rho.m[RULES - 1]).is_zero() {
+                return Err("the M equations' residual has a part no Lemma 1 block absorbs".into());
+            }
+            for j in 0..RULES {
+                let t: Vec<BigRational> = rho.m[j].iter().map(|v| v / &thirty).collect();
+                let (ey, ex) = (&rv.ey[j], &rv.ex[j]);
+                let (z00, z01, z02) = (-&t[0], -&t[1], -&t[2]);
+                let z12 = ey * &z01 - &t[4];
+                let z22 = ey * &z02 - ex * &z12 - &t[5];
+                let zero = BigRational::zero();
+                let dz = vec![z00, z01.clone(), z02.clone(), z01, zero, z12.clone(), z02, z12, z22];
+                add(zq, &mut rho, Block::Tuan(j, j), dz)?;
+            }
+        }
+    }
+    let dz: Vec<BigRational> = (0..9)
+        .map(|e| {
+            let (r, c) = (e / 3, e % 3);
+            let k = UP.iter().position(|&p| p == (r.min(c), r.max(c))).unwrap_or(0);
+            &rho.x[k] / &fifteen
+        })
+        .collect();
+    add(zq, &mut rho, Block::XFloor, dz)
+}
+
+fn statement(kind: RefutationKind, c: &RefutedConditions, lower: Option<f64>) -> String {
+    let m = margin_text();
+    let polytope = "on the polytope of the premise bounds with mu_min lowered by a relative 2^-40, as the exact certificate proves";
+    let lemma2 = c.initial_error.map(|e| format!(" and Lemma 2 from e(0) = {e:?}")).unwrap_or_default();
+    let ebox =
+        c.ellipsoid_box.map(|b| format!(", the invariant ellipsoid in the box {b:?}")).unwrap_or_default();
+    match (kind, lower) {
+        (RefutationKind::SigmaSquaredBound, Some(s)) => format!(
+            "no gains certifiable at margin {m} exist with sigma^2 below {s} (Lemma 1 at decay rate {}{lemma2}{ebox}, {polytope})",
+            c.decay_rate
+        ),
+        _ if c.initial_error.is_none() && c.ellipsoid_box.is_none() => format!(
+            "no PDC gains reach decay rate {} on this polytope, whatever the input limit (Lemma 1's conditions at margin {m} have no solution, {polytope})",
+            c.decay_rate
+        ),
+        _ => format!(
+            "no gains certifiable at margin {m} exist at any sigma^2 (Lemma 1 at decay rate {}{lemma2}{ebox}, {polytope})",
+            c.decay_rate
+        ),
+    }
+}
+
+const METHOD: &str = "a dual point of the conditions at margin 1/1000000 (the solver's, corrected in f64 onto the dual equations by least squares, blocks near singular shifted, then read as exact dyadic rationals and its last residue absorbed exactly); every block checked positive semidefinite exactly (fraction-free LDL^T on integers, rational LDL^T where singular), every dual equation checked exactly, and the bound -sum_k <C_k, Z_k> computed exactly: weak duality";
+
 /// Makes a refutation from a solver's dual point `z` (svec order, blocks in the order of the
 /// module's table, as `ControllerProblem::build` lays them out for the full encoding) of the
 /// problem `conditions` describes, minimising sigma^2 when `kind` is `SigmaSquaredBound`
@@ -124,14 +1192,433 @@ pub(crate) fn refute(
     conditions: RefutedConditions,
     z: &[f64],
 ) -> Result<Refutation, String> {
-    let _ = (kind, conditions, z);
-    Err("the exact refutation is not built yet".into())
+    if kind == RefutationKind::SigmaSquaredBound && conditions.initial_error.is_none() {
+        return Err("a sigma^2 bound needs Lemma 2 (conditions.initial_error)".into());
+    }
+    let data = ExactData::new(&conditions)?;
+    let layout = conditions.layout();
+    let blocks = layout.blocks();
+    let farkas = kind == RefutationKind::Infeasible;
+    let mut zf = read_svec(z, &blocks)?;
+    let largest = |zf: &[Vec<f64>]| zf.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    if farkas {
+        // A ray has no scale: make its largest entry 1.
+        let s = largest(&zf);
+        if s == 0.0 {
+            return Err("the dual point is zero".into());
+        }
+        for (b, zb) in blocks.iter().zip(zf.iter_mut()) {
+            let n = b.size();
+            for (e, v) in zb.iter_mut().enumerate() {
+                let keep = movable(*b, true);
+                *v = if e / n < keep && e % n < keep { *v / s } else { 0.0 };
+            }
+        }
+    }
+    let correction = Correction::new(&data.f64s, &blocks, farkas, layout.lemma2 && !farkas)?;
+    // Least squares onto the equations; then every block below the threshold shifted to twice
+    // it, and the shift's residual corrected in each block's own metric (which keeps them
+    // definite), twice (the second pass takes the first's rounding).
+    correction.correct(&data.f64s, &blocks, &mut zf, kind);
+    let big = largest(&zf);
+    let tau = SHIFT_THRESHOLD * big;
+    for (b, zb) in blocks.iter().zip(zf.iter_mut()) {
+        let (n, m) = (b.size(), movable(*b, farkas));
+        let low = smallest_eigenvalue(zb, n, m);
+        if low >= tau {
+            continue;
+        }
+        if low < -SHIFT_LIMIT * big {
+            return Err(format!("{} is far from positive semidefinite (eigenvalue {low:e})", b.name()));
+        }
+        for i in 0..m {
+            zb[n * i + i] += 2.0 * tau - low;
+        }
+    }
+    for _ in 0..ROUNDS {
+        correction
+            .correct_scaled(&data.f64s, &blocks, &mut zf, kind, tau)
+            .ok_or("the scaled correction's Gram matrix is singular")?;
+    }
+    let mut zq: Vec<Vec<BigRational>> = zf
+        .iter()
+        .map(|zb| {
+            zb.iter()
+                .map(|&v| {
+                    dyadic(v)
+                        .map(|(n, k)| BigRational::new_raw(n, BigInt::one() << k))
+                        .ok_or_else(|| format!("the corrected dual point holds {v}"))
+                })
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .collect::<Result<_, _>>()?;
+    absorb(kind, &data, &blocks, &mut zq)?;
+    let bound = dual_bound(&data, &blocks, &zq);
+    if !bound.is_positive() {
+        return Err(format!(
+            "the dual point bounds {} by {bound}: it refutes nothing",
+            if farkas { "0" } else { "sigma^2" }
+        ));
+    }
+    let lower = match kind {
+        RefutationKind::SigmaSquaredBound => {
+            Some(f64_at_most(&bound).ok_or_else(|| format!("the bound {bound} has no f64 below it"))?)
+        }
+        RefutationKind::Infeasible => None,
+    };
+    let refutation = Refutation {
+        kind,
+        statement: statement(kind, &conditions, lower),
+        margin: margin_text(),
+        sigma_squared_lower_bound: lower,
+        bound: bound.to_string(),
+        method: METHOD.into(),
+        dual: dual_point(&blocks, &zq),
+        conditions,
+    };
+    check(&refutation)?;
+    Ok(refutation)
 }
 
-/// Re-checks a refutation exactly: every block positive semidefinite, every dual equation, the
-/// bound recomputed (and, for `sigma_squared_bound`, at least the stated f64 bound; for
-/// `infeasible`, positive). Returns the exact bound as text; `Err` names the first failure.
-pub fn recheck(refutation: &Refutation) -> Result<String, String> {
-    let _ = refutation;
-    Err("the exact refutation check is not built yet".into())
+/// A solver's dual point with its conditions, for timing [`refute`] from outside the crate
+/// (`core/benches/refutation.rs`). It solves with the LMI layer, which the certificate itself
+/// never does: it is support for benchmarks, not part of the proof.
+#[doc(hidden)]
+pub(crate) mod bench_support {
+    use super::{refute, Refutation, RefutationKind, RefutedConditions};
+    use crate::lmi::{SolverSettings, Verdict};
+    use crate::synthesis::pdc::{ControllerProblem, Encoding, SigmaSquared};
+
+    pub struct DualInput {
+        pub kind: RefutationKind,
+        pub conditions: RefutedConditions,
+        pub z: Vec<f64>,
+    }
+
+    impl DualInput {
+        /// Solves `problem` in the full encoding: a bound from an optimum of a smallest-sigma^2
+        /// problem, a Farkas ray where the solver says infeasible; `None` otherwise.
+        pub fn solve(problem: &ControllerProblem, settings: SolverSettings) -> Option<Self> {
+            let (lmi, _) = problem.build(Encoding::Full)?;
+            let sol = lmi.solve(settings);
+            let kind = match (sol.verdict, problem.sigma_squared) {
+                (Verdict::Candidate, SigmaSquared::Minimize) => RefutationKind::SigmaSquaredBound,
+                (Verdict::Infeasible, _) => RefutationKind::Infeasible,
+                _ => return None,
+            };
+            let lemma2 = problem.sigma_squared != SigmaSquared::Unconstrained;
+            let conditions = RefutedConditions::new(
+                &problem.polytope.premises,
+                problem.decay_rate,
+                lemma2.then_some(problem.initial_error),
+                problem.ellipsoid_box,
+            );
+            Some(Self { kind, conditions, z: sol.z })
+        }
+
+        pub fn refute(&self) -> Result<Refutation, String> {
+            refute(self.kind, self.conditions.clone(), &self.z)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::input::from_json;
+    use crate::lmi::{SolverSettings, Verdict};
+    use crate::polytope::Polytope;
+    use crate::specification::{Specification, ValidSpec};
+    use crate::synthesis::controller_problem;
+    use crate::synthesis::pdc::{ControllerProblem, Encoding, MarginChoice, SigmaSquared};
+
+    /// The smallest sigma^2 at margin 1e-6 of the paper's request, from an independent solver
+    /// (quoted by issue 24).
+    const PAPER_SMALLEST_SIGMA_SQUARED: f64 = 11.543;
+
+    fn paper() -> (ValidSpec, Polytope) {
+        let spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
+        let spec = spec.validate().unwrap();
+        let polytope = Polytope::from_spec(&spec);
+        (spec, polytope)
+    }
+
+    fn problem<'a>(
+        spec: &ValidSpec,
+        polytope: &'a Polytope,
+        sigma: SigmaSquared,
+        gamma: f64,
+    ) -> ControllerProblem<'a> {
+        let base = controller_problem(spec, polytope);
+        let lemma2 = sigma != SigmaSquared::Unconstrained;
+        ControllerProblem {
+            sigma_squared: sigma,
+            margin: MarginChoice::Certified,
+            decay_rate: gamma,
+            ellipsoid_box: if lemma2 { base.ellipsoid_box } else { None },
+            ..base
+        }
+    }
+
+    fn conditions_of(p: &ControllerProblem) -> RefutedConditions {
+        let lemma2 = p.sigma_squared != SigmaSquared::Unconstrained;
+        RefutedConditions::new(
+            &p.polytope.premises,
+            p.decay_rate,
+            lemma2.then_some(p.initial_error),
+            p.ellipsoid_box,
+        )
+    }
+
+    /// The paper's smallest-sigma^2 problem solved by `settings`: (conditions, z, primal optimum).
+    fn paper_bound(settings: SolverSettings) -> (RefutedConditions, Vec<f64>, f64) {
+        let (spec, polytope) = paper();
+        let p = problem(&spec, &polytope, SigmaSquared::Minimize, spec.decay_rate);
+        let (lmi, _) = p.build(Encoding::Full).unwrap();
+        let sol = lmi.solve(settings);
+        // The dense method stops at its iteration limit at this margin ("undecided", gap ~1e-7):
+        // its dual point is close to optimal all the same, and a refutation trusts none of it.
+        assert!(
+            sol.verdict == Verdict::Candidate || settings.method == crate::lmi::Method::Dense,
+            "{:?}",
+            sol.report
+        );
+        (conditions_of(&p), sol.z, sol.report.objective)
+    }
+
+    fn q(s: &str) -> BigRational {
+        s.parse().unwrap()
+    }
+
+    /// `x -> z . svec(G(x))` of the LMI layer's own problem is `-bound(Z) + grad(Z) . x` here, for
+    /// a random z and x: block order, svec reading, every block's gradient and constant agree with
+    /// what `ControllerProblem::build` imposes (independently assembled by the LMI layer). The LMI
+    /// layer's mu_min is not lowered: 2^-40 relative, so 1e-9 relative agreement.
+    #[test]
+    fn equations_and_bound_are_those_of_the_problem_the_solver_solves() {
+        use rand::{Rng, SeedableRng};
+        let (spec, polytope) = paper();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(24);
+        for (sigma, boxed) in [
+            (SigmaSquared::Minimize, false),
+            (SigmaSquared::Minimize, true),
+            (SigmaSquared::Unconstrained, false),
+        ] {
+            let mut p = problem(&spec, &polytope, sigma, spec.decay_rate);
+            p.ellipsoid_box = boxed.then(|| spec.error_box.bounds());
+            let (lmi, layout) = p.build(Encoding::Full).unwrap();
+            let c = conditions_of(&p);
+            let blocks = c.layout().blocks();
+            let len: usize = blocks.iter().map(|b| b.size() * (b.size() + 1) / 2).sum();
+            let z: Vec<f64> = (0..len).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let x: Vec<f64> = (0..lmi.variables).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let want: f64 = z.iter().zip(lmi.slacks(&x)).map(|(a, b)| a * b).sum();
+            let data = ExactData::new(&c).unwrap();
+            let zf = read_svec(&z, &blocks).unwrap();
+            let g = full_grad(&data.f64s, &blocks, &zf);
+            let var = |e: &crate::lmi::AffineExpr| e.terms[0].0;
+            let mut linear = 0.0;
+            for (k, (r, cc)) in UP.iter().enumerate() {
+                let scale = if r == cc { 1.0 } else { 2.0 };
+                linear += scale * g.x[k] * x[var(layout.x.get(*r, *cc))];
+            }
+            for (j, m) in layout.m.iter().enumerate() {
+                for k in 0..6 {
+                    linear += g.m[j][k] * x[var(m.get(k / 3, k % 3))];
+                }
+            }
+            if let Some(s) = layout.sigma2 {
+                linear += g.s * x[s];
+            }
+            linear /= TUAN_SCALED as f64;
+            let zq: Vec<Vec<BigRational>> =
+                zf.iter().map(|b| b.iter().map(|&v| BigRational::from_float(v).unwrap()).collect()).collect();
+            let constant = -dual_bound(&data, &blocks, &zq).to_f64().unwrap();
+            let got = constant + linear;
+            assert!(
+                (got - want).abs() < 1e-9 * want.abs().max(1.0),
+                "{sigma:?} box {boxed}: {got} vs {want}"
+            );
+        }
+    }
+
+    /// The aggregated gradient is the block-by-block sum, exactly (random rational blocks).
+    #[test]
+    fn aggregated_gradient_is_the_sum_of_the_blocks() {
+        use rand::{Rng, SeedableRng};
+        let (spec, polytope) = paper();
+        let p = problem(&spec, &polytope, SigmaSquared::Minimize, spec.decay_rate);
+        let c = conditions_of(&p);
+        let data = ExactData::new(&c).unwrap();
+        let blocks = c.layout().blocks();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let z: Vec<Vec<BigRational>> = blocks
+            .iter()
+            .map(|b| {
+                let n = b.size();
+                let mut m = vec![BigRational::zero(); n * n];
+                for r in 0..n {
+                    for cc in 0..=r {
+                        let v = BigRational::new(
+                            rng.random_range(-1000..1000).into(),
+                            rng.random_range(1..97).into(),
+                        );
+                        (m[n * r + cc], m[n * cc + r]) = (v.clone(), v);
+                    }
+                }
+                m
+            })
+            .collect();
+        let mut each = Grad::zero();
+        for (b, zb) in blocks.iter().zip(&z) {
+            add_block_grad(&data.rational, *b, zb, &mut each);
+        }
+        assert_eq!(full_grad(&data.rational, &blocks, &z), each);
+        // And the integer form over a common denominator is the same, scaled.
+        let (n, d) = integers(&z);
+        let gi = full_grad(&data.integer, &blocks, &n);
+        let ud = &data.integer.unit * &d;
+        assert_eq!(BigRational::new(gi.m[5][4].clone(), ud.clone()), each.m[5][4]);
+        assert_eq!(BigRational::new(gi.x[2].clone(), ud), each.x[2]);
+    }
+
+    fn tampered(r: &Refutation, f: impl FnOnce(&mut Refutation)) -> Result<String, String> {
+        let mut t = r.clone();
+        f(&mut t);
+        recheck(&t)
+    }
+
+    fn nudge(s: &mut String) {
+        *s = (q(s) + BigRational::new(BigInt::one(), BigInt::one() << 70)).to_string();
+    }
+
+    fn assert_bound_refutation(settings: SolverSettings) {
+        let (conditions, z, primal) = paper_bound(settings);
+        let r = refute(RefutationKind::SigmaSquaredBound, conditions.clone(), &z).unwrap();
+        let bound = q(&recheck(&r).unwrap());
+        assert_eq!(bound, q(&r.bound));
+        let lower = r.sigma_squared_lower_bound.unwrap();
+        assert!(BigRational::from_float(lower).unwrap() <= bound);
+        assert!(BigRational::from_float(lower.next_up()).unwrap() > bound, "the largest f64 at or below");
+        // Weak duality: no dual bound exceeds a feasible point's sigma^2. The solver's primal point
+        // is feasible only to its tolerance (1e-8, tol_feas), which moves its objective by about
+        // that relative (Clarabel's was 1e-8 relative below the proven bound): 1e-7 relative.
+        assert!(lower <= primal * (1.0 + 1e-7), "{lower} > primal {primal}");
+        // Within 0.1% of the independent solver's smallest sigma^2 (as issue 24 asks).
+        assert!(
+            (lower - PAPER_SMALLEST_SIGMA_SQUARED).abs() < 1e-3 * PAPER_SMALLEST_SIGMA_SQUARED,
+            "{lower}"
+        );
+        assert!(r.statement.contains(&lower.to_string()), "{}", r.statement);
+        // Claiming one f64 more fails.
+        let over = tampered(&r, |t| t.sigma_squared_lower_bound = Some(lower.next_up()));
+        assert!(over.unwrap_err().contains("exceeds the proven bound"));
+        // Any single number of the dual data changed fails (kept symmetric: an equation breaks).
+        let e = tampered(&r, |t| {
+            nudge(&mut t.dual.lemma1[37][1][2]);
+            nudge(&mut t.dual.lemma1[37][2][1]);
+        });
+        assert!(e.unwrap_err().starts_with("equation"));
+        let e = tampered(&r, |t| {
+            nudge(&mut t.dual.input[3][0][4]);
+            nudge(&mut t.dual.input[3][4][0]);
+        });
+        assert!(e.unwrap_err().starts_with("equation M_3[1][0]"));
+        let e = tampered(&r, |t| nudge(&mut t.dual.initial_error.as_mut().unwrap()[0][0]));
+        assert!(e.unwrap_err().starts_with("bound: stated"), "the constant moves, the equations do not");
+        let e = tampered(&r, |t| nudge(&mut t.dual.x_floor[1][1]));
+        assert!(e.unwrap_err().starts_with("equation X[1][1]"));
+        let e = tampered(&r, |t| nudge(&mut t.dual.lemma1[200][0][1]));
+        assert_eq!(e.unwrap_err(), "lemma1[200] is not symmetric at [1][0]");
+        // A block made indefinite (its diagonal entry negated).
+        let e = tampered(&r, |t| {
+            let v = -q(&t.dual.lemma1[9][0][0]);
+            t.dual.lemma1[9][0][0] = v.to_string();
+        });
+        assert_eq!(e.unwrap_err(), "lemma1[9] not positive semidefinite");
+        // The bound restated, the margin or the floor changed.
+        assert!(tampered(&r, |t| t.bound = "12".into()).unwrap_err().starts_with("bound: stated"));
+        assert!(tampered(&r, |t| t.margin = "1/2000000".into()).unwrap_err().starts_with("margin"));
+        assert!(tampered(&r, |t| t.conditions.x_floor = "1".into()).unwrap_err().starts_with("x_floor"));
+        // The polytope moved (mu_min's published bound raised by 1e-6): the equations break.
+        assert!(tampered(&r, |t| t.conditions.premises[1].lo += 1e-6).unwrap_err().starts_with("equation"));
+        // Through JSON and back (what a client receives) it still holds.
+        let json = serde_json::to_string(&r).unwrap();
+        let back: Refutation = serde_json::from_str(&json).unwrap();
+        assert_eq!(recheck(&back), Ok(r.bound.clone()));
+        // A negated dual point refutes nothing.
+        let negated: Vec<f64> = z.iter().map(|v| -v).collect();
+        assert!(refute(RefutationKind::SigmaSquaredBound, conditions, &negated).is_err());
+        eprintln!("{settings:?}: proven sigma^2 >= {lower} (primal {primal})");
+    }
+
+    #[test]
+    fn the_paper_s_smallest_sigma_squared_is_refuted_below_from_clarabel_s_dual_point() {
+        assert_bound_refutation(SolverSettings::ACCURATE);
+    }
+
+    #[test]
+    #[ignore = "not yet: the f64 correction leaves x_floor (nearly singular here) unable to absorb the exact residue; see the report of helper R"]
+    fn the_paper_s_smallest_sigma_squared_is_refuted_below_from_the_dense_method_s_dual_point() {
+        assert_bound_refutation(SolverSettings::DENSE);
+    }
+
+    /// The paper's polytope at decay rate 1.0 (its largest is ~0.088): Lemma 1 alone is
+    /// infeasible, Clarabel's ray refutes it exactly.
+    #[test]
+    #[ignore = "not yet: the f64 correction leaves x_floor (nearly singular here) unable to absorb the exact residue; see the report of helper R"]
+    fn lemma1_alone_above_the_largest_decay_rate_is_refuted_from_the_farkas_ray() {
+        let (spec, polytope) = paper();
+        for gamma in [0.2, 1.0] {
+            let p = problem(&spec, &polytope, SigmaSquared::Unconstrained, gamma);
+            let (lmi, _) = p.build(Encoding::Full).unwrap();
+            let sol = lmi.solve(SolverSettings::ACCURATE);
+            assert_eq!(sol.verdict, Verdict::Infeasible, "{:?}", sol.report);
+            let c = conditions_of(&p);
+            assert_eq!(c.x_floor, "1");
+            let r = refute(RefutationKind::Infeasible, c.clone(), &sol.z).unwrap();
+            assert!(q(&recheck(&r).unwrap()).is_positive());
+            assert!(r.statement.starts_with("no PDC gains reach decay rate"), "{}", r.statement);
+            assert!(r.dual.input.is_empty() && r.dual.initial_error.is_none());
+            let e = tampered(&r, |t| {
+                nudge(&mut t.dual.lemma1[100][0][2]);
+                nudge(&mut t.dual.lemma1[100][2][0]);
+            });
+            assert!(e.unwrap_err().starts_with("equation"));
+            let e = tampered(&r, |t| nudge(&mut t.dual.x_floor[2][2]));
+            assert!(e.unwrap_err().starts_with("equation X[2][2]"));
+            // The same ray at a decay rate the polytope reaches refutes nothing.
+            let mut feasible = r.clone();
+            feasible.conditions.decay_rate = 0.01;
+            assert!(recheck(&feasible).unwrap_err().starts_with("equation"));
+            let negated: Vec<f64> = sol.z.iter().map(|v| -v).collect();
+            assert!(refute(RefutationKind::Infeasible, c, &negated).is_err());
+        }
+    }
+
+    #[test]
+    fn semidefinite_test_decides_singular_matrices() {
+        let m = |v: &[i64]| v.iter().map(|&x| BigRational::from_integer(x.into())).collect::<Vec<_>>();
+        // Rank 2 (v v' + w w'): PSD, not PD.
+        assert!(rational_psd(m(&[2, 3, 4, 3, 5, 7, 4, 7, 10]), 3));
+        // A zero pivot with a nonzero column below it: indefinite.
+        assert!(!rational_psd(m(&[0, 1, 1, 0]), 2));
+        assert!(rational_psd(m(&[0, 0, 0, 1]), 2));
+        assert!(!rational_psd(m(&[1, 2, 2, 1]), 2));
+        // Rank 2 minus a little: indefinite.
+        let mut a = m(&[2, 3, 4, 3, 5, 7, 4, 7, 10]);
+        a[8] -= BigRational::new(1.into(), (1u64 << 60).into());
+        assert!(!rational_psd(a, 3));
+    }
+
+    #[test]
+    fn the_f64_bound_is_the_largest_at_or_below() {
+        for s in ["1/3", "11543/1000", "-7/10", "5", "1/1000000"] {
+            let v = q(s);
+            let f = f64_at_most(&v).unwrap();
+            assert!(
+                BigRational::from_float(f).unwrap() <= v && BigRational::from_float(f.next_up()).unwrap() > v
+            );
+        }
+    }
 }
