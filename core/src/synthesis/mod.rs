@@ -99,7 +99,8 @@ pub struct NearestFeasible {
     pub sigma_squared: Option<f64>,
     /// Largest decay rate for the requested sigma^2.
     pub decay_rate: Option<f64>,
-    /// Largest observer decay rate, when Lemma 3 is what failed.
+    /// Not set by this version: Lemma 3 with C = I holds at every observer decay rate. Kept so
+    /// that answers stored by older versions still read.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub observer_decay_rate: Option<f64>,
     /// When the proof must cover e(0) (`require_ellipsoid_in_box`) and no certificate does: the

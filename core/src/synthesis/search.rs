@@ -384,8 +384,12 @@ pub(crate) fn decide_controller(
             Search::Undecided(format!(
                 "no certified point at sigma^2 = {requested}, and no exact refutation below it{}",
                 match &smallest {
+                    Some(s) if s.verdict == Verdict::Candidate && s.sigma_squared > requested * (1.0 + 1e-6) => format!(
+                        " (the solver's smallest sigma^2 at the certified margin is about {:.6}, above the request, but its dual point gave no exact proof)",
+                        s.sigma_squared
+                    ),
                     Some(s) if s.verdict == Verdict::Candidate => format!(
-                        " (the smallest sigma^2 at the certified margin is about {:.6}, within the solver's reach of the request)",
+                        " (the solver's smallest sigma^2 at the certified margin is about {:.6}, within the solver's reach of the request)",
                         s.sigma_squared
                     ),
                     _ => String::new(),
