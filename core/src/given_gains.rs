@@ -94,7 +94,8 @@ pub(crate) fn gains_from_rows(controller: &[Rows], observer: Option<&[Rows]>) ->
 pub struct Lemma1Report {
     pub holds: bool,
     pub decay_rate: f64,
-    /// Largest decay rate for which some X > 0 satisfies Lemma 1 with these gains.
+    /// Largest decay rate for which some X > 0 satisfies Lemma 1 with these gains at the certified
+    /// margin (each X the one with the most room, re-checked).
     pub largest_decay_rate: Option<f64>,
     pub diagonal: Option<certificate::FamilyMargin>,
     pub pairs: Option<certificate::FamilyMargin>,
@@ -106,16 +107,19 @@ pub struct Lemma1Report {
 pub struct Lemma2Report {
     pub holds: bool,
     pub sigma_squared: f64,
-    /// Smallest sigma^2 for which one X satisfies Lemma 1 and 2 with these gains.
+    /// Smallest sigma^2 for which one X satisfies Lemma 1 and 2 with these gains at the margin
+    /// the certificate claims (1e-6).
     pub smallest_sigma_squared: Option<f64>,
-    /// Rules whose input block fails at the requested sigma^2 for the X that minimises sigma^2.
+    /// Rules whose input block fails at the requested sigma^2 for `lyapunov_x`.
     pub violating_rules: Vec<usize>,
     /// Rules with |F_i e(0)|^2 > sigma^2: they violate Lemma 2 for every X.
     pub necessarily_violating_rules: Vec<usize>,
     /// |F_i e(0)| rule by rule.
     pub input_norm_at_initial_error: Vec<f64>,
     pub certificate: Option<ControllerCertificate>,
-    /// The X that `certificate` and `guarantee` are about (the one minimising sigma^2).
+    /// The X that `certificate` and `guarantee` are about: the one with the most room at the
+    /// requested sigma^2 (one margin on every LMI, maximised), so that Lemma 2 holds whenever
+    /// some X meets every LMI at the certified margin.
     pub lyapunov_x: Option<Rows>,
 }
 
@@ -136,8 +140,9 @@ pub struct CertificationReport {
     /// `guarantee.verdict`; `null` when Lemma 1 + 2 do not hold (nothing is proven).
     pub verdict: Option<Coverage>,
     /// What Lemma 1 + 2 with `lemma2.lyapunov_x` prove, for which initial errors (`null` when
-    /// they do not hold). Stated for that X, which minimises sigma^2, not for the X that would
-    /// cover the most; the LMIs are re-checked in f64 (no exact proof of given gains).
+    /// they do not hold). Stated for that X, which has the most room at the requested sigma^2,
+    /// not for the X that would cover the most; the LMIs are re-checked in f64 (no exact proof of
+    /// given gains).
     pub guarantee: Option<Guarantee>,
     pub lemma1: Lemma1Report,
     pub lemma2: Lemma2Report,
@@ -145,41 +150,70 @@ pub struct CertificationReport {
     pub lemma3: Option<Lemma3Report>,
 }
 
-/// With F fixed: Lemma 1 (X >= I fixes the scale), or Lemma 1 + 2 minimising sigma^2.
-fn solve_x(
-    p: &Polytope,
-    f: &[Matrix2x3<f64>],
-    gamma: f64,
-    lemma2: Option<&[f64; 3]>,
-) -> Option<(Matrix3<f64>, f64)> {
+/// What the X of given gains is solved for. The LMIs are those the certificate checks; the margin
+/// they are imposed with is the certified one ([`lemmas::CERTIFIED`]) or a variable maximised, never
+/// the search's 2e-6: gains that some X certifies at 1e-6 must be reported as holding, and a
+/// smallest sigma^2 is about the margin the certificate claims.
+#[derive(Clone, Copy, Debug)]
+enum Goal {
+    /// Lemma 1 alone with the most room: X >= I fixes the scale (the conditions are homogeneous
+    /// in X), one margin t on every Tuan condition, maximised up to 1.
+    Lemma1Room,
+    /// Lemma 1 + 2 from this e(0) at the certified margin, sigma^2 minimised: the smallest
+    /// sigma^2 a certificate of these gains can claim (up to the solver's tolerance).
+    SmallestSigma([f64; 3]),
+    /// Lemma 1 + 2 from this e(0) at this sigma^2 with the most room: one margin t on every LMI
+    /// (X's floor included), maximised up to 1, as [`crate::synthesis::pdc::MarginChoice::Largest`]
+    /// does for a synthesis. Where any X meets every LMI at the certified margin, this one meets
+    /// them with at least as much room (t* >= 1e-6, to the solver's tolerance), so the f64
+    /// certificate of it decides whether the gains hold.
+    Room([f64; 3], f64),
+}
+
+/// With F fixed, X for `goal` at decay rate `gamma`, and the goal's value: the smallest sigma^2,
+/// or the margin t reached. `None` when the solver finds no point.
+fn solve_x(p: &Polytope, f: &[Matrix2x3<f64>], gamma: f64, goal: Goal) -> Option<(Matrix3<f64>, f64)> {
     let mut vs = VarSpace::new();
     let x = vs.symmetric(3);
-    let s2 = lemma2.map(|_| vs.scalar());
+    let value = vs.scalar();
+    let (margin, floor) = match goal {
+        Goal::Lemma1Room => (lemmas::Margin::Variable(value), lemmas::Margin::Fixed(1.0)),
+        Goal::SmallestSigma(_) => (lemmas::CERTIFIED, lemmas::CERTIFIED),
+        Goal::Room(..) => (lemmas::Margin::Variable(value), lemmas::Margin::Variable(value)),
+    };
     let dv = DynamicVertices::new(p);
     let m: Vec<AffineMatrix> = f.iter().map(|fi| x.lmul(&dynamic(fi))).collect();
     let mut problem = LmiProblem::new(vs.count());
-    lemmas::impose_lower_bound(
-        &mut problem,
-        &x,
-        if lemma2.is_some() { lemmas::SEARCH } else { lemmas::Margin::Fixed(1.0) },
-    );
+    lemmas::impose_lower_bound(&mut problem, &x, floor);
     let all: Vec<usize> = (0..RULES).collect();
-    lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&all, RULES), lemmas::SEARCH, |i, j| {
+    lemmas::impose_tuan(&mut problem, &lemmas::tuan_pairs(&all, RULES), margin, |i, j| {
         lemmas::controller_upsilon(&dv.a[i], &dv.b[i], &x, &m[j], gamma)
     });
-    if let (Some(e0), Some(s2)) = (lemma2, s2) {
-        lemmas::impose_initial_error(&mut problem, &x, e0, lemmas::SEARCH);
-        let s2i = AffineMatrix::diagonal(2, &AffineExpr::var(s2));
+    let lemma2 = match goal {
+        Goal::Lemma1Room => None,
+        Goal::SmallestSigma(e0) => Some((e0, AffineMatrix::diagonal(2, &AffineExpr::var(value)))),
+        Goal::Room(e0, sigma2) => Some((e0, AffineMatrix::identity(2, sigma2))),
+    };
+    if let Some((e0, s2i)) = &lemma2 {
+        lemmas::impose_initial_error(&mut problem, &x, e0, margin);
         for mi in &m {
-            lemmas::impose_input_bound(&mut problem, &x, mi, &s2i, lemmas::SEARCH);
+            lemmas::impose_input_bound(&mut problem, &x, mi, s2i, margin);
         }
-        problem.minimize(s2, 1.0);
+    }
+    match goal {
+        Goal::SmallestSigma(_) => problem.minimize(value, 1.0),
+        Goal::Lemma1Room | Goal::Room(..) => {
+            // At most 1: more room than that certifies nothing more, and the bound keeps Lemma 1
+            // alone (homogeneous, so t grows with X) bounded.
+            let mut at_most_one = AffineExpr::constant(1.0);
+            at_most_one.add_scaled(-1.0, &AffineExpr::var(value));
+            problem.psd(AffineMatrix::from_fn(1, 1, |_, _| at_most_one.clone()));
+            problem.minimize(value, -1.0);
+        }
     }
     let sol = problem.solve(SolverSettings::ACCURATE);
-    (sol.verdict == Verdict::Candidate).then(|| {
-        let xv = Matrix3::from_fn(|r, c| x.get(r, c).eval(&sol.x));
-        (xv, s2.map_or(f64::NAN, |v| sol.x[v]))
-    })
+    (sol.verdict == Verdict::Candidate)
+        .then(|| (Matrix3::from_fn(|r, c| x.get(r, c).eval(&sol.x)), sol.x[value]))
 }
 
 /// With K fixed: Lemma 3 at rate alpha, P >= I.
@@ -204,7 +238,7 @@ fn lemma1_at(
     f: &[Matrix2x3<f64>],
     gamma: f64,
 ) -> Option<(Matrix3<f64>, certificate::FamilyMargin, certificate::FamilyMargin)> {
-    let (x, _) = solve_x(p, f, gamma, None)?;
+    let (x, _) = solve_x(p, f, gamma, Goal::Lemma1Room)?;
     let (d, pr) = certificate::lemma1_margins(p, f, &x, gamma);
     (d.holds && pr.holds).then_some((x, d, pr))
 }
@@ -248,8 +282,9 @@ pub fn certify_given_gains(request: &ValidCertification) -> CertificationReport 
     let input_norm_at_initial_error: Vec<f64> = f.iter().map(|fi| (fi * e0v).norm()).collect();
     let necessarily_violating_rules =
         (0..RULES).filter(|&i| input_norm_at_initial_error[i].powi(2) > sigma2).map(|i| i + 1).collect();
-    let joint = solve_x(&p, f, gamma, Some(&e0));
-    let certificate = joint.as_ref().map(|(x, _)| {
+    let smallest = solve_x(&p, f, gamma, Goal::SmallestSigma(e0)).map(|(_, s)| s);
+    let room = solve_x(&p, f, gamma, Goal::Room(e0, sigma2)).map(|(x, _)| x);
+    let certificate = room.as_ref().map(|x| {
         let claim = ControllerClaim {
             polytope: &p,
             decay_rate: gamma,
@@ -259,18 +294,18 @@ pub fn certify_given_gains(request: &ValidCertification) -> CertificationReport 
         };
         certify_controller(&claim, f, x)
     });
+    let holds = certificate.as_ref().is_some_and(|c| c.holds);
+    let guarantee = room.as_ref().filter(|_| holds).map(|x| given_guarantee(spec, &to_rows(x)));
     let lemma2 = Lemma2Report {
-        holds: certificate.as_ref().is_some_and(|c| c.holds),
+        holds,
         sigma_squared: sigma2,
-        smallest_sigma_squared: joint.as_ref().map(|(_, s)| *s),
+        smallest_sigma_squared: smallest,
         violating_rules: certificate.as_ref().map_or_else(Vec::new, |c| c.lemma2_violating_rules.clone()),
         necessarily_violating_rules,
         input_norm_at_initial_error,
         certificate,
-        lyapunov_x: joint.as_ref().map(|(x, _)| to_rows(x)),
+        lyapunov_x: room.as_ref().map(to_rows),
     };
-    let guarantee =
-        lemma2.holds.then(|| given_guarantee(spec, lemma2.lyapunov_x.as_ref().expect("a joint X")));
 
     let lemma3 = request.observer_gains.as_ref().map(|k| {
         let alpha = spec.observer.decay_rate;
@@ -304,4 +339,95 @@ pub fn certify_given_gains(request: &ValidCertification) -> CertificationReport 
 fn given_guarantee(spec: &ValidSpec, x: &Rows) -> Guarantee {
     let claim = GuaranteeClaim::new(spec, x, guarantee::CHECKED_IN_F64);
     guarantee::state(&claim, spec.delay.tau)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::input::from_json;
+    use crate::synthesis::controller_problem;
+    use crate::synthesis::pdc::{ControllerProblem, Encoding, MarginChoice, SigmaSquared};
+
+    fn paper_feasible() -> Specification {
+        from_json(include_str!("../../fixtures/paper-feasible/request.json")).unwrap()
+    }
+
+    fn with_sigma_squared(mut spec: Specification, sigma_squared: f64) -> Specification {
+        spec.input_limit.sigma_squared = sigma_squared;
+        spec
+    }
+
+    fn certify(spec: Specification, gains: &[Rows]) -> (ValidCertification, CertificationReport) {
+        let request = CertificationRequest {
+            specification: spec,
+            controller_gains: gains.to_vec(),
+            observer_gains: None,
+        }
+        .validate()
+        .unwrap();
+        let report = certify_given_gains(&request);
+        (request, report)
+    }
+
+    /// The f64 certificate of the X a report states, rebuilt here from the report's numbers alone:
+    /// every LMI of Lemma 1 and 2 judged by its eigenvalues against the 1e-6 margin.
+    fn recheck(request: &ValidCertification, report: &CertificationReport) -> ControllerCertificate {
+        let spec = &request.spec;
+        let x = from_rows::<3, 3>("lyapunov_x", report.lemma2.lyapunov_x.as_ref().expect("an X")).unwrap();
+        let p = Polytope::from_spec(spec);
+        let claim = ControllerClaim {
+            polytope: &p,
+            decay_rate: spec.decay_rate,
+            sigma_squared: spec.input_limit.sigma_squared,
+            initial_error: spec.input_limit.initial_error,
+            error_box: spec.error_box.bounds(),
+        };
+        certify_controller(&claim, &request.controller_gains, &x)
+    }
+
+    /// Witness gains at the smallest sigma^2 of the paper-feasible request at the certified
+    /// margin: the symmetric restriction's optimum by the dense method (whose points meet every LMI
+    /// exactly, by its stopping rule), whose X the f64 certificate passes at 0.1% above that
+    /// sigma^2 (checked here: some X certifies the gains there). So `certify` must say they hold
+    /// there: the search margin's optimum scaled X up (Lemma 1 is homogeneous in X for fixed
+    /// gains, so twice the margin nearly doubles the input blocks' sigma^2) and reported them
+    /// failing, as issue 24 measured (2.42 where the witness gave 1.81). Their own smallest sigma^2
+    /// at the certified margin is then at most that sigma^2 (1e-7 relative for the solver's 1e-8
+    /// gap), and 0.1% above it they hold again, with an X that passes the f64 certificate rebuilt
+    /// from the report's numbers.
+    #[test]
+    fn gains_that_some_x_certifies_at_the_claimed_margin_hold() {
+        let base = paper_feasible();
+        let spec = base.clone().validate().unwrap();
+        let polytope = Polytope::from_spec(&spec);
+        let minimize = ControllerProblem {
+            sigma_squared: SigmaSquared::Minimize,
+            margin: MarginChoice::Certified,
+            ..controller_problem(&spec, &polytope)
+        };
+        let witness = minimize.solve(Encoding::Symmetric, SolverSettings::DENSE).unwrap();
+        assert_eq!(witness.verdict, Verdict::Candidate);
+        let requested = witness.sigma_squared * (1.0 + 1e-3);
+        let gains: Vec<Rows> = witness.gains.iter().map(to_rows).collect();
+        let (request, report) = certify(with_sigma_squared(base.clone(), requested), &gains);
+        let claim = ControllerClaim {
+            polytope: &polytope,
+            decay_rate: spec.decay_rate,
+            sigma_squared: requested,
+            initial_error: spec.input_limit.initial_error,
+            error_box: spec.error_box.bounds(),
+        };
+        assert!(certify_controller(&claim, &request.controller_gains, &witness.x).holds, "the witness X");
+        assert!(report.lemma1.holds && report.lemma2.holds, "{:?}", report.lemma2);
+        assert!(recheck(&request, &report).holds);
+        assert!(report.guarantee.is_some() && report.holds);
+
+        let own = report.lemma2.smallest_sigma_squared.expect("a smallest sigma^2");
+        assert!(own <= requested * (1.0 + 1e-7), "{own} above {requested}");
+        let (request, report) = certify(with_sigma_squared(base, own * (1.0 + 1e-3)), &gains);
+        assert!(report.lemma2.holds, "at 0.1% above its own smallest sigma^2 {own}: {:?}", report.lemma2);
+        let rebuilt = recheck(&request, &report);
+        assert!(rebuilt.holds, "{rebuilt:?}");
+        assert!(rebuilt.lemma2_input.worst_margin >= 1e-6 && rebuilt.lemma1_pairs.worst_margin >= 1e-6);
+    }
 }
