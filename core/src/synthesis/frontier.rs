@@ -3,16 +3,26 @@
 //! allows, and the largest observer decay rate (Lemma 3). An engineer reads the trade-off from
 //! one answer instead of running one synthesis per point.
 //!
-//! Every number here is certified, as the nearest feasible settings are: each largest decay rate
-//! is the certified end of a bisection, and each point's sigma^2 is one at which gains were
-//! certified (the optimum plus a headroom of [`nearest::SIGMA_HEADROOM`]).
+//! Every number here is about the margin the certificate claims ([`super::lemmas::CERTIFIED`], stated in
+//! [`Frontier::margin`]) and is certified, as the nearest feasible settings are: each largest
+//! decay rate is the certified end of a bisection, and each point's sigma^2 (the optimum at that
+//! margin plus a headroom of [`nearest::SIGMA_HEADROOM`]) is published only once a synthesis at
+//! that very value, through the search, f64 certificate and exact proof [`super::synthesize`]
+//! runs, certifies it ([`super::certifies_at`]).
+//!
+//! Every number is a function of the specification and the grid alone: the searches probe a fixed
+//! schedule ([`PROBES_PER_ROUND`]), and the thread count only decides how many probes run at
+//! once, so `pdc-gains frontier` and `POST /v1/frontiers` (which run on different thread counts)
+//! give the same JSON.
 
-use super::controller_problem;
 use super::nearest::{self, Restricted};
-use super::pdc::{ControllerProblem, Encoding, SigmaSquared};
-use super::search::{certified_controller, certified_observer, certify_candidate, SolverRun};
+use super::pdc::{ControllerProblem, Encoding, MarginChoice, SigmaSquared};
+use super::search::{certified_controller, certified_observer, certify_candidate, Search, SolverRun};
+use super::{certifies_at, controller_problem, ObserverGains};
+use crate::certificate::refutation::margin_text;
 use crate::input::InputError;
 use crate::lmi::{SolverSettings, Verdict};
+use crate::matrix::to_rows;
 use crate::polytope::Polytope;
 use crate::specification::ValidSpec;
 use serde::{Deserialize, Serialize};
@@ -56,9 +66,11 @@ impl Default for Grid {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct FrontierPoint {
     pub decay_rate: f64,
-    /// The smallest sigma^2 at this decay rate that a synthesis certifies; `null` when none was
-    /// confirmed: at decay rate 0 the optimum (~1e-5 on the paper's case) is below the early-stop
-    /// solve's resolution, and at the largest decay rate the margins are too tight.
+    /// The smallest sigma^2 at this decay rate that a synthesis certifies (at the margin of
+    /// [`Frontier::margin`], confirmed by a synthesis at this very value); `null` when none was
+    /// confirmed (at the largest decay rate the margins are too tight for a search to find a
+    /// point), or when the observer's Lemma 3 fails at the requested observer decay rate, so no
+    /// synthesis can certify anything.
     pub smallest_sigma_squared: Option<f64>,
 }
 
@@ -75,6 +87,11 @@ pub struct RequestedPoint {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Frontier {
+    /// The margin every LMI is certified at, exactly (`1/1000000`): the smallest sigma^2 and the
+    /// largest decay rates are about it, as the certificate and a refutation are. A frontier made
+    /// before it was stated reads as this margin (it was the certified one then too).
+    #[serde(default = "margin_text")]
+    pub margin: String,
     pub requested: RequestedPoint,
     /// The largest decay rate Lemma 1 allows whatever the input (certified; to a relative
     /// 1e-3); `null` when Lemma 1 fails even at 0 (the polytope cannot be stabilized).
@@ -89,8 +106,17 @@ pub struct Frontier {
     pub observer_decay_rate_unbounded: bool,
 }
 
+/// Probes per round of the decay-rate searches, whatever the thread count, so that the answer
+/// depends on the specification alone: with `k` probes a round, the search's end points are set
+/// by `k`, and when `k` followed the thread count, the CLI (up to 4 threads) and the service (1)
+/// answered 0.0877915 and 0.0877930 for the same largest decay rate. Two, the cores of the
+/// machine it is sized for; one thread runs them in turn and skips a round's later probes once
+/// one fails (the search reads no verdict past the first failure).
+pub(crate) const PROBES_PER_ROUND: usize = 2;
+
 /// The frontier of `spec` on `grid` decay rates, with up to `threads` solves at once (the
-/// searches probe several decay rates per round, the grid points are shared out).
+/// searches' probes of a round and the grid points are shared out). The answer does not depend
+/// on `threads`: only the time does.
 pub fn frontier(spec: &ValidSpec, grid: Grid, threads: usize) -> Frontier {
     let threads = threads.max(1);
     let polytope = Polytope::from_spec(spec);
@@ -102,26 +128,36 @@ pub fn frontier(spec: &ValidSpec, grid: Grid, threads: usize) -> Frontier {
     let rates: Vec<f64> = largest.map_or_else(Vec::new, |top| {
         (0..grid.points()).map(|k| top * k as f64 / (grid.points() - 1) as f64).collect()
     });
+    // The observer gains every point's synthesis pairs with (Lemma 3 depends on neither the decay
+    // rate nor sigma^2, so a synthesis at any point would find the same): without them no point
+    // can be confirmed.
+    let observer = match certified_observer(&polytope, spec.observer.decay_rate, &mut Vec::new()) {
+        Search::Certified(o, _) => {
+            Some(ObserverGains { gains: o.gains.iter().map(to_rows).collect(), lyapunov_p: to_rows(&o.p) })
+        }
+        _ => None,
+    };
     // The costliest points first, so that no thread is left with one at the end: the solves
     // take longer towards the largest decay rate, and the two ends longest.
     let mut ordered: Vec<f64> = rates.iter().rev().copied().collect();
     if let Some(zero) = ordered.pop() {
         ordered.insert(ordered.len().min(1), zero);
     }
-    let mut points = parallel_map(&ordered, threads, |&decay_rate| {
-        let at = ControllerProblem { decay_rate, ..problem.clone() };
-        FrontierPoint {
-            decay_rate,
-            smallest_sigma_squared: point_sigma_squared(&at, error_box, &mut Vec::new()),
-        }
+    let mut points = parallel_map(&ordered, threads, |&decay_rate| FrontierPoint {
+        decay_rate,
+        smallest_sigma_squared: observer.as_ref().and_then(|observer| {
+            let at = ControllerProblem { decay_rate, ..problem.clone() };
+            point_sigma_squared(spec, &at, observer, &mut Vec::new())
+        }),
     });
     points.sort_by(|a, b| a.decay_rate.total_cmp(&b.decay_rate));
     // With C = I, Lemma 3 holds at every decay rate (P = I and N_j = c I for c large enough), so
     // the search starts at the cap, where one solve settles it.
-    let (observer, observer_unbounded) = largest_up_to_cap(DECAY_RATE_CAP, threads, |a| {
+    let (observer_largest, observer_unbounded) = largest_up_to_cap(DECAY_RATE_CAP, threads, |a| {
         certified_observer(&polytope, a, &mut Vec::new()).is_certified()
     });
     Frontier {
+        margin: margin_text(),
         requested: RequestedPoint {
             decay_rate: spec.decay_rate,
             sigma_squared: spec.input_limit.sigma_squared,
@@ -130,7 +166,7 @@ pub fn frontier(spec: &ValidSpec, grid: Grid, threads: usize) -> Frontier {
         largest_decay_rate: largest,
         decay_rate_unbounded: unbounded,
         points,
-        observer_largest_decay_rate: observer,
+        observer_largest_decay_rate: observer_largest,
         observer_decay_rate_unbounded: observer_unbounded,
     }
 }
@@ -157,6 +193,16 @@ fn parallel_map<T: Sync, R: Send>(items: &[T], threads: usize, f: impl Fn(&T) ->
     });
     all.sort_by_key(|(i, _)| *i);
     all.into_iter().map(|(_, r)| r).collect()
+}
+
+/// The index of the first of `rates` (a round's probes, increasing) that `feasible` rejects, or
+/// `None` when all pass: the only thing a search reads of a round, so that one thread may stop at
+/// that first failure and `threads` may run the round at once, and both read the same.
+fn first_failure(rates: &[f64], threads: usize, feasible: &(impl Fn(f64) -> bool + Sync)) -> Option<usize> {
+    if threads <= 1 {
+        return rates.iter().position(|&g| !feasible(g));
+    }
+    parallel_map(rates, threads, |&g| feasible(g)).iter().position(|ok| !ok)
 }
 
 /// Whether Lemma 1 alone (any input, no box) holds at `gamma`, certified. The symmetric encoding
@@ -193,45 +239,44 @@ fn lemma1_holds(
     false
 }
 
-/// The smallest certified sigma^2 of Lemma 1 + 2 at `at.decay_rate`: the symmetric restriction's
-/// optimum (see [`nearest::symmetric_smallest_sigma_squared`]) plus the headroom, confirmed by the
-/// first attempt of the search a synthesis at that value runs, so that a synthesis asked for a
-/// point certifies it (the optimum's own gains would certify the point too, but a synthesis there
-/// may still stall: `core/tests/frontier.rs` found one). Where the optimum's own gains do not pass
-/// the certificate, near the largest decay rate, its margins are too tight and the first try
-/// stalls (50 iterations where a solve takes 20), so the retry's headroom is tried at once. An
-/// asymmetric polytope takes the full search.
+/// The smallest certified sigma^2 of Lemma 1 + 2 at `at.decay_rate`, at the certified margin: the
+/// symmetric restriction's optimum at that margin (see [`nearest::symmetric_optimum`]; a
+/// restriction, so at or above the full problem's optimum), plus the headroom, published only
+/// once a synthesis at that value certifies it ([`certifies_at`]: the search, f64 certificate and
+/// exact proof of `synthesize`, with `observer` for Lemma 3). Where that fails (near the largest
+/// decay rate the optimum's margins are tight and the search may stall), the retry's headroom is
+/// tried. An asymmetric polytope takes the full problem's optimum.
 fn point_sigma_squared(
+    spec: &ValidSpec,
     at: &ControllerProblem,
-    error_box: [f64; 3],
+    observer: &ObserverGains,
     runs: &mut Vec<SolverRun>,
 ) -> Option<f64> {
-    let optimum = match nearest::symmetric_optimum(at, runs) {
-        Restricted::Found(optimum) => optimum,
+    let certified = ControllerProblem { margin: MarginChoice::Certified, ..at.clone() };
+    let optimum = match nearest::symmetric_optimum(&certified, runs) {
+        Restricted::Found(optimum) => optimum.sigma_squared,
         Restricted::NotFound => return None,
-        Restricted::Asymmetric => return nearest::smallest_sigma_squared(at, error_box, runs),
+        Restricted::Asymmetric => {
+            let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..certified };
+            let optimum = minimize.solve(Encoding::Full, SolverSettings::ACCURATE)?;
+            nearest::record(runs, "smallest sigma^2 full", &optimum, false);
+            (optimum.verdict == Verdict::Candidate && optimum.sigma_squared.is_finite())
+                .then_some(optimum.sigma_squared)?
+        }
     };
-    if optimum.sigma_squared * nearest::SIGMA_HEADROOM < SolverSettings::FAST.tol_gap_abs {
-        // The headroom is below what the early-stop solve resolves (at decay rate 0 the optimum is
-        // ~1e-5): no confirmation could tell the point from the optimum.
-        return None;
-    }
-    let suggestion = optimum.sigma_squared * (1.0 + nearest::SIGMA_HEADROOM);
-    let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(suggestion), ..at.clone() };
-    let factors: &[f64] = if certify_candidate(&fixed, &optimum, error_box).holds {
-        &[1.0, nearest::RETRY_HEADROOM]
-    } else {
-        &[nearest::RETRY_HEADROOM]
-    };
-    nearest::confirm_suggestion(at, optimum.sigma_squared, factors, error_box, runs)
+    let suggestion = optimum * (1.0 + nearest::SIGMA_HEADROOM);
+    [1.0, nearest::RETRY_HEADROOM]
+        .iter()
+        .map(|factor| suggestion * factor)
+        .find(|&s| certifies_at(spec, at.decay_rate, s, observer))
 }
 
 /// The largest feasible value in `[0, DECAY_RATE_CAP]`, and whether the cap itself was feasible.
 /// Feasibility is monotone (a solution at gamma is one at every smaller gamma), so each round
-/// probes `threads` values at once: first growing fourfold from `start` until one fails (a
-/// bracket step costs a solve, as a search step does, and the observer's is often unbounded),
-/// then evenly inside the bracket, which shrinks `threads + 1`-fold per round, to the relative
-/// resolution of the nearest settings.
+/// probes [`PROBES_PER_ROUND`] values, on up to `threads` threads: first growing fourfold from
+/// `start` until one fails (a bracket step costs a solve, as a search step does, and the
+/// observer's is often unbounded), then evenly inside the bracket, which shrinks
+/// `PROBES_PER_ROUND + 1`-fold per round, to the relative resolution of the nearest settings.
 fn largest_up_to_cap(
     start: f64,
     threads: usize,
@@ -241,10 +286,9 @@ fn largest_up_to_cap(
     let mut probe = start.clamp(0.05, DECAY_RATE_CAP);
     let hi = loop {
         let mut rates: Vec<f64> =
-            (0..threads).map(|k| (probe * 4f64.powi(k as i32)).min(DECAY_RATE_CAP)).collect();
+            (0..PROBES_PER_ROUND).map(|k| (probe * 4f64.powi(k as i32)).min(DECAY_RATE_CAP)).collect();
         rates.dedup();
-        let verdicts = parallel_map(&rates, threads, |&g| feasible(g));
-        match verdicts.iter().position(|ok| !ok) {
+        match first_failure(&rates, threads, &feasible) {
             Some(first_failed) => {
                 if let Some(k) = first_failed.checked_sub(1) {
                     lo = Some(rates[k]);
@@ -269,14 +313,13 @@ fn largest_up_to_cap(
 /// The largest feasible value in `[lo, hi)` (`lo` feasible, `hi` not), to the relative resolution.
 fn narrow(mut lo: f64, mut hi: f64, threads: usize, feasible: &(impl Fn(f64) -> bool + Sync)) -> f64 {
     while hi - lo > nearest::BISECTION_RELATIVE_TOLERANCE * hi {
-        let step = (hi - lo) / (threads + 1) as f64;
-        let rates: Vec<f64> = (1..=threads).map(|k| lo + step * k as f64).collect();
-        let verdicts = parallel_map(&rates, threads, |&g| feasible(g));
-        let failed = verdicts.iter().position(|ok| !ok).unwrap_or(threads);
+        let step = (hi - lo) / (PROBES_PER_ROUND + 1) as f64;
+        let rates: Vec<f64> = (1..=PROBES_PER_ROUND).map(|k| lo + step * k as f64).collect();
+        let failed = first_failure(&rates, threads, feasible).unwrap_or(PROBES_PER_ROUND);
         if failed > 0 {
             lo = rates[failed - 1];
         }
-        if failed < threads {
+        if failed < PROBES_PER_ROUND {
             hi = rates[failed];
         }
     }
