@@ -1,5 +1,7 @@
 //! The design frontier of the paper-feasible case on the default grid (12 decay rates, each
-//! point certified; the largest decay rates of Lemma 1 and Lemma 3), on 2 threads.
+//! point's sigma^2 confirmed by a synthesis at it: search, f64 certificate and exact proof; the
+//! largest decay rates of Lemma 1 and Lemma 3), on 2 threads (the answer is the same on any
+//! number; only the time changes).
 //! Run with `cargo bench -p pdc-core --bench frontier`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
