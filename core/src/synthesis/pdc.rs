@@ -96,6 +96,11 @@ pub struct ControllerCandidate {
     /// point, checked rather than trusted ([`LmiProblem::verified_lower_bound`]): what a
     /// refutation rests on. `None` where the check fails.
     pub lower_bound: Option<f64>,
+    /// The solve's dual point (svec order, the blocks of [`ControllerProblem::build`]): what an
+    /// exact refutation is made from.
+    pub dual: Vec<f64>,
+    /// For [`MarginChoice::Largest`], the margin the solve reached.
+    pub margin: Option<f64>,
     pub report: SolverReport,
 }
 
@@ -193,10 +198,16 @@ impl ControllerProblem<'_> {
         } else {
             Verdict::Undecided
         };
-        let minimized = self.sigma_squared == SigmaSquared::Minimize && verdict == Verdict::Candidate;
+        // A dense solve that stalled on its dual residual near the optimum still steers: its slope
+        // and checked bound are worth having (the bound is checked, the slope only steers).
+        let minimized = self.sigma_squared == SigmaSquared::Minimize
+            && sol.verdict != Verdict::Infeasible
+            && sigma_squared.is_finite()
+            && (verdict == Verdict::Candidate || settings.method == crate::lmi::Method::Dense);
         let decay_rate_slope =
             minimized.then(|| self.decay_rate_slope(encoding, &problem, &sol.x, &sol.z)).flatten();
         let lower_bound = minimized.then(|| problem.verified_lower_bound(&sol.z)).flatten();
+        let margin = layout.margin.map(|t| sol.x[t]);
         Some(ControllerCandidate {
             verdict,
             gains,
@@ -204,6 +215,8 @@ impl ControllerProblem<'_> {
             sigma_squared,
             decay_rate_slope,
             lower_bound,
+            dual: sol.z,
+            margin,
             report: sol.report,
         })
     }
