@@ -26,7 +26,11 @@ fn at(decay_rate: f64, sigma_squared: f64) -> ValidSpec {
 /// The refusal of `spec`, which must be a proven infeasibility: an exact refutation that the
 /// re-check (the one a client runs) accepts. A solver status or a failed search is not one.
 fn refuted(spec: &ValidSpec, what: &str) -> Box<Infeasibility> {
-    let Outcome::Infeasible(refusal) = synthesize(spec) else { panic!("{what}: not answered infeasible") };
+    let refusal = match synthesize(spec) {
+        Outcome::Infeasible(refusal) => refusal,
+        Outcome::Undecided(u) => panic!("{what}: undecided, not refuted: {} ({:?})", u.reason, u.tried),
+        Outcome::Certified(_) => panic!("{what}: certified"),
+    };
     let refutation = refusal
         .refutation
         .as_ref()

@@ -245,7 +245,8 @@ fn lemma1_holds(
 /// once a synthesis at that value certifies it ([`certifies_at`]: the search, f64 certificate and
 /// exact proof of `synthesize`, with `observer` for Lemma 3). Where that fails (near the largest
 /// decay rate the optimum's margins are tight and the search may stall), the retry's headroom is
-/// tried. An asymmetric polytope takes the full problem's optimum.
+/// tried ([`nearest::suggest_sigma_squared`], as for the nearest settings). An asymmetric polytope
+/// takes the full problem's optimum.
 fn point_sigma_squared(
     spec: &ValidSpec,
     at: &ControllerProblem,
@@ -264,11 +265,7 @@ fn point_sigma_squared(
                 .then_some(optimum.sigma_squared)?
         }
     };
-    let suggestion = optimum * (1.0 + nearest::SIGMA_HEADROOM);
-    [1.0, nearest::RETRY_HEADROOM]
-        .iter()
-        .map(|factor| suggestion * factor)
-        .find(|&s| certifies_at(spec, at.decay_rate, s, observer))
+    nearest::suggest_sigma_squared(optimum, &|s| certifies_at(spec, at.decay_rate, s, observer))
 }
 
 /// The largest feasible value in `[0, DECAY_RATE_CAP]`, and whether the cap itself was feasible.
