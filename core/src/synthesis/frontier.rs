@@ -69,8 +69,10 @@ pub struct FrontierPoint {
     /// The smallest sigma^2 at this decay rate that a synthesis certifies (at the margin of
     /// [`Frontier::margin`], confirmed by a synthesis at this very value); `null` when none was
     /// confirmed (at the largest decay rate the margins are too tight for a search to find a
-    /// point), or when the observer's Lemma 3 fails at the requested observer decay rate, so no
-    /// synthesis can certify anything.
+    /// point), where the optimum is below the solves' resolution (~1e-5 at decay rate 0, where
+    /// the dense method's absolute gap is 1e-6: a value there would be certified, not the
+    /// smallest), or when the observer's Lemma 3 fails at the requested observer decay rate, so
+    /// no synthesis can certify anything.
     pub smallest_sigma_squared: Option<f64>,
 }
 
@@ -265,6 +267,12 @@ fn point_sigma_squared(
                 .then_some(optimum.sigma_squared)?
         }
     };
+    if optimum * nearest::SIGMA_HEADROOM < SolverSettings::DENSE.tol_gap_abs {
+        // The headroom is below the dense method's absolute gap (at decay rate 0 the optimum is
+        // ~7e-6, known to 1e-6): the value would be certified but not the smallest (0.5% below
+        // it a synthesis certified too), so it is not published as such.
+        return None;
+    }
     nearest::suggest_sigma_squared(optimum, &|s| certifies_at(spec, at.decay_rate, s, observer))
 }
 
