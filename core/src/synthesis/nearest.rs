@@ -10,7 +10,7 @@
 //! Every value suggested here has been certified, not only solved.
 
 use super::pdc::{ControllerCandidate, ControllerProblem, Encoding, SigmaSquared};
-use super::search::{certified_controller, certify_candidate, SolverRun};
+use super::search::SolverRun;
 use crate::lmi::{SolverSettings, Verdict};
 
 /// Relative resolution of the decay-rate searches.
@@ -91,29 +91,6 @@ pub(crate) fn symmetric_optimum(
 /// keeps a suggestion within 0.5% of the optimum.
 pub(crate) const RETRY_HEADROOM: f64 = 1.004;
 
-/// The suggestion made from an optimum: with headroom, confirmed by the first attempt of the search
-/// a synthesis at that sigma^2 runs (the symmetric encoding by the dense method: deterministic,
-/// so a synthesis asked for it certifies it as well), trying `factors` of it in turn.
-pub(crate) fn confirm_suggestion(
-    at: &ControllerProblem,
-    optimum: f64,
-    factors: &[f64],
-    error_box: [f64; 3],
-    runs: &mut Vec<SolverRun>,
-) -> Option<f64> {
-    let suggestion = optimum * (1.0 + SIGMA_HEADROOM);
-    factors.iter().map(|f| suggestion * f).find(|&s| {
-        let fixed = ControllerProblem { sigma_squared: SigmaSquared::Fixed(s), ..at.clone() };
-        let Some(candidate) = fixed.solve(Encoding::Symmetric, SolverSettings::DENSE) else {
-            return certified_controller(&fixed, error_box, runs).is_certified();
-        };
-        let holds =
-            candidate.verdict == Verdict::Candidate && certify_candidate(&fixed, &candidate, error_box).holds;
-        record(runs, "lemma1+2 symmetric", &candidate, holds);
-        holds
-    })
-}
-
 pub(crate) fn record(
     runs: &mut Vec<SolverRun>,
     stage: &str,
@@ -126,70 +103,6 @@ pub(crate) fn record(
         certified,
         report: candidate.report.clone(),
     });
-}
-
-/// The smallest sigma^2 (plus headroom) for which Lemma 1 + 2 hold at `problem.decay_rate`,
-/// confirmed by a certified synthesis at the suggested value, from the full problem's optimum.
-pub(crate) fn smallest_sigma_squared(
-    problem: &ControllerProblem,
-    error_box: [f64; 3],
-    runs: &mut Vec<SolverRun>,
-) -> Option<f64> {
-    let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..problem.clone() };
-    let optimum = minimize.solve(Encoding::Full, SolverSettings::ACCURATE)?;
-    runs.push(SolverRun {
-        stage: "smallest sigma^2".into(),
-        verdict: optimum.verdict,
-        certified: false,
-        report: optimum.report.clone(),
-    });
-    sigma_from_optimum(problem, &optimum, error_box, runs)
-}
-
-/// The suggestion from an accurate solve of the full problem's smallest sigma^2 (`optimum`),
-/// confirmed by the search a synthesis at that value runs, then by cheaper and higher tries.
-pub(crate) fn sigma_from_optimum(
-    problem: &ControllerProblem,
-    optimum: &ControllerCandidate,
-    error_box: [f64; 3],
-    runs: &mut Vec<SolverRun>,
-) -> Option<f64> {
-    if optimum.verdict != Verdict::Candidate || !optimum.sigma_squared.is_finite() {
-        return None;
-    }
-    let mut suggestion = optimum.sigma_squared * (1.0 + SIGMA_HEADROOM);
-    let at = |s: f64| ControllerProblem { sigma_squared: SigmaSquared::Fixed(s), ..problem.clone() };
-    // The optimum's own gains would certify the suggestion too, but a suggestion is for a
-    // synthesis to take: it must be one that a synthesis (the same deterministic search) certifies,
-    // and at the optimum's tight margins the solver may not find such a point.
-    if certified_controller(&at(suggestion), error_box, runs).is_certified() {
-        return Some(suggestion);
-    }
-    // A suggestion needs a certified point, not a refutation: early-stop solves of the symmetric
-    // restriction first (at the optimum's tight margins the solver may stall, 1% more does not).
-    for k in 0..3 {
-        let s = suggestion * 1.01f64.powi(k);
-        let candidate = at(s).solve(Encoding::Symmetric, SolverSettings::FAST);
-        if let Some(c) = candidate.filter(|c| c.verdict == Verdict::Candidate) {
-            let holds = certify_candidate(&at(s), &c, error_box).holds;
-            runs.push(SolverRun {
-                stage: "lemma1+2 symmetric".into(),
-                verdict: c.verdict,
-                certified: holds,
-                report: c.report,
-            });
-            if holds {
-                return Some(s);
-            }
-        }
-    }
-    for _ in 0..3 {
-        if certified_controller(&at(suggestion), error_box, runs).is_certified() {
-            return Some(suggestion);
-        }
-        suggestion *= 1.01;
-    }
-    None
 }
 
 /// Confirms a suggestion: whether a synthesis at (decay rate, sigma^2) certifies through the
