@@ -14,6 +14,8 @@ Usage:
   client.py --base URL --profile NAME --jwks JWKS.json [--cache FILE] [--token-file FILE]
             [--deadline SECONDS] [--allow-expired] [--require-covered] CASES
   client.py --table TABLE.jws --jwks JWKS.json [--allow-expired] [--require-covered] CASES
+  client.py --base URL --create SPEC.json --token-file FILE
+  client.py --check-refutation ANSWER.json
 CASES is either --v-r V --w-r W --e EX EY ETHETA, or --cases FILE (a JSON list of
 {"v_r": .., "w_r": .., "e": [ex, ey, etheta]}).
 
@@ -44,6 +46,19 @@ table refused is not replaced by the cache, and a cached table is checked the sa
 Prints JSON {"table_id", "kid", "source": "service" | "cache" | "file", "u": [v, w]} (a list of
 them for --cases) and exits 0; a rejected table (a malformed JWS, header, kid or payload
 included) prints {"accepted": false, "reason": ...} and exits 1; bad usage exits 2.
+
+A refusal is believed only when it is proven. --create POSTs a specification to /v1/gain-tables;
+a 422 `infeasible` answer carries a refutation (a dual point of the certificate's LMIs), which is
+re-checked here exactly with Python's fractions alone (see recheck_refutation) and must be about
+the request (its decay rate, e(0), box and premise bounds, and a sigma^2 below the proven bound):
+"proven infeasible: <statement>" on stderr, {"infeasible": "proven", "kind", "bound", ...} on
+stdout; otherwise "refused: ..." and {"infeasible": "not_proven", "reason"}. A 422 `undecided`
+(nothing was proven either way) is said to be undecided, not infeasible. A table made (201) or
+found (200) is reported by id, not verified: a robot fetches and verifies it through a profile.
+Each exits 1 except a table (0). --check-refutation FILE re-checks a saved 422 body (or `pdc-gains
+synth`'s {"status": "infeasible", ...}): {"refutation": "proven", ...} and exit 0, or
+{"refutation": "not_proven", "reason"} and exit 1; 2 when the file is not JSON. Neither needs
+--jwks.
 
 The memberships and the law are exactly those of core/src/controller.rs:
   premises n = (w_r, v_r*sinc(e_theta), e_y, e_x), grades g_p = clamp((n_p - lo_p)/(hi_p - lo_p), 0, 1),
@@ -402,6 +417,301 @@ def verified_table(token, keys, allow_expired, require_covered=False):
     return kid, table
 
 
+# --- a 422 infeasible answer, re-checked exactly ----------------------------------------------------
+# A 422 `infeasible` (and `pdc-gains synth`'s {"status": "infeasible", ...}) carries `refutation`: a
+# dual point of the LMIs the certificate checks, which proves that no gains certifiable at margin
+# m = 1/1000000 exist (below a sigma^2, or at all). It is re-checked here from its own numbers,
+# in Fractions, written from the conditions of core/src/certificate/refutation.rs's module doc and
+# not from the Rust code (a second implementation is the point):
+#
+#   block               condition G_k(x) >= 0                                 size
+#   x_floor             X - f I (f = m; f = 1 for Lemma 1 alone, homogeneous)   3
+#   lemma1[16 i + j]    -N_ij - m I, N_ii = Y_ii, N_ij = w Y_ii + Y_ij + Y_ji     3
+#   initial_error       [1 e0'; e0 X] - m I              (with Lemma 2)         4
+#   input[i]            [X M_i'; M_i sigma^2 I] - m I    (with Lemma 2)         5
+#   ellipsoid_box[k]    b_k^2 - m - X_kk                 (with the box)         1
+#
+# with Y_ij = A_i X + X A_i' - B_i M_j - M_j' B_i' + gamma X, w = 2/15, A_i and B_i at vertex i of
+# the premise box (mu_min lowered by a relative 2^-40, as the exact proof of a table does), and the
+# variables X (symmetric 3x3), M_1..M_16 (2x3) and sigma^2 (with Lemma 2).
+#
+# Weak duality: write G_k(x) = C_k + sum_v x_v F_kv. Rational Z_k >= 0 with sum_k <F_kv, Z_k> = q_v
+# for every variable v give, for every x meeting every condition,
+#   0 <= sum_k <G_k(x), Z_k> = sum_k <C_k, Z_k> + q'x,  i.e.  q'x >= -sum_k <C_k, Z_k> =: bound.
+# q = e_(sigma^2) ("sigma_squared_bound": sigma^2 >= bound for every certifiable point), or q = 0
+# with bound > 0 ("infeasible": 0 >= bound > 0, so no point exists).
+#
+# The adjoint, derived here (<A, B> = trace(A'B), Z symmetric): as functions of X and M,
+#   <A X + X A', Z> = <X, A'Z + Z A>       <gamma X, Z> = <X, gamma Z>
+#   <B M + M'B', Z> = <M, 2 B'Z>           <[X M'; M s I], Z> = <X, Z11> + <M, 2 Z21> + s tr Z22
+# so sum_k <G_k(x) - C_k, Z_k> = <X, GX> + sum_j <M_j, GM_j> + sigma^2 GS, and the equations are
+# GX = 0 (GX is symmetric, so this is the equation of every entry of the symmetric X), GM_j = 0,
+# and GS = q_(sigma^2): sum_i tr Z22_i = 1 for a bound, 0 for "infeasible".
+
+TUAN_WEIGHT = Fraction(2, RULES - 1)  # 2/15
+PREMISE_NAMES = ("w_r", "v_r_sinc_e_theta", "e_y", "e_x")
+RATIONAL_TEXT = re.compile(r"-?[0-9]+(/[0-9]+)?\Z")
+
+
+class NotProven(Exception):
+    """A refutation that does not re-check: it proves nothing."""
+
+
+def rational(text, what):
+    """An exact rational written as text ("-12345/1048576", or an integer), strictly."""
+    if not isinstance(text, str) or not RATIONAL_TEXT.match(text):
+        raise NotProven(f"{what} = {text!r} is not an exact rational (\"n/d\" or an integer)")
+    value = Fraction(text)  # a zero denominator raises ZeroDivisionError, caught by the caller
+    return value
+
+
+def number(v, what):
+    """A JSON number of the conditions as the exact Fraction of its f64."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise NotProven(f"{what} = {v!r} is not a finite number")
+    return Fraction(v)
+
+
+def dual_block(rows, n, what):
+    """An n x n block of the dual point, exactly symmetric."""
+    if not isinstance(rows, list) or len(rows) != n or any(not isinstance(r, list) or len(r) != n for r in rows):
+        raise NotProven(f"{what} is not a {n}x{n} matrix")
+    z = [[rational(v, f"{what}[{i}][{j}]") for j, v in enumerate(r)] for i, r in enumerate(rows)]
+    for i in range(n):
+        for j in range(i):
+            if z[i][j] != z[j][i]:
+                raise NotProven(f"{what} is not symmetric ([{i}][{j}] != [{j}][{i}])")
+    return z
+
+
+def positive_semidefinite(s):
+    """Exact LDL^T of a symmetric matrix without pivoting: every pivot d_j >= 0, and a zero pivot
+    only with a zero column below it (the Schur complement of a PSD matrix has a zero row where its
+    diagonal is zero); then the matrix is L D L' with D >= 0."""
+    n = len(s)
+    l = [[Fraction(0)] * n for _ in range(n)]
+    d = [Fraction(0)] * n
+    for j in range(n):
+        d[j] = s[j][j] - sum((l[j][k] * l[j][k] * d[k] for k in range(j)), Fraction(0))
+        if d[j] < 0:
+            return False
+        for i in range(j + 1, n):
+            r = s[i][j] - sum((l[i][k] * l[j][k] * d[k] for k in range(j)), Fraction(0))
+            if d[j] == 0:
+                if r != 0:
+                    return False
+            else:
+                l[i][j] = r / d[j]
+    return True
+
+
+def trace(a):
+    return sum((a[i][i] for i in range(len(a))), Fraction(0))
+
+
+def refuted_box(premises):
+    """The premise box of the refuted conditions, exactly, mu_min lowered by |mu_min| 2^-40."""
+    if not isinstance(premises, list) or len(premises) != len(PREMISE_NAMES):
+        raise NotProven("conditions.premises: 4 premises are required")
+    box = []
+    for p, name in zip(premises, PREMISE_NAMES):
+        if not isinstance(p, dict) or p.get("name") != name:
+            raise NotProven(f"conditions.premises: expected {name}, found {p!r}")
+        lo, hi = number(p.get("lo"), f"{name}.lo"), number(p.get("hi"), f"{name}.hi")
+        if lo > hi:
+            raise NotProven(f"conditions.premises: {name} has lo > hi")
+        box.append([lo, hi])
+    box[1][0] -= abs(box[1][0]) * MU_MIN_ROUNDING
+    return box
+
+
+def h_of(a, z, gamma):
+    """The X part of <A X + X A' + gamma X, Z>: A'Z + Z A + gamma Z."""
+    return add(matmul(transpose(a), z), matmul(z, a), scale(z, gamma))
+
+
+def recheck_refutation(body):
+    """Re-checks the refutation of a 422 infeasible body (or of `pdc-gains synth`'s output)
+    exactly; returns the proven bound (sigma^2 >= bound for "sigma_squared_bound", the positive
+    bound for "infeasible"), or raises NotProven saying which condition fails."""
+    if not isinstance(body, dict):
+        raise NotProven("the answer is not a JSON object")
+    if body.get("type") == "urn:pdc-gains:problem:undecided" or body.get("status") == "undecided":
+        raise NotProven(f"the answer is undecided, not infeasible: nothing is proven ({body.get('reason')})")
+    ref = body.get("refutation")
+    if ref is None:
+        raise NotProven("the answer carries no refutation: it proves nothing (an older service's answer?)")
+    try:
+        return _recheck(ref)
+    except (KeyError, TypeError, IndexError, AttributeError, ValueError, ZeroDivisionError) as e:
+        raise NotProven(f"the refutation is malformed ({e.__class__.__name__}: {e})")
+
+
+def dual_sums(vs, gamma, e0, bbox, f, zx, zl, zi, zin, zb):
+    """The adjoint of the conditions at the dual point: (GX, [GM_j], GS, -sum_k <C_k, Z_k>), such that
+    sum_k <G_k(x), Z_k> = sum_k <C_k, Z_k> + <X, GX> + sum_j <M_j, GM_j> + sigma^2 GS for every x
+    (e0 None: Lemma 1 alone; bbox None: no box)."""
+    m = MARGIN
+    gx = [[Fraction(0)] * 3 for _ in range(3)]
+    gm = [[[Fraction(0)] * 3 for _ in range(2)] for _ in range(RULES)]
+    gs = Fraction(0)
+    bound = Fraction(0)  # -sum_k <C_k, Z_k>
+
+    # x_floor: C = -f I, F_X = identity.
+    gx = add(gx, zx)
+    bound += f * trace(zx)
+    # lemma1: C = -m I; <-N_ij, Z> with N_ii = Y_ii, N_ij = w Y_ii + Y_ij + Y_ji (i != j).
+    w = TUAN_WEIGHT
+    for i in range(RULES):
+        a_i, b_i = vs[i]
+        for j in range(RULES):
+            z = zl[RULES * i + j]
+            bound += m * trace(z)
+            bt_i = scale(matmul(transpose(b_i), z), 2)  # 2 B_i' Z
+            if i == j:
+                gx = sub(gx, h_of(a_i, z, gamma))
+                gm[i] = add(gm[i], bt_i)
+            else:
+                a_j, b_j = vs[j]
+                gx = sub(gx, add(scale(h_of(a_i, z, gamma), w + 1), h_of(a_j, z, gamma)))
+                gm[i] = add(gm[i], scale(bt_i, w), scale(matmul(transpose(b_j), z), 2))
+                gm[j] = add(gm[j], bt_i)
+    if e0 is not None:
+        # initial_error: C = [1 e0'; e0 0] - m I, F_X in the lower-right 3x3.
+        bound -= zi[0][0] + 2 * sum((e0[a] * zi[0][a + 1] for a in range(3)), Fraction(0))
+        bound += m * trace(zi)
+        gx = add(gx, [row[1:] for row in zi[1:]])
+        # input[i]: C = -m I; X in Z11, M_i in Z21 (twice: Z12 = Z21'), sigma^2 in tr Z22.
+        for i, z in enumerate(zin):
+            bound += m * trace(z)
+            gx = add(gx, [row[:3] for row in z[:3]])
+            gm[i] = add(gm[i], scale([row[:3] for row in z[3:]], 2))
+            gs += z[3][3] + z[4][4]
+    for k, z in enumerate(zb):
+        # ellipsoid_box[k]: C = b_k^2 - m, F = -1 on X_kk.
+        bound -= (bbox[k] * bbox[k] - m) * z
+        gx[k][k] -= z
+    return gx, gm, gs, bound
+
+
+def _recheck(ref):
+    m = MARGIN
+    kind = ref["kind"]
+    if kind not in ("sigma_squared_bound", "infeasible"):
+        raise NotProven(f"kind {kind!r} is neither sigma_squared_bound nor infeasible")
+    if rational(ref["margin"], "margin") != m:
+        raise NotProven(f"margin {ref['margin']} is not the certificate's 1/1000000")
+    cond, dual = ref["conditions"], ref["dual"]
+    gamma = number(cond["decay_rate"], "decay_rate")
+    e0 = cond.get("initial_error")
+    lemma2 = e0 is not None
+    if lemma2:
+        if not isinstance(e0, list) or len(e0) != 3:
+            raise NotProven("conditions.initial_error: 3 numbers are required")
+        e0 = [number(v, "initial_error") for v in e0]
+    bbox = cond.get("ellipsoid_box")
+    if bbox is not None:
+        if not isinstance(bbox, list) or len(bbox) != 3:
+            raise NotProven("conditions.ellipsoid_box: 3 numbers are required")
+        bbox = [number(v, "ellipsoid_box") for v in bbox]
+    f = rational(cond["x_floor"], "x_floor")
+    # X >= f I: with Lemma 2 or the box the conditions are not homogeneous, and a floor above the
+    # certificate's X >= m I would refute more than it claims; Lemma 1 alone is homogeneous (scale
+    # X and the M_j up), so any f > 0 is equivalent to X >= m I.
+    if f <= 0 or ((lemma2 or bbox is not None) and f > m):
+        raise NotProven(f"x_floor {cond['x_floor']}: not a floor the certificate's X >= m I implies")
+    if kind == "sigma_squared_bound" and not lemma2:
+        raise NotProven("a sigma^2 bound needs Lemma 2 (conditions.initial_error)")
+    vs = vertices(refuted_box(cond["premises"]))
+
+    zx = dual_block(dual["x_floor"], 3, "dual.x_floor")
+    lemma1 = dual["lemma1"]
+    if not isinstance(lemma1, list) or len(lemma1) != RULES * RULES:
+        raise NotProven("dual.lemma1: 256 blocks are required")
+    zl = [dual_block(z, 3, f"dual.lemma1[{k}]") for k, z in enumerate(lemma1)]
+    zi, zin = dual.get("initial_error"), dual.get("input") or []
+    if lemma2:
+        if zi is None or len(zin) != RULES:
+            raise NotProven("dual: Lemma 2 needs initial_error (4x4) and 16 input blocks (5x5)")
+        zi = dual_block(zi, 4, "dual.initial_error")
+        zin = [dual_block(z, 5, f"dual.input[{i}]") for i, z in enumerate(zin)]
+    elif zi is not None or zin:
+        raise NotProven("dual: Lemma 2 blocks given, but the conditions are Lemma 1 alone")
+    zb = dual.get("ellipsoid_box") or []
+    if bbox is not None:
+        if not isinstance(zb, list) or len(zb) != 3:
+            raise NotProven("dual.ellipsoid_box: 3 scalars are required")
+        zb = [rational(v, f"dual.ellipsoid_box[{k}]") for k, v in enumerate(zb)]
+    elif zb:
+        raise NotProven("dual.ellipsoid_box given, but the conditions impose no box")
+
+    # Every Z_k >= 0.
+    blocks = [("x_floor", zx)] + [(f"lemma1[{k}]", z) for k, z in enumerate(zl)]
+    if lemma2:
+        blocks += [("initial_error", zi)] + [(f"input[{i}]", z) for i, z in enumerate(zin)]
+    blocks += [(f"ellipsoid_box[{k}]", [[z]]) for k, z in enumerate(zb)]
+    for name, z in blocks:
+        if not positive_semidefinite(z):
+            raise NotProven(f"dual block {name} is not positive semidefinite (exact LDL^T)")
+
+    gx, gm, gs, bound = dual_sums(vs, gamma, e0, bbox, f, zx, zl, zi, zin, zb)
+
+    for r in range(3):
+        for c in range(3):
+            if gx[r][c] != 0:
+                raise NotProven(f"the dual equation of X[{r}][{c}] fails: {gx[r][c]} != 0 (exact)")
+    for j in range(RULES):
+        for r in range(2):
+            for c in range(3):
+                if gm[j][r][c] != 0:
+                    raise NotProven(f"the dual equation of M_{j + 1}[{r}][{c}] fails: {gm[j][r][c]} != 0 (exact)")
+    q = Fraction(1) if kind == "sigma_squared_bound" else Fraction(0)
+    if lemma2 and gs != q:
+        raise NotProven(f"the dual equation of sigma^2 fails: sum_i tr Z22_i = {gs} != {q} (exact)")
+    if rational(ref["bound"], "bound") != bound:
+        raise NotProven(f"the stated bound {ref['bound']} is not the recomputed {bound}")
+    if kind == "infeasible":
+        if bound <= 0:
+            raise NotProven(f"the bound {bound} is not positive: no contradiction")
+    else:
+        stated = ref.get("sigma_squared_lower_bound")
+        if number(stated, "sigma_squared_lower_bound") > bound:
+            raise NotProven(f"sigma_squared_lower_bound {stated!r} is above the proven bound "
+                            f"{float(bound)!r} ({bound})")
+    return bound
+
+
+def refutation_applies(ref, spec):
+    """Whether a re-checked refutation is about this request: the same decay rate, e(0) and box,
+    the premise box of its bounds, and (for a bound) a sigma^2 below it. Raises NotProven."""
+    cond = ref["conditions"]
+    if number(cond["decay_rate"], "decay_rate") != Fraction(spec["decay_rate"]):
+        raise NotProven("the refutation is about another decay rate")
+    limit = spec["input_limit"]
+    if cond.get("initial_error") is not None:
+        if [Fraction(v) for v in cond["initial_error"]] != [Fraction(v) for v in limit["initial_error"]]:
+            raise NotProven("the refutation is about another initial error")
+    if cond.get("ellipsoid_box") is not None:
+        if not spec.get("require_ellipsoid_in_box", False):
+            raise NotProven("the refutation imposes the ellipsoid in the box, which the request does not")
+        box = [spec["error_box"][axis] for axis in ("x", "y", "theta")]
+        if [Fraction(v) for v in cond["ellipsoid_box"]] != [Fraction(v) for v in box]:
+            raise NotProven("the refutation is about another error box")
+    if "velocity_bounds" in spec:
+        for (name, lo, hi), p in zip(polytope(spec), cond["premises"]):
+            if abs(p["lo"] - lo) > 1e-12 * max(1.0, abs(lo)) or abs(p["hi"] - hi) > 1e-12 * max(1.0, abs(hi)):
+                raise NotProven(f"the refutation's premise {name} [{p['lo']}, {p['hi']}] is not the request's "
+                                f"[{lo}, {hi}]")
+    if ref["kind"] == "sigma_squared_bound" and Fraction(limit["sigma_squared"]) >= rational(ref["bound"], "bound"):
+        raise NotProven(f"the request's sigma^2 = {limit['sigma_squared']} is not below the proven bound")
+
+
+def proven_report(body, bound):
+    ref = body["refutation"]
+    return {"refutation": "proven", "kind": ref["kind"], "bound": str(bound), "bound_approx": float(bound),
+            "statement": ref.get("statement")}
+
+
 # --- the controller, exactly as core/src/controller.rs -----------------------------------------------
 
 def memberships(bounds, v_r, w_r, e):
@@ -612,6 +922,84 @@ def read_bearer_token(path):
     return token
 
 
+# --- asking for a table, and believing a refusal only when it is proven ------------------------------
+
+def create_table(args, token):
+    """--create SPEC.json: POST /v1/gain-tables. A table made (201) or found (200) is reported by
+    id (fetch and verify it through a profile, as a robot does); a 422 `infeasible` is believed
+    only once its refutation re-checks here exactly and is about this request; an `undecided` is
+    said to be undecided. Returns (exit code, report)."""
+    with open(args.create, encoding="utf-8") as fh:
+        text = fh.read()
+    spec = json.loads(text)
+    headers = {"Content-Type": "application/json", "Accept-Encoding": "identity"}
+    if token is not None:
+        headers["Authorization"] = f"Bearer {token}"
+    url = f"{args.base.rstrip('/')}/v1/gain-tables"
+    try:
+        with attempt_deadline(args.deadline), requests.Session() as session:
+            with session.post(url, data=text.encode("utf-8"), headers=headers, timeout=args.deadline,
+                              stream=True, allow_redirects=False,
+                              verify=args.ca_file if args.ca_file else True) as r:
+                status, raw = r.status_code, read_capped(r, MAX_ANSWER_BYTES)
+    except DeadlineExceeded:
+        raise Unavailable(f"too slow: no whole answer within the {args.deadline:g} s deadline")
+    except requests.RequestException as e:
+        raise Unavailable(f"unreachable ({e.__class__.__name__}: {e})")
+    try:
+        body = json.loads(raw)
+    except (ValueError, RecursionError):
+        raise Rejected(f"the service answered {status} with a body that is not JSON")
+    if status in (200, 201) and isinstance(body, dict) and isinstance(body.get("id"), str):
+        return 0, {"created": status == 201, "table_id": body["id"]}
+    kind = body.get("type") if isinstance(body, dict) else None
+    if status == 422 and kind == "urn:pdc-gains:problem:infeasible":
+        return 1, believed_infeasible(body, spec)
+    if status == 422 and kind == "urn:pdc-gains:problem:undecided":
+        print(f"undecided (not infeasible): {body.get('reason') or body.get('detail')}", file=sys.stderr)
+        return 1, {"undecided": True, "reason": body.get("reason"), "tried": body.get("tried")}
+    detail = body.get("detail") if isinstance(body, dict) else None
+    raise Rejected(f"the service answered {status} ({kind}): {detail}")
+
+
+def believed_infeasible(body, spec):
+    """The report of a 422 infeasible: proven (re-checked, and about this request) or refused."""
+    try:
+        bound = recheck_refutation(body)
+        refutation_applies(body["refutation"], spec)
+    except NotProven as e:
+        print(f"refused: the service says infeasible, but that is not proven: {e}", file=sys.stderr)
+        return {"infeasible": "not_proven", "reason": str(e)}
+    except (KeyError, TypeError, IndexError, AttributeError, ValueError) as e:
+        reason = f"the request or the refutation is malformed ({e.__class__.__name__}: {e})"
+        print(f"refused: the service says infeasible, but that is not proven: {reason}", file=sys.stderr)
+        return {"infeasible": "not_proven", "reason": reason}
+    report = proven_report(body, bound)
+    print(f"proven infeasible: {report['statement']} (re-checked exactly: bound {float(bound):.9g})",
+          file=sys.stderr)
+    return dict(report, infeasible="proven")
+
+
+def check_refutation_file(path):
+    """--check-refutation FILE: 0 proven, 1 not proven, 2 unreadable."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            body = json.load(fh)
+    except (OSError, ValueError, RecursionError) as e:
+        print(f"error: --check-refutation {path}: {e}", file=sys.stderr)
+        return 2
+    try:
+        bound = recheck_refutation(body)
+    except NotProven as e:
+        print(json.dumps({"refutation": "not_proven", "reason": str(e)}))
+        print(f"not proven: {e}", file=sys.stderr)
+        return 1
+    report = proven_report(body, bound)
+    print(json.dumps(report))
+    print(f"proven: {report['statement']} (re-checked exactly: bound {float(bound):.9g})", file=sys.stderr)
+    return 0
+
+
 def deadline_seconds(text):
     try:
         value = float(text)
@@ -643,10 +1031,16 @@ def main(argv):
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--base", help="service URL (with --profile)")
     src.add_argument("--table", help="a file with the compact JWS (or the GET JSON document)")
+    src.add_argument("--check-refutation", metavar="FILE",
+                     help="re-check a 422 infeasible body (or `pdc-gains synth`'s infeasible output) "
+                          "exactly; exit 0 proven, 1 not proven, 2 unreadable")
     ap.add_argument("--profile")
+    ap.add_argument("--create", metavar="SPEC.json",
+                    help="with --base: POST the specification to /v1/gain-tables (a write token in "
+                         "--token-file); a 422 infeasible is re-checked exactly before it is believed")
     ap.add_argument("--ca-file", help="PEM CA certificates that sign an https:// service's certificate "
                                       "(default: the system's)")
-    ap.add_argument("--jwks", required=True, help="the pinned JWKS file shipped with the robot")
+    ap.add_argument("--jwks", help="the pinned JWKS file shipped with the robot (required to run a table)")
     ap.add_argument("--cache", help="the last verified table (with --base): written after each "
                                     "verified fetch, run when the service is unreachable, too slow, "
                                     "too large, or answers 5xx, 408, 429 or 401")
@@ -665,6 +1059,14 @@ def main(argv):
     ap.add_argument("--e", type=float, nargs=3, metavar=("EX", "EY", "ETHETA"))
     ap.add_argument("--cases", help="JSON list of {v_r, w_r, e}")
     args = ap.parse_args(argv)
+    if args.check_refutation:
+        return check_refutation_file(args.check_refutation)
+    if args.create:
+        if not args.base or args.profile:
+            ap.error("--create goes with --base, without --profile")
+        return create_main(args)
+    if args.jwks is None:
+        ap.error("the following arguments are required: --jwks")
     if args.base and not args.profile:
         ap.error("--base needs --profile")
     if args.cache and not args.base:
@@ -701,6 +1103,25 @@ def main(argv):
         return 2
     print(json.dumps({"accepted": True, "table_id": table["id"], "kid": kid, "source": source, "u": u}))
     return 0
+
+
+def create_main(args):
+    try:
+        token = read_bearer_token(args.token_file) if args.token_file else None
+    except (OSError, ValueError) as e:
+        print(f"error: --token-file {args.token_file}: {e}", file=sys.stderr)
+        return 2
+    try:
+        code, report = create_table(args, token)
+    except (OSError, ValueError) as e:
+        print(f"error: --create {args.create}: {e}", file=sys.stderr)
+        return 2
+    except (Unavailable, Rejected) as e:
+        print(json.dumps({"accepted": False, "reason": str(e)}))
+        print(f"rejected: {e}", file=sys.stderr)
+        return 1
+    print(json.dumps(report))
+    return code
 
 
 if __name__ == "__main__":
