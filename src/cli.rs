@@ -1,9 +1,12 @@
 //! The command line: `pdc-gains synth REQUEST.json`, `pdc-gains certify GAINS.json`, and the
 //! service: `serve`, `keys rotate`, `openapi`, `healthcheck`.
 //!
-//! Exit codes: 0 feasible / holds, 1 infeasible / fails, 2 bad input (reason on stderr).
+//! Exit codes: 0 feasible / holds, 1 infeasible / undecided / fails, 2 bad input (reason on
+//! stderr). An undecided synthesis exits 1 like an infeasible one, and says on stderr that it is
+//! undecided, not infeasible: nothing is proven either way.
 
 use clap::{Parser, Subcommand};
+use serde::Deserialize;
 use pdc_core::offline_verify::{self, PinnedKey, Policy, SignedInput};
 use pdc_core::TableSpecification;
 use pdc_core::TrajectoryRequest;
@@ -61,11 +64,15 @@ pub enum Command {
     Openapi,
     /// Verify a signed table offline: the JWS against pinned keys, the certificate from the
     /// table's own matrices, and its expiry; prints a JSON report, exit 0 only when all hold.
+    /// Or re-check an infeasible answer exactly (a 422 problem+json body, or `synth`'s
+    /// `{"status": "infeasible", ...}`): its refutation's every block positive semidefinite, every
+    /// dual equation, and the bound; prints `{"refutation": "proven", ...}` (exit 0) or why not
+    /// (exit 1). No keys are needed for an answer.
     Verify {
-        /// The compact JWS, or the `GET /v1/gain-tables/{id}` JSON document.
+        /// The compact JWS, the `GET /v1/gain-tables/{id}` JSON document, or an infeasible answer.
         table: PathBuf,
         /// The pinned JWKS (e.g. a copy of /.well-known/jwks.json shipped with the robot).
-        #[arg(long, required_unless_present = "key", conflicts_with = "key")]
+        #[arg(long, conflicts_with = "key")]
         jwks: Option<PathBuf>,
         /// A pinned SPKI PEM public key (e.g. /v1/keys/{kid}.pem).
         #[arg(long)]
@@ -199,6 +206,20 @@ pub fn run(cli: Cli) -> ExitCode {
         }
         Command::Healthcheck { addr, tls_cert } => healthcheck(addr, tls_cert.as_deref()),
         Command::Verify { table, jwks, key, allow_expired, require_covered } => {
+            match read_answer(&table) {
+                Ok(Some(answer)) => {
+                    if jwks.is_some() || key.is_some() || allow_expired || require_covered {
+                        return bad_input(InputError::new(
+                            table.display().to_string(),
+                            "an infeasible answer is re-checked from its own numbers: --jwks, --key, \
+                             --allow-expired and --require-covered are for signed tables",
+                        ));
+                    }
+                    return verify_refutation(&table, answer);
+                }
+                Ok(None) => {}
+                Err(e) => return bad_input(e),
+            }
             let policy = Policy { allow_expired, require_covered };
             match pinned_keys(jwks.as_deref(), key.as_deref()) {
                 Ok(None) => bad_input(InputError::new("--jwks", "give --jwks JWKS.json or --key KEY.pem")),
@@ -303,11 +324,30 @@ fn synth_lmi_only(path: &Path) -> ExitCode {
     ExitCode::from(code)
 }
 
-/// The human line, on stderr before the JSON: the verdict and what is proven and simulated.
+/// The human line, on stderr before the JSON: the verdict and what is proven and simulated; for
+/// an infeasible answer what its refutation proves; for an undecided one that it is not an
+/// infeasibility.
 fn print_claim(outcome: &OutcomeRef) {
-    if let OutcomeRef::Certified(s) = outcome {
-        eprintln!("{}: {}", verdict_name(s.verdict), s.guarantee.claim);
+    match outcome {
+        OutcomeRef::Certified(s) => eprintln!("{}: {}", verdict_name(s.verdict), s.guarantee.claim),
+        OutcomeRef::Infeasible(i) => print_infeasible(i),
+        OutcomeRef::Undecided(u) => print_undecided(u),
     }
+}
+
+fn print_infeasible(i: &Infeasibility) {
+    match &i.refutation {
+        Some(r) => eprintln!("infeasible: {} (re-check it: pdc-gains verify FILE)", r.statement),
+        None => eprintln!("infeasible: no exact refutation came with this answer, so nothing is proven"),
+    }
+}
+
+fn print_undecided(u: &pdc_core::Undecided) {
+    eprintln!(
+        "undecided, not infeasible: {} (nothing is proven either way; tried: {})",
+        u.reason,
+        u.tried.join("; ")
+    );
 }
 
 /// The verdict as its JSON name.
@@ -412,6 +452,106 @@ fn pinned_keys(jwks: Option<&Path>, key: Option<&Path>) -> Result<Option<Vec<Pin
 fn read_signed(path: &Path) -> Result<SignedInput, InputError> {
     read_text(path)
         .and_then(|t| SignedInput::parse(&t).map_err(|e| InputError::new(path.display().to_string(), e)))
+}
+
+/// The JSON of `path` when it is an answer of the synthesis (a problem+json body, or `synth`'s
+/// output: an object with `refutation`, `status` or a `urn:pdc-gains:problem:` type); `None` for
+/// anything else (a compact JWS, a table document), which `verify` reads as a signed table.
+fn read_answer(path: &Path) -> Result<Option<serde_json::Value>, InputError> {
+    let text = read_text(path)?;
+    let Ok(serde_json::Value::Object(map)) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return Ok(None);
+    };
+    let problem = map.get("type").and_then(|t| t.as_str()).is_some_and(|t| t.starts_with(PROBLEM_URN));
+    let answer = problem || map.contains_key("refutation") || map.get("status").is_some_and(|s| s.is_string());
+    Ok(answer.then_some(serde_json::Value::Object(map)))
+}
+
+const PROBLEM_URN: &str = "urn:pdc-gains:problem:";
+
+/// What `verify` prints for an answer.
+#[derive(serde::Serialize)]
+struct RefutationReport {
+    /// `proven`, or `not_proven`.
+    refutation: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    kind: Option<pdc_core::RefutationKind>,
+    /// The exact bound, recomputed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    bound: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    sigma_squared_lower_bound: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    margin: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    statement: Option<String>,
+    /// Why it is not proven.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    reason: Option<String>,
+}
+
+impl RefutationReport {
+    fn not_proven(reason: String) -> Self {
+        Self {
+            refutation: "not_proven",
+            kind: None,
+            bound: None,
+            sigma_squared_lower_bound: None,
+            margin: None,
+            statement: None,
+            reason: Some(reason),
+        }
+    }
+}
+
+/// `verify ANSWER`: the refutation re-checked exactly (`pdc_core::recheck_refutation`, nothing
+/// of the service trusted); 0 proven, 1 not proven (an undecided answer, one without a
+/// refutation, or one whose check fails), 2 for what is no infeasible answer at all.
+fn verify_refutation(path: &Path, answer: serde_json::Value) -> ExitCode {
+    let named = |e: String| InputError::new(path.display().to_string(), e);
+    let kind = answer.get("type").and_then(|t| t.as_str()).and_then(|t| t.strip_prefix(PROBLEM_URN));
+    let status = answer.get("status").and_then(|s| s.as_str());
+    let not_proven = |reason: String| {
+        eprintln!("not proven: {reason}");
+        print_json(&RefutationReport::not_proven(reason));
+        ExitCode::from(1)
+    };
+    if kind == Some("undecided") || status == Some("undecided") {
+        let reason = answer.get("reason").and_then(|r| r.as_str()).unwrap_or("no reason given");
+        eprintln!("undecided, not infeasible: {reason}");
+        return not_proven(format!("the answer is undecided, not infeasible: {reason}"));
+    }
+    if kind.is_some_and(|k| k != "infeasible") || status.is_some_and(|s| s != "infeasible") {
+        return bad_input(named(format!(
+            "not an infeasible answer (type {}, status {})",
+            kind.unwrap_or("-"),
+            status.unwrap_or("-")
+        )));
+    }
+    let refutation = match answer.get("refutation") {
+        None | Some(serde_json::Value::Null) => {
+            return not_proven("the answer carries no refutation: it proves nothing".into())
+        }
+        Some(r) => match pdc_core::Refutation::deserialize(r) {
+            Ok(r) => r,
+            Err(e) => return bad_input(named(format!("refutation: {e}"))),
+        },
+    };
+    let bound = match pdc_core::recheck_refutation(&refutation) {
+        Ok(bound) => bound,
+        Err(e) => return not_proven(e),
+    };
+    eprintln!("proven: {}", refutation.statement);
+    print_json(&RefutationReport {
+        refutation: "proven",
+        kind: Some(refutation.kind),
+        bound: Some(bound),
+        sigma_squared_lower_bound: refutation.sigma_squared_lower_bound,
+        margin: Some(refutation.margin),
+        statement: Some(refutation.statement),
+        reason: None,
+    });
+    ExitCode::SUCCESS
 }
 
 /// `verify`: the report on stdout; exit 0 only when every check holds (a document's unsigned
@@ -578,10 +718,12 @@ fn simulate(request: &Path, plots: Option<&Path>) -> ExitCode {
         Ok(sim) => sim,
         Err(SimulationError::Invalid(e)) => return bad_input(e),
         Err(SimulationError::Infeasible(r)) => {
+            print_infeasible(&r);
             print_json(&Outcome::Infeasible(r));
             return ExitCode::from(1);
         }
         Err(SimulationError::Undecided(u)) => {
+            print_undecided(&u);
             print_json(&Outcome::Undecided(u));
             return ExitCode::from(1);
         }

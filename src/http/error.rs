@@ -6,7 +6,7 @@ use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use pdc_core::InputError;
 use pdc_core::SimulationReport;
-use pdc_core::{FailedCondition, Infeasibility, NearestFeasible, Undecided};
+use pdc_core::{FailedCondition, Infeasibility, NearestFeasible, Refutation, Undecided};
 use serde::Serialize;
 use thiserror::Error;
 use utoipa::ToSchema;
@@ -34,7 +34,9 @@ pub enum ApiError {
     NotFound(String),
     #[error("method not allowed on this resource")]
     MethodNotAllowed,
-    #[error("the specification has no certified gains")]
+    /// Proven by the answer's `refutation` (an answer without one proves nothing: it is neither
+    /// remembered nor served from the store, see `gain_tables`).
+    #[error("{}", infeasible_detail(.0))]
     Infeasible(Box<Infeasibility>),
     /// Neither certified gains nor a refutation: not an infeasibility, never stored or cached.
     #[error("undecided: {}", .0.reason)]
@@ -104,7 +106,9 @@ impl From<tokio::task::JoinError> for ApiError {
 /// The problem document (RFC 9457) with this service's extension members.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct Problem {
-    /// A URI naming the kind of problem (`urn:pdc-gains:problem:...`).
+    /// A URI naming the kind of problem (`urn:pdc-gains:problem:...`): `infeasible` is proven
+    /// (`refutation`), `undecided` is not an infeasibility (nothing is proven either way), and
+    /// the others name input, transport, capacity and storage problems.
     #[serde(rename = "type")]
     pub type_: String,
     pub title: String,
@@ -119,13 +123,35 @@ pub struct Problem {
     /// The closest feasible settings, `null` where none exists (infeasible specifications).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub nearest_feasible: Option<NearestFeasible>,
+    /// The margin every condition is refuted and every suggestion certified at, exactly
+    /// (`1/1000000`; infeasible specifications).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub margin: Option<String>,
+    /// The exact proof that no gains certifiable at `margin` exist (below
+    /// `refutation.sigma_squared_lower_bound`, or at all), with the data to re-check it without
+    /// trusting the service: `pdc-gains verify FILE`, `examples/client.py --check-refutation FILE`
+    /// (infeasible specifications).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refutation: Option<Refutation>,
+    /// Why neither certified gains nor a refutation came of the synthesis (`undecided`: nothing
+    /// is claimed about the specification, and the answer is not remembered, so a retry solves
+    /// again).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// Each method tried, in order, and how it ended (`undecided`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tried: Option<Vec<String>>,
+    /// The solver runs, as a certificate records them (`undecided`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Vec<Object>>)]
+    pub solver_runs: Option<serde_json::Value>,
     /// The verification that failed (certified gains whose prescribed case diverged).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub verification: Option<Box<SimulationReport>>,
 }
 
 impl ApiError {
-    fn status(&self) -> StatusCode {
+    pub(crate) fn status(&self) -> StatusCode {
         match self {
             Self::MalformedJson(_) | Self::InvalidParameter(_) => StatusCode::BAD_REQUEST,
             Self::InvalidInput(_)
@@ -179,6 +205,16 @@ impl ApiError {
             Self::Infeasible(i) => (None, Some(i.failed.clone()), Some(i.nearest_feasible.clone())),
             _ => (None, None, None),
         };
+        let (margin, refutation) = match self {
+            Self::Infeasible(i) => (Some(i.margin.clone()), i.refutation.clone()),
+            _ => (None, None),
+        };
+        let (reason, tried, solver_runs) = match self {
+            Self::Undecided(u) => {
+                (Some(u.reason.clone()), Some(u.tried.clone()), serde_json::to_value(&u.solver_runs).ok())
+            }
+            _ => (None, None, None),
+        };
         let verification = match self {
             Self::VerificationFailed { report, .. } => Some(report.clone()),
             _ => None,
@@ -196,8 +232,21 @@ impl ApiError {
             field,
             failed,
             nearest_feasible,
+            margin,
+            refutation,
+            reason,
+            tried,
+            solver_runs,
             verification,
         }
+    }
+}
+
+/// The detail of a 422 infeasible: what the refutation proves, when it came with one.
+fn infeasible_detail(i: &Infeasibility) -> String {
+    match &i.refutation {
+        Some(r) => format!("the specification has no certified gains: {} (re-check `refutation`)", r.statement),
+        None => "the specification has no certified gains".into(),
     }
 }
 

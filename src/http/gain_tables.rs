@@ -160,7 +160,7 @@ fn created(made: &MadeTable, headers: &HeaderMap, leader: bool) -> Response {
         (status = 401, description = "Missing or wrong token", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over 1 MiB", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid or infeasible specification (`failed`, `nearest_feasible`), or certified gains whose prescribed case diverged in the verification (`verification`)", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid specification (`invalid-input`, `field`); proven infeasible (`infeasible`: `refutation`, the exact proof at `margin` that a client re-checks, with `failed` and `nearest_feasible`); `undecided` (neither certified gains nor a refutation: `reason`, `tried`, `solver_runs`; never remembered, so a retry solves again); or certified gains whose prescribed case diverged in the verification (`verification-failed`: `verification`)", body = Problem, content_type = "application/problem+json"),
         (status = 408, description = "The body did not arrive within the body read timeout", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "Too many syntheses (see Retry-After), or the database cannot acknowledge writes (`store-unavailable`)", body = Problem, content_type = "application/problem+json"),
         (status = 507, description = "The disk holding the database is full; nothing was stored", body = Problem, content_type = "application/problem+json"),
@@ -224,12 +224,17 @@ async fn known(ctx: &ApiContext, hash: &str) -> Result<Option<MadeTable>, ApiErr
     if let Some(answer) = ctx.known_infeasible(hash) {
         return Err(ApiError::Infeasible(Box::new((*answer).clone())));
     }
+    // Not in memory: stored by another replica, an earlier run, or an older version.
     // Another replica (or an earlier run) may have found it infeasible.
     let key = hash.to_string();
     let Some(json) = ctx.with_store(move |s| s.infeasible(&key, &solver_build())).await? else {
         return Ok(None);
     };
     match serde_json::from_str::<Infeasibility>(&json) {
+        Ok(answer) if !servable(&answer) => {
+            tracing::info!(hash, "a remembered infeasibility answer has no exact refutation (an older version's): solving again");
+            Ok(None)
+        }
         Ok(answer) => {
             let answer = Arc::new(answer);
             ctx.remember_infeasible(hash, Arc::clone(&answer));
@@ -248,10 +253,48 @@ fn solver_build() -> String {
     format!("{}+core.{}", env!("CARGO_PKG_VERSION"), pdc_core::SOURCE_ID)
 }
 
-/// Remembers an infeasibility in memory and in the store. The store's copy spares other
-/// replicas (and the next start) the search; failing to write it costs only that, so it is
-/// logged, and the request still gets its 422.
+/// Whether a remembered infeasibility may be served again: only with its exact refutation, which
+/// is what makes it an answer (a client re-checks it). One without (stored before refutations
+/// were exact) proves nothing: the specification is solved again.
+pub(crate) fn servable(answer: &Infeasibility) -> bool {
+    answer.refutation.is_some()
+}
+
+/// The answer of a refused synthesis. Only an infeasibility is ever remembered (and only a proven
+/// one, see [`remember_infeasible`]): an undecided answer claims nothing, and another attempt
+/// may decide it, so it is neither kept in memory nor stored, and no later request is served it.
+fn refused(refusal: Refusal) -> ApiError {
+    match refusal {
+        Refusal::Infeasible(i) => ApiError::Infeasible(i),
+        Refusal::Undecided(u) => ApiError::Undecided(u),
+        Refusal::Invalid(e) => ApiError::InvalidInput(e),
+        Refusal::VerificationFailed(f) => ApiError::VerificationFailed {
+            kind: f.kind.name(),
+            case: f.case.name(),
+            scenario: f.scenario,
+            reason: f.reason,
+            report: Box::new(f.verification),
+        },
+    }
+}
+
+/// The infeasibility an answer is remembered by: a proven one, nothing else (an undecided
+/// answer above all).
+fn to_remember(answer: &ApiError) -> Option<&Infeasibility> {
+    match answer {
+        ApiError::Infeasible(i) if servable(i) => Some(i),
+        _ => None,
+    }
+}
+
+/// Remembers a proven infeasibility in memory and in the store (one without a refutation is not
+/// remembered: it would not be served). The store's copy spares other replicas (and the next
+/// start) the search; failing to write it costs only that, so it is logged, and the request
+/// still gets its 422.
 async fn remember_infeasible(ctx: &ApiContext, hash: &str, answer: &Infeasibility) {
+    if !servable(answer) {
+        return;
+    }
     ctx.remember_infeasible(hash, Arc::new(answer.clone()));
     let json = serde_json::to_string(answer).expect("an infeasibility serializes");
     let key = hash.to_string();
@@ -303,21 +346,14 @@ async fn plan_synthesize_and_store(
     let made = move || pdc_core::make_table(request, planned, effort).map(|v| (v.draw_report(), v));
     let (report_svg, verified) = match admission.run(ctx, made).await? {
         Ok(verified) => verified,
-        Err(Refusal::Infeasible(i)) => {
-            remember_infeasible(ctx, &hash, &i).await;
-            return Err(ApiError::Infeasible(i));
-        }
-        // Never remembered: another request may decide it (and nothing is claimed of it).
-        Err(Refusal::Undecided(u)) => return Err(ApiError::Undecided(u)),
-        Err(Refusal::Invalid(e)) => return Err(ApiError::InvalidInput(e)),
-        Err(Refusal::VerificationFailed(f)) => {
-            return Err(ApiError::VerificationFailed {
-                kind: f.kind.name(),
-                case: f.case.name(),
-                scenario: f.scenario,
-                reason: f.reason,
-                report: Box::new(f.verification),
-            })
+        Err(refusal) => {
+            let answer = refused(refusal);
+            if let Some(i) = to_remember(&answer) {
+                remember_infeasible(ctx, &hash, i).await;
+            }
+            // An undecided answer reaches the requests in flight for it (one outcome answers
+            // them all, see `single_flight`), and no other: the key is freed with it.
+            return Err(answer);
         }
     };
     if report_svg.is_none() {
@@ -631,5 +667,70 @@ mod report_header_tests {
         assert_eq!(tag("\"b\"", "\"b-gzip\""), None);
         assert_eq!(tag("*", "\"b\""), Some(Precondition::Any));
         assert_eq!(if_none_match(&HeaderMap::new(), "\"b\""), None);
+    }
+}
+
+#[cfg(test)]
+mod refusal_tests {
+    use super::*;
+    use serde_json::json;
+
+    /// An infeasibility as an older version stored it: no `margin`, no `refutation`.
+    fn stored_before_refutations() -> &'static str {
+        r#"{"failed":[{"condition":"lemma2_input_limit","reason":"no X"}],
+            "nearest_feasible":{"sigma_squared":11.6,"decay_rate":0.03},"solver_runs":[]}"#
+    }
+
+    fn refutation() -> pdc_core::Refutation {
+        serde_json::from_value(json!({
+            "kind": "sigma_squared_bound", "statement": "s", "margin": "1/1000000",
+            "sigma_squared_lower_bound": 11.5, "bound": "23/2", "method": "m",
+            "conditions": {"premises": [], "decay_rate": 0.05, "initial_error": [0.01, -0.02, -0.78],
+                "ellipsoid_box": null, "x_floor": "1/1000000"},
+            "dual": {"x_floor": [], "lemma1": []}
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn an_answer_stored_without_a_refutation_parses_and_is_not_served() {
+        let old: Infeasibility = serde_json::from_str(stored_before_refutations()).unwrap();
+        assert_eq!(old.margin, "1/1000000", "the margin defaults to the certificate's");
+        assert!(old.refutation.is_none());
+        assert!(!servable(&old), "it proves nothing: solved again");
+        let answer = ApiError::Infeasible(Box::new(old.clone()));
+        assert!(to_remember(&answer).is_none(), "nor is it remembered");
+        let proven = Infeasibility { refutation: Some(refutation()), ..old };
+        assert!(servable(&proven));
+        let answer = ApiError::Infeasible(Box::new(proven.clone()));
+        assert_eq!(to_remember(&answer), Some(&proven), "a proven answer is remembered");
+        let body = serde_json::to_value(answer.problem()).unwrap();
+        assert_eq!(body["type"], "urn:pdc-gains:problem:infeasible");
+        assert_eq!(body["margin"], "1/1000000");
+        assert_eq!(body["refutation"]["bound"], "23/2");
+        assert_eq!(body["failed"][0]["condition"], "lemma2_input_limit");
+        assert!(body["detail"].as_str().unwrap().contains(": s (re-check `refutation`)"), "{body}");
+    }
+
+    #[test]
+    fn an_undecided_refusal_is_its_own_problem_and_never_remembered() {
+        let undecided = pdc_core::Undecided {
+            reason: "no method converged".into(),
+            tried: vec!["clarabel: max iterations".into(), "exact proof: failed".into()],
+            solver_runs: vec![],
+        };
+        let answer = refused(Refusal::Undecided(Box::new(undecided)));
+        assert!(matches!(answer, ApiError::Undecided(_)));
+        assert!(to_remember(&answer).is_none(), "an undecided answer is never remembered");
+        assert_eq!(answer.status(), StatusCode::UNPROCESSABLE_ENTITY);
+        let body = serde_json::to_value(answer.problem()).unwrap();
+        assert_eq!(body["type"], "urn:pdc-gains:problem:undecided");
+        assert_eq!(body["reason"], "no method converged");
+        assert_eq!(body["tried"][1], "exact proof: failed");
+        assert_eq!(body["solver_runs"], json!([]));
+        for absent in ["failed", "refutation", "margin", "nearest_feasible"] {
+            assert!(body.get(absent).is_none(), "an undecided body has no {absent}: {body}");
+        }
+        assert!(body["detail"].as_str().unwrap().starts_with("undecided: "), "{body}");
     }
 }

@@ -79,8 +79,10 @@ pub struct ApiContext {
     /// Scheduling of the solver threads.
     pub solver_priority: SolverPriority,
     pub cache: Arc<RwLock<HashMap<String, Arc<CachedTable>>>>,
-    /// Infeasibility answers by specification hash: the search for the nearest feasible settings
-    /// costs many solves, and the answer for a specification never changes.
+    /// Proven infeasibility answers (each with its refutation) by specification hash: the search
+    /// for the nearest feasible settings costs many solves, and the answer for a specification
+    /// never changes. Undecided answers are never kept (the type holds infeasibilities only), nor
+    /// an infeasibility without its refutation.
     pub infeasible: Arc<RwLock<HashMap<String, Arc<Infeasibility>>>>,
     /// Table hashes by the hash of the request as received, for requests whose trajectory
     /// supplies the velocity bounds: a repeat finds its table without planning again.
@@ -100,12 +102,17 @@ impl ApiContext {
         insert_bounded(&self.cache, id, table);
     }
 
+    /// A remembered infeasibility, served only with its refutation.
     pub fn known_infeasible(&self, hash: &str) -> Option<Arc<Infeasibility>> {
-        self.infeasible.read().unwrap_or_else(|e| e.into_inner()).get(hash).cloned()
+        let known = self.infeasible.read().unwrap_or_else(|e| e.into_inner()).get(hash).cloned();
+        known.filter(|a| gain_tables::servable(a))
     }
 
+    /// Keeps a proven infeasibility; one without a refutation proves nothing and is not kept.
     pub fn remember_infeasible(&self, hash: &str, answer: Arc<Infeasibility>) {
-        insert_bounded(&self.infeasible, hash, answer);
+        if gain_tables::servable(&answer) {
+            insert_bounded(&self.infeasible, hash, answer);
+        }
     }
 
     pub fn planned_hash(&self, request_hash: &str) -> Option<String> {

@@ -31,7 +31,7 @@ impl ParseBody for SimulationRequest {
         (status = 401, description = "Missing or wrong token", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over 1 MiB", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid request, or no gains given and the specification is infeasible", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid request; or no gains given and the specification is proven infeasible (`infeasible`: `refutation`, `margin`, `failed`, `nearest_feasible`) or `undecided` (`reason`, `tried`, `solver_runs`)", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "Too many solver jobs; see Retry-After", body = Problem, content_type = "application/problem+json"),
     )
 )]

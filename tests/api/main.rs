@@ -8,6 +8,7 @@ mod design;
 mod openapi;
 mod pages;
 mod pipeline;
+mod refutation;
 mod robot;
 mod service;
 mod transport;

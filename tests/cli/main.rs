@@ -11,6 +11,7 @@ mod independent_certificate;
 mod lmi_only;
 mod paper_case;
 mod readme;
+mod refutation;
 mod request;
 mod signed_documents;
 mod simulation;

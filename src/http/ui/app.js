@@ -103,6 +103,17 @@
 
   function infeasibleNodes(problem) {
     const nodes = [el("h3", {}, "Infeasible: no certified gains for this specification")];
+    if (problem.refutation && typeof problem.refutation.statement === "string") {
+      nodes.push(
+        el(
+          "p",
+          { id: "refutation" },
+          "Proven: " + problem.refutation.statement + " (exact; re-check the 422 body with ",
+          el("code", {}, "pdc-gains verify FILE"),
+          ")",
+        ),
+      );
+    }
     if (Array.isArray(problem.failed) && problem.failed.length) {
       nodes.push(
         el(
