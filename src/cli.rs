@@ -6,7 +6,6 @@
 //! undecided, not infeasible: nothing is proven either way.
 
 use clap::{Parser, Subcommand};
-use serde::Deserialize;
 use pdc_core::offline_verify::{self, PinnedKey, Policy, SignedInput};
 use pdc_core::TableSpecification;
 use pdc_core::TrajectoryRequest;
@@ -15,6 +14,7 @@ use pdc_core::{from_json, InputError};
 use pdc_core::{make_table, Effort, Refusal};
 use pdc_core::{Infeasibility, Outcome, Synthesis};
 use pdc_core::{Simulation, SimulationError, SimulationReport, SimulationRequest};
+use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -463,7 +463,8 @@ fn read_answer(path: &Path) -> Result<Option<serde_json::Value>, InputError> {
         return Ok(None);
     };
     let problem = map.get("type").and_then(|t| t.as_str()).is_some_and(|t| t.starts_with(PROBLEM_URN));
-    let answer = problem || map.contains_key("refutation") || map.get("status").is_some_and(|s| s.is_string());
+    let answer =
+        problem || map.contains_key("refutation") || map.get("status").is_some_and(|s| s.is_string());
     Ok(answer.then_some(serde_json::Value::Object(map)))
 }
 

@@ -245,7 +245,9 @@ impl ApiError {
 /// The detail of a 422 infeasible: what the refutation proves, when it came with one.
 fn infeasible_detail(i: &Infeasibility) -> String {
     match &i.refutation {
-        Some(r) => format!("the specification has no certified gains: {} (re-check `refutation`)", r.statement),
+        Some(r) => {
+            format!("the specification has no certified gains: {} (re-check `refutation`)", r.statement)
+        }
         None => "the specification has no certified gains".into(),
     }
 }

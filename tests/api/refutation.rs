@@ -63,7 +63,14 @@ fn the_422_of_an_infeasible_request_carries_its_refutation_and_both_rechecks_acc
         // The client's own request: the 422 is believed only once re-checked, and about it.
         let token = dir.path().join("api-token");
         let spec = fixture("paper/request.json");
-        let args = ["--base", &server.base, "--create", spec.to_str().unwrap(), "--token-file", token.to_str().unwrap()];
+        let args = [
+            "--base",
+            &server.base,
+            "--create",
+            spec.to_str().unwrap(),
+            "--token-file",
+            token.to_str().unwrap(),
+        ];
         let (code, report, stderr) = client(&args);
         assert_eq!((code, report["infeasible"].as_str()), (1, Some("proven")), "{report} {stderr}");
         assert!(stderr.contains(&format!("proven infeasible: {statement}")), "{stderr}");
@@ -88,7 +95,10 @@ fn a_stored_answer_without_a_refutation_is_not_served_again() {
         "solver_runs": []
     });
     let parsed: pdc_core::Infeasibility = serde_json::from_value(stale.clone()).unwrap();
-    assert!(parsed.refutation.is_none(), "it parses (so only its missing refutation keeps it from being served)");
+    assert!(
+        parsed.refutation.is_none(),
+        "it parses (so only its missing refutation keeps it from being served)"
+    );
     let db = rusqlite::Connection::open(dir.path().join("gain-tables.sqlite")).unwrap();
     db.execute(
         "INSERT INTO infeasible_answers (specification_hash, service_version, answer_json) VALUES (?1, ?2, ?3)",
@@ -100,7 +110,10 @@ fn a_stored_answer_without_a_refutation_is_not_served_again() {
     for _ in 0..2 {
         let p = problem(server.post("/v1/gain-tables", &paper()), 422);
         assert_eq!(p["type"], "urn:pdc-gains:problem:infeasible");
-        assert_eq!(p["failed"][0]["condition"], "lemma2_input_limit", "solved again, not the stale answer: {p}");
+        assert_eq!(
+            p["failed"][0]["condition"], "lemma2_input_limit",
+            "solved again, not the stale answer: {p}"
+        );
         assert_ne!(p["nearest_feasible"]["sigma_squared"], 99.0);
     }
     server.stop();

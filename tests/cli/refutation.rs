@@ -60,7 +60,11 @@ fn assert_both_refuse(answer: &Value, what: &str) {
     assert_eq!((code, report["refutation"].as_str()), (1, Some("not_proven")), "verify, {what}: {stderr}");
     assert!(stderr.contains("not proven"), "{what}: {stderr}");
     if let Some((code, report, stderr)) = python {
-        assert_eq!((code, report["refutation"].as_str()), (1, Some("not_proven")), "client.py, {what}: {stderr}");
+        assert_eq!(
+            (code, report["refutation"].as_str()),
+            (1, Some("not_proven")),
+            "client.py, {what}: {stderr}"
+        );
     }
 }
 
@@ -85,7 +89,8 @@ fn the_paper_request_is_refuted_and_both_rechecks_accept_it() {
     // Acceptance: within 0.1% of the independent solver's smallest sigma^2 at margin 1e-6, and
     // (a proof) not above it: the refutation is a lower bound on the true smallest sigma^2.
     assert!(
-        bound <= INDEPENDENT_SMALLEST_SIGMA2 * (1.0 + 1e-4) && bound >= INDEPENDENT_SMALLEST_SIGMA2 * (1.0 - 1e-3),
+        bound <= INDEPENDENT_SMALLEST_SIGMA2 * (1.0 + 1e-4)
+            && bound >= INDEPENDENT_SMALLEST_SIGMA2 * (1.0 - 1e-3),
         "{bound}"
     );
     assert!(bound > 5.0, "it refutes the request");
@@ -125,7 +130,10 @@ fn a_bound_raised_past_the_proven_one_or_a_changed_number_fails_both_rechecks() 
         a
     };
     // The stated f64 bound just past the exact one (1e-9 relative: far above f64 rounding).
-    assert_both_refuse(&edit(&|r| r["sigma_squared_lower_bound"] = json!(bound * (1.0 + 1e-9))), "raised bound");
+    assert_both_refuse(
+        &edit(&|r| r["sigma_squared_lower_bound"] = json!(bound * (1.0 + 1e-9))),
+        "raised bound",
+    );
     // One number of the dual point, in several blocks (a symmetric pair counts as one number of
     // the symmetric matrix; a single off-diagonal entry breaks its symmetry).
     let symmetric = |block: &'static str, k: Option<usize>, i: usize, j: usize| {
@@ -269,12 +277,8 @@ fn the_python_adjoint_is_the_transpose_of_the_conditions() {
     if !python() {
         return;
     }
-    let out = Command::new("python3")
-        .args(["-c", ADJOINT_IDENTITY])
-        .arg(examples())
-        .arg("7")
-        .output()
-        .unwrap();
+    let out =
+        Command::new("python3").args(["-c", ADJOINT_IDENTITY]).arg(examples()).arg("7").output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "ok");
