@@ -47,6 +47,26 @@ fn paper_answer() -> Value {
     out
 }
 
+/// The paper's refutation made by the core itself (`stages::DualInput`: Clarabel's dual point of
+/// the smallest-sigma^2 problem at the certified margin, made exact), as `synth` prints an
+/// infeasible answer: what the re-checks are tested on whatever the synthesis's wiring does.
+fn core_answer() -> Value {
+    use pdc_core::stages::{
+        controller_problem, DualInput, MarginChoice, Polytope, SigmaSquared, SolverSettings,
+    };
+    let spec: pdc_core::Specification =
+        pdc_core::from_json(&std::fs::read_to_string(fixture("paper/request.json")).unwrap()).unwrap();
+    let spec = spec.validate().unwrap();
+    let polytope = Polytope::from_spec(&spec);
+    let mut problem = controller_problem(&spec, &polytope);
+    problem.sigma_squared = SigmaSquared::Minimize;
+    problem.margin = MarginChoice::Certified;
+    let refutation =
+        DualInput::solve(&problem, SolverSettings::ACCURATE).expect("an optimum").refute().unwrap();
+    json!({"status": "infeasible", "margin": "1/1000000", "failed": [], "refutation": refutation,
+        "nearest_feasible": {"sigma_squared": null, "decay_rate": null}, "solver_runs": []})
+}
+
 /// Both re-checks of `answer`: (`pdc-gains verify` exit code and report, client.py's).
 fn both(answer: &Value) -> ((i32, Value, String), Option<(i32, Value, String)>) {
     let (_dir, path) = temp_json(answer);
@@ -79,9 +99,8 @@ fn changed(entry: &Value) -> Value {
     json!(format!("{n}/{d}0"))
 }
 
-#[test]
-fn the_paper_request_is_refuted_and_both_rechecks_accept_it() {
-    let answer = paper_answer();
+/// What both re-checks say of the paper's refutation `answer`, and the acceptance's numbers.
+fn assert_the_paper_refutation_is_accepted(answer: &Value) {
     let r = &answer["refutation"];
     assert_eq!(answer["margin"], "1/1000000");
     assert_eq!((r["kind"].as_str(), r["margin"].as_str()), (Some("sigma_squared_bound"), Some("1/1000000")));
@@ -95,7 +114,7 @@ fn the_paper_request_is_refuted_and_both_rechecks_accept_it() {
     );
     assert!(bound > 5.0, "it refutes the request");
     let statement = r["statement"].as_str().unwrap();
-    let ((code, report, stderr), python) = both(&answer);
+    let ((code, report, stderr), python) = both(answer);
     assert_eq!((code, report["refutation"].as_str()), (0, Some("proven")), "{stderr}");
     assert_eq!(report["kind"], "sigma_squared_bound");
     assert_eq!(report["bound"], r["bound"], "the stated exact bound is the recomputed one");
@@ -121,8 +140,22 @@ fn the_paper_request_is_refuted_and_both_rechecks_accept_it() {
 }
 
 #[test]
-fn a_bound_raised_past_the_proven_one_or_a_changed_number_fails_both_rechecks() {
+fn the_cores_refutation_of_the_paper_request_is_accepted_by_both_rechecks() {
+    assert_the_paper_refutation_is_accepted(&core_answer());
+}
+
+/// End to end: `pdc-gains synth` answers the paper's request with its refutation (the synthesis's
+/// wiring of the exact refutation).
+#[test]
+fn the_paper_request_is_refuted_by_synth_and_both_rechecks_accept_it() {
     let answer = paper_answer();
+    assert!(!answer["failed"].as_array().unwrap().is_empty());
+    assert_the_paper_refutation_is_accepted(&answer);
+}
+
+#[test]
+fn a_bound_raised_past_the_proven_one_or_a_changed_number_fails_both_rechecks() {
+    let answer = core_answer();
     let bound = answer["refutation"]["sigma_squared_lower_bound"].as_f64().unwrap();
     let edit = |f: &dyn Fn(&mut Value)| {
         let mut a = answer.clone();
@@ -168,7 +201,7 @@ fn a_bound_raised_past_the_proven_one_or_a_changed_number_fails_both_rechecks() 
 
 #[test]
 fn an_answer_without_its_refutation_is_not_proven() {
-    let answer = paper_answer();
+    let answer = core_answer();
     let mut gone = answer.clone();
     gone.as_object_mut().unwrap().remove("refutation");
     assert_both_refuse(&gone, "no refutation");
@@ -260,7 +293,7 @@ fn python_accepts_a_hand_made_refutation_and_refuses_its_changes() {
 
 #[test]
 fn pdc_gains_verify_agrees_on_the_hand_made_refutation() {
-    let made = hand_made(&paper_answer());
+    let made = hand_made(&core_answer());
     let ((code, report, stderr), python) = both(&made);
     assert_eq!((code, report["bound"].as_str()), (0, Some("1/1000000")), "{stderr}");
     if let Some((code, _, stderr)) = python {
