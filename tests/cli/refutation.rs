@@ -67,8 +67,11 @@ fn core_answer() -> Value {
         "nearest_feasible": {"sigma_squared": null, "decay_rate": null}, "solver_runs": []})
 }
 
+/// One re-check's (exit code, report, stderr).
+type Run = (i32, Value, String);
+
 /// Both re-checks of `answer`: (`pdc-gains verify` exit code and report, client.py's).
-fn both(answer: &Value) -> ((i32, Value, String), Option<(i32, Value, String)>) {
+fn both(answer: &Value) -> (Run, Option<Run>) {
     let (_dir, path) = temp_json(answer);
     let rust = run_cli(&["verify", path.to_str().unwrap()]);
     let python = python().then(|| client(&["--check-refutation", path.to_str().unwrap()]));
@@ -107,11 +110,8 @@ fn assert_the_paper_refutation_is_accepted(answer: &Value) {
     let bound = r["sigma_squared_lower_bound"].as_f64().unwrap();
     // Acceptance: within 0.1% of the independent solver's smallest sigma^2 at margin 1e-6, and
     // (a proof) not above it: the refutation is a lower bound on the true smallest sigma^2.
-    assert!(
-        bound <= INDEPENDENT_SMALLEST_SIGMA2 * (1.0 + 1e-4)
-            && bound >= INDEPENDENT_SMALLEST_SIGMA2 * (1.0 - 1e-3),
-        "{bound}"
-    );
+    let (lo, hi) = (INDEPENDENT_SMALLEST_SIGMA2 * (1.0 - 1e-3), INDEPENDENT_SMALLEST_SIGMA2 * (1.0 + 1e-4));
+    assert!((lo..=hi).contains(&bound), "{bound}");
     assert!(bound > 5.0, "it refutes the request");
     let statement = r["statement"].as_str().unwrap();
     let ((code, report, stderr), python) = both(answer);
@@ -251,7 +251,7 @@ fn python_accepts_a_hand_made_refutation_and_refuses_its_changes() {
             {"name": "w_r", "lo": -2.5529, "hi": 2.5529},
             {"name": "v_r_sinc_e_theta", "lo": 0.008785, "hi": 0.755},
             {"name": "e_y", "lo": -0.1, "hi": 0.1}, {"name": "e_x", "lo": -0.1, "hi": 0.1}],
-        "decay_rate": 0.05, "initial_error": [0.01, -0.02, -0.7853981633974483],
+        "decay_rate": 0.05, "initial_error": [0.01, -0.02, -std::f64::consts::FRAC_PI_4],
         "ellipsoid_box": null, "x_floor": "1/1000000"
     });
     let answer = json!({"status": "infeasible", "refutation": {
