@@ -64,10 +64,11 @@
 //! otherwise); scalars must be `>= 0`. `bound` must equal the recomputed bound exactly.
 //!
 //! **How it is made.** The solver's dual point (f64, in svec order) is corrected in f64 onto the
-//! equations (least squares over every block: `Z += L(y)`, L the conditions' linear parts),
-//! blocks whose smallest eigenvalue fell below 1e-11 of the largest entry are shifted to twice
-//! that, the shift's residual is corrected in each block's own metric (`Z += Z L(y) Z`, twice),
-//! then it is read as exact rationals and the last
+//! equations: every block's eigenvalues below 1e-11 of the largest entry are lifted to it, then
+//! the least squares correction is restricted to each block's robust range (`Z_k += P_k L_k(y)
+//! P_k`, P_k the projector onto its eigenvectors with eigenvalues at least 1e-9 of the largest
+//! entry, L the conditions' linear parts; one Cholesky factorisation with a Tikhonov term, six
+//! rounds of iterative refinement), then it is read as exact rationals and the last
 //! rounding residue is absorbed exactly: for a bound, M_j's residual into `input[j]`'s R, sigma^2's
 //! into `input[0]`'s S, X's into `x_floor`; for a Farkas ray (where S and R are zero), M_j's into
 //! Tuan's blocks (`lemma1[16 (j+1) + j]`, then `lemma1[17 j]`), X's into `x_floor`. The result is
@@ -791,15 +792,19 @@ pub fn recheck(refutation: &Refutation) -> Result<String, String> {
     check(refutation).map(|b| b.to_string())
 }
 
-/// Blocks whose smallest eigenvalue (f64) is below this, relative to the dual point's largest
-/// entry, are shifted up to twice it: the exact residue left after the f64 correction is ~1e-16
-/// of that entry times the terms of an equation (a few hundred), which such a block absorbs.
-const SHIFT_THRESHOLD: f64 = 1e-11;
 /// A block with an eigenvalue below minus this (relative) is not one that rounding moved: the
 /// point is no dual point, and shifting it would only make a trivial bound.
 const SHIFT_LIMIT: f64 = 1e-6;
-/// Rounds of the correction in the point's own metric, after the shift.
-const ROUNDS: usize = 2;
+/// Rounds of the correction (iterative refinement: each takes the previous one's rounding and
+/// the Tikhonov term's bias).
+const ROUNDS: usize = 6;
+/// Blocks whose smallest eigenvalue is at least this, relative to the largest entry, move in the
+/// correction.
+const ROBUST: f64 = 1e-9;
+/// The floor the other blocks are lifted to, relative to the largest entry.
+const FLOOR: f64 = 1e-11;
+/// The Tikhonov term of the correction's Gram matrix, relative to its largest diagonal entry.
+const TIKHONOV: f64 = 1e-9;
 
 /// The dual point's blocks from svec order (upper triangle by columns, off-diagonal entries
 /// times sqrt 2), full and row-major.
@@ -843,8 +848,6 @@ fn movable(b: Block, farkas: bool) -> usize {
 /// conditions' linear parts, the adjoint of the gradient) with `(grad L) lambda` the residual,
 /// from the Gram matrix of the gradients of the symmetric unit matrices of every movable entry.
 struct Correction {
-    /// (block, row, column, squared norm of the unit, its gradient's coordinates).
-    units: Vec<Unit>,
     cholesky: nalgebra::Cholesky<f64, nalgebra::Dyn>,
     sigma: bool,
     /// Per block: `L_k(e_a)` (its movable part) for every variable a it involves.
@@ -852,10 +855,6 @@ struct Correction {
     /// The Gram matrix's null direction for a Farkas ray (M_j = Phi_j), normalised.
     null: Option<DVector<f64>>,
 }
-
-/// A symmetric unit matrix of one block: (block, row, column, its squared norm, its gradient's
-/// nonzero coordinates).
-type Unit = (usize, usize, usize, f64, Vec<(usize, f64)>);
 
 /// A gradient as the functional's values on the variables' basis: `E_rr` and `E_rc + E_cr` for
 /// X, `E_rc` for each M_j, and sigma^2.
@@ -870,16 +869,21 @@ fn coordinates(g: &Grad<f64>, sigma: bool) -> Vec<f64> {
 }
 
 impl Correction {
-    fn new(v: &Vertices<f64>, blocks: &[Block], farkas: bool, sigma: bool) -> Result<Self, String> {
+    fn new(
+        v: &Vertices<f64>,
+        blocks: &[Block],
+        robust: &[bool],
+        farkas: bool,
+        sigma: bool,
+    ) -> Result<Self, String> {
         let vars = 6 + 6 * RULES + usize::from(sigma);
         let mut gram = DMatrix::<f64>::zeros(vars, vars);
         let mut units = Vec::new();
         for (k, &b) in blocks.iter().enumerate() {
             let n = b.size();
-            // The X floor is left out: it takes the exact residue of X's equation at the end, so
-            // the correction must not pull it towards singular (where it often is: X well above
-            // its floor). Shifts still raise it.
-            let correctable = if b == Block::XFloor && !farkas { 0 } else { movable(b, farkas) };
+            // Only robustly definite blocks move: a step of the size of the residual keeps them
+            // definite, where it would push nearly singular ones across.
+            let correctable = if robust[k] { movable(b, farkas) } else { 0 };
             for c in 0..correctable {
                 for r in 0..=c {
                     let mut z = vec![0.0; n * n];
@@ -933,8 +937,14 @@ impl Correction {
             gram += &y * y.transpose() * scale;
             null = Some(y);
         }
+        // A Tikhonov term: definite where the robust blocks alone leave a direction (nearly)
+        // uncovered; its bias is taken by the following rounds (iterative refinement).
+        let scale = gram.diagonal().max();
+        for a in 0..vars {
+            gram[(a, a)] += TIKHONOV * scale;
+        }
         let cholesky = gram.cholesky().ok_or("the dual equations' Gram matrix is singular")?;
-        Ok(Self { units, cholesky, sigma, maps, null })
+        Ok(Self { cholesky, sigma, maps, null })
     }
 
     fn residual(
@@ -953,95 +963,59 @@ impl Correction {
         DVector::from_vec(r)
     }
 
-    /// The correction in the metric of the point itself: `Z_k += Z_k L_k(y) Z_k`, which stays in
-    /// the range of `Z_k` and is small where `Z_k` is (`Z^(1/2) (I + Z^(1/2) L(y) Z^(1/2)) Z^(1/2)`
-    /// stays definite while the inner term is below 1): what keeps nearly singular blocks
-    /// definite where the plain least squares would push them across. Needs definite blocks.
-    fn correct_scaled(
+    /// The correction restricted to each block's robust range: `Z_k += P_k L_k(y) P_k`, `P_k`
+    /// the projector `proj[k]`, `y` from the Gram matrix of the restricted maps (plus a Tikhonov
+    /// term where the ranges leave a direction nearly uncovered, whose bias the following rounds
+    /// take: iterative refinement). One Cholesky factorisation for every round.
+    fn correct_projected(
         &self,
         v: &Vertices<f64>,
         blocks: &[Block],
         z: &mut [Vec<f64>],
         kind: RefutationKind,
-        tau: f64,
-    ) -> Option<()> {
-        let r = self.residual(v, blocks, z, kind);
-        let vars = r.len();
+        proj: &[DMatrix<f64>],
+    ) -> Result<(), String> {
+        let vars = self.cholesky.l().nrows();
         let mut gram = DMatrix::<f64>::zeros(vars, vars);
-        let sub = |zb: &[f64], n: usize, m: usize| DMatrix::from_fn(m, m, |a, b| zb[n * a + b]);
-        for (k, maps) in self.maps.iter().enumerate() {
-            let Some(m) = maps.first().map(|x| x.1.nrows()) else { continue };
-            let zk = sub(&z[k], blocks[k].size(), m);
+        let restricted: Vec<Vec<(usize, DMatrix<f64>)>> = self
+            .maps
+            .iter()
+            .zip(proj)
+            .map(|(maps, p)| maps.iter().map(|(a, la)| (*a, p * la * p)).collect())
+            .collect();
+        for maps in &restricted {
             for (a, la) in maps {
-                let w = &zk * la * &zk;
                 for (b, lb) in maps {
-                    gram[(*a, *b)] += w.dot(lb);
+                    gram[(*a, *b)] += la.dot(lb);
                 }
             }
         }
-        // Plus tau^2 times the plain least squares (`Z L Z + tau^2 L`): definite where blocks that
-        // alone carry a variable are tiny, and still small against the threshold tau.
-        let plain = {
-            let mut g = DMatrix::<f64>::zeros(vars, vars);
-            for (_, _, _, norm2, gu) in &self.units {
-                for &(a, ga) in gu {
-                    for &(b, gb) in gu {
-                        g[(a, b)] += ga * gb / norm2;
-                    }
-                }
-            }
-            g
-        };
-        gram += plain * (tau * tau);
         if let Some(y) = &self.null {
             let scale = gram.diagonal().max();
             gram += y * y.transpose() * scale;
         }
-        // Solved by eigenvalues, dropping those below 1e-14 of the largest (the directions only
-        // tiny blocks carry), where Cholesky would fail or amplify rounding.
-        let eig = gram.symmetric_eigen();
-        let top = eig.eigenvalues.max();
-        let mut lambda = DVector::<f64>::zeros(vars);
-        for (i, &d) in eig.eigenvalues.iter().enumerate() {
-            if d > 1e-14 * top {
-                let v = eig.eigenvectors.column(i);
-                lambda += v * (v.dot(&r) / d);
-            }
+        let scale = gram.diagonal().max();
+        for a in 0..vars {
+            gram[(a, a)] += TIKHONOV * scale;
         }
-        for (k, maps) in self.maps.iter().enumerate() {
-            let Some(m) = maps.first().map(|x| x.1.nrows()) else { continue };
-            let n = blocks[k].size();
-            let zk = sub(&z[k], n, m);
-            let mut l = DMatrix::<f64>::zeros(m, m);
-            for (a, la) in maps {
-                l += la * lambda[*a];
-            }
-            let d = &zk * &l * &zk + l * (tau * tau);
-            for a in 0..m {
-                for b in 0..m {
-                    z[k][n * a + b] += 0.5 * (d[(a, b)] + d[(b, a)]);
+        let cholesky = gram.cholesky().ok_or("the restricted dual equations' Gram matrix is singular")?;
+        for _ in 0..ROUNDS {
+            let lambda = cholesky.solve(&self.residual(v, blocks, z, kind));
+            for (k, maps) in restricted.iter().enumerate() {
+                let Some(m) = maps.first().map(|x| x.1.nrows()) else { continue };
+                let n = blocks[k].size();
+                let mut l = DMatrix::<f64>::zeros(m, m);
+                for (a, la) in maps {
+                    l += la * lambda[*a];
+                }
+                for r in 0..m {
+                    for c in 0..m {
+                        z[k][n * r + c] += 0.5 * (l[(r, c)] + l[(c, r)]);
+                    }
                 }
             }
         }
-        Some(())
-    }
-
-    fn correct(&self, v: &Vertices<f64>, blocks: &[Block], z: &mut [Vec<f64>], kind: RefutationKind) {
-        let g = full_grad(v, blocks, z);
-        let mut r: Vec<f64> = coordinates(&g, self.sigma).iter().map(|x| -x).collect();
-        if self.sigma && kind == RefutationKind::SigmaSquaredBound {
-            let last = r.len() - 1;
-            r[last] += TUAN_SCALED as f64;
-        }
-        let lambda = self.cholesky.solve(&DVector::from_vec(r));
-        for (k, row, col, norm2, g) in &self.units {
-            let d = g.iter().map(|(a, ga)| ga * lambda[*a]).sum::<f64>() / norm2;
-            let n = blocks[*k].size();
-            z[*k][n * row + col] += d;
-            if row != col {
-                z[*k][n * col + row] += d;
-            }
-        }
+        Ok(())
     }
 }
 
@@ -1065,6 +1039,7 @@ fn absorb(
     kind: RefutationKind,
     data: &ExactData,
     blocks: &[Block],
+    x_target: Block,
     zq: &mut [Vec<BigRational>],
 ) -> Result<(), String> {
     let (n, d) = integers(zq);
@@ -1148,14 +1123,43 @@ fn absorb(
             }
         }
     }
-    let dz: Vec<BigRational> = (0..9)
-        .map(|e| {
-            let (r, c) = (e / 3, e % 3);
-            let k = UP.iter().position(|&p| p == (r.min(c), r.max(c))).unwrap_or(0);
-            &rho.x[k] / &fifteen
-        })
-        .collect();
-    add(zq, &mut rho, Block::XFloor, dz)
+    // X's equation takes `15 E` from an X floor's Z = E, an initial-error block's lower-right
+    // 3x3 and an input block's upper-left 3x3.
+    let (n, off) = match x_target {
+        Block::InitialError => (4, 1),
+        Block::Input(_) => (5, 0),
+        _ => (3, 0),
+    };
+    let mut dz = vec![BigRational::zero(); n * n];
+    for (k, (r, c)) in UP.iter().enumerate() {
+        let v = &rho.x[k] / &fifteen;
+        (dz[n * (r + off) + c + off], dz[n * (c + off) + r + off]) = (v.clone(), v);
+    }
+    add(zq, &mut rho, x_target, dz)
+}
+
+/// Raises the eigenvalues of a block's movable part below `floor` to it; returns the projector
+/// onto its eigenvectors with eigenvalues at least `robust`.
+fn lift(z: &mut [f64], n: usize, m: usize, floor: f64, robust: f64) -> DMatrix<f64> {
+    let a = DMatrix::from_fn(m, m, |r, c| z[n * r + c]);
+    let eig = a.symmetric_eigen();
+    let mut d = DMatrix::<f64>::zeros(m, m);
+    let mut p = DMatrix::<f64>::zeros(m, m);
+    for (i, &l) in eig.eigenvalues.iter().enumerate() {
+        let v = eig.eigenvectors.column(i);
+        if l < floor {
+            d += v * v.transpose() * (floor - l);
+        }
+        if l >= robust {
+            p += v * v.transpose();
+        }
+    }
+    for r in 0..m {
+        for c in 0..m {
+            z[n * r + c] += 0.5 * (d[(r, c)] + d[(c, r)]);
+        }
+    }
+    p
 }
 
 fn statement(kind: RefutationKind, c: &RefutedConditions, lower: Option<f64>) -> String {
@@ -1215,31 +1219,36 @@ pub(crate) fn refute(
             }
         }
     }
-    let correction = Correction::new(&data.f64s, &blocks, farkas, layout.lemma2 && !farkas)?;
-    // Least squares onto the equations; then every block below the threshold shifted to twice
-    // it, and the shift's residual corrected in each block's own metric (which keeps them
-    // definite), twice (the second pass takes the first's rounding).
-    correction.correct(&data.f64s, &blocks, &mut zf, kind);
+    // Each block's robust range (eigenvectors with eigenvalues at least ROBUST of the largest
+    // entry) takes the whole correction, `Z_k += P_k L_k(y) P_k` with `P_k` its projector: a step
+    // of the residual's size keeps it definite there. The rest of each block (nearly singular
+    // directions, negative ones included) is only lifted to a tiny floor (FLOOR of the largest
+    // entry), and the lift's residual corrected with the rest.
     let big = largest(&zf);
-    let tau = SHIFT_THRESHOLD * big;
+    let mut proj = Vec::with_capacity(blocks.len());
     for (b, zb) in blocks.iter().zip(zf.iter_mut()) {
         let (n, m) = (b.size(), movable(*b, farkas));
         let low = smallest_eigenvalue(zb, n, m);
-        if low >= tau {
-            continue;
-        }
         if low < -SHIFT_LIMIT * big {
             return Err(format!("{} is far from positive semidefinite (eigenvalue {low:e})", b.name()));
         }
-        for i in 0..m {
-            zb[n * i + i] += 2.0 * tau - low;
-        }
+        let p = lift(zb, n, m, FLOOR * big, ROBUST * big);
+        proj.push(p);
     }
-    for _ in 0..ROUNDS {
-        correction
-            .correct_scaled(&data.f64s, &blocks, &mut zf, kind, tau)
-            .ok_or("the scaled correction's Gram matrix is singular")?;
-    }
+    let all = vec![true; blocks.len()];
+    let correction = Correction::new(&data.f64s, &blocks, &all, farkas, layout.lemma2 && !farkas)?;
+    correction.correct_projected(&data.f64s, &blocks, &mut zf, kind, &proj)?;
+    // X's exact residue goes to the most definite block that adds to X's equation alone.
+    let x_target = blocks
+        .iter()
+        .zip(&zf)
+        .filter(|(b, _)| {
+            matches!(b, Block::XFloor | Block::InitialError | Block::Input(_)) && !farkas
+                || **b == Block::XFloor
+        })
+        .map(|(b, zb)| (*b, smallest_eigenvalue(zb, b.size(), movable(*b, farkas))))
+        .fold((Block::XFloor, f64::NEG_INFINITY), |a, c| if c.1 > a.1 { c } else { a })
+        .0;
     let mut zq: Vec<Vec<BigRational>> = zf
         .iter()
         .map(|zb| {
@@ -1252,7 +1261,7 @@ pub(crate) fn refute(
                 .collect::<Result<Vec<_>, _>>()
         })
         .collect::<Result<_, _>>()?;
-    absorb(kind, &data, &blocks, &mut zq)?;
+    absorb(kind, &data, &blocks, x_target, &mut zq)?;
     let bound = dual_bound(&data, &blocks, &zq);
     if !bound.is_positive() {
         return Err(format!(
@@ -1558,7 +1567,7 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "not yet: the f64 correction leaves x_floor (nearly singular here) unable to absorb the exact residue; see the report of helper R"]
+    #[ignore = "not yet: the dense method's point (dual residual ~3e-7) leaves a residual (~1e-5) the blocks' robust ranges do not cover; see the report of helper R2"]
     fn the_paper_s_smallest_sigma_squared_is_refuted_below_from_the_dense_method_s_dual_point() {
         assert_bound_refutation(SolverSettings::DENSE);
     }
@@ -1566,7 +1575,7 @@ mod tests {
     /// The paper's polytope at decay rate 1.0 (its largest is ~0.088): Lemma 1 alone is
     /// infeasible, Clarabel's ray refutes it exactly.
     #[test]
-    #[ignore = "not yet: the f64 correction leaves x_floor (nearly singular here) unable to absorb the exact residue; see the report of helper R"]
+    #[ignore = "not yet: the ray's x_floor is nearly singular along e_0 (~8e-9), and the correction drains it; see the report of helper R2"]
     fn lemma1_alone_above_the_largest_decay_rate_is_refuted_from_the_farkas_ray() {
         let (spec, polytope) = paper();
         for gamma in [0.2, 1.0] {
