@@ -429,7 +429,7 @@ def verified_table(token, keys, allow_expired, require_covered=False):
 #   lemma1[16 i + j]    -N_ij - m I, N_ii = Y_ii, N_ij = w Y_ii + Y_ij + Y_ji     3
 #   initial_error       [1 e0'; e0 X] - m I              (with Lemma 2)         4
 #   input[i]            [X M_i'; M_i sigma^2 I] - m I    (with Lemma 2)         5
-#   ellipsoid_box[k]    b_k^2 - m - X_kk                 (with the box)         1
+#   ellipsoid_box[k]    b_k^2 - X_kk                     (with the box)         1
 #
 # with Y_ij = A_i X + X A_i' - B_i M_j - M_j' B_i' + gamma X, w = 2/15, A_i and B_i at vertex i of
 # the premise box (mu_min lowered by a relative 2^-40, as the exact proof of a table does), and the
@@ -588,8 +588,9 @@ def dual_sums(vs, gamma, e0, bbox, f, zx, zl, zi, zin, zb):
             gm[i] = add(gm[i], scale([row[:3] for row in z[3:]], 2))
             gs += z[3][3] + z[4][4]
     for k, z in enumerate(zb):
-        # ellipsoid_box[k]: C = b_k^2 - m, F = -1 on X_kk.
-        bound -= (bbox[k] * bbox[k] - m) * z
+        # ellipsoid_box[k]: C = b_k^2 (no margin: a table's exact proof accepts X_kk <= b_k^2),
+        # F = -1 on X_kk.
+        bound -= bbox[k] * bbox[k] * z
         gx[k][k] -= z
     return gx, gm, gs, bound
 

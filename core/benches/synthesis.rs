@@ -163,8 +163,13 @@ fn random_infeasible(c: &mut Criterion) {
             require_ellipsoid_in_box: false,
         };
         let Ok(valid) = spec.validate() else { continue };
-        let Outcome::Infeasible(report) = synthesize(&valid) else { continue };
-        let lemma1_fails = report.failed.iter().any(|f| f.condition == "lemma1_decay_rate");
+        // Answers that are not certified: proven infeasible, or undecided where the exact
+        // refutation does not survive the dual point (timed all the same: it is the answer).
+        let lemma1_fails = match synthesize(&valid) {
+            Outcome::Infeasible(report) => report.failed.iter().any(|f| f.condition == "lemma1_decay_rate"),
+            Outcome::Undecided(u) => u.reason.contains("Lemma 1 alone") || valid.decay_rate > 0.2,
+            Outcome::Certified(_) => continue,
+        };
         match lemma1_fails {
             true if lemma1 < 4 => lemma1 += 1,
             false if lemma2 < 4 => lemma2 += 1,

@@ -22,7 +22,7 @@
 //! | `lemma1[16 i + j]` | `-N_ij - m I`, `N_ii = Y_ii`, `N_ij = w Y_ii + Y_ij + Y_ji` | 3 |
 //! | `initial_error` | `[1 e0'; e0 X] - m I` (with Lemma 2) | 4 |
 //! | `input[i]` | `[X M_i'; M_i sigma^2 I] - m I` (with Lemma 2) | 5 |
-//! | `ellipsoid_box[k]` | `b_k^2 - m - X_kk` (when the box is imposed) | 1 |
+//! | `ellipsoid_box[k]` | `b_k^2 - X_kk` (when the box is imposed; no margin, as the exact proof of a table checks it) | 1 |
 //!
 //! Variables: X (symmetric 3x3), M_0..M_15 (2x3), sigma^2 (with Lemma 2). `f` is
 //! `conditions.x_floor`: `"1/1000000"` where Lemma 2 or the box is imposed, `"1"` otherwise (the
@@ -50,7 +50,7 @@
 //! - sigma^2: `sum_i tr S_i = 1` (bound) or `0` (infeasible).
 //!
 //! and `bound = m (sum_ij tr Z_ij + tr Z_init + sum_i tr Z_input_i) + f tr Z_floor - a - 2 e0'b
-//! - sum_k (b_k^2 - m) z_k`.
+//! - sum_k b_k^2 z_k`.
 //!
 //! **The JSON.** Every number of `dual` (and `bound`, `margin`, `x_floor`) is an exact rational
 //! as text: `"n/d"` (d > 0, num_rational's Display, which Python's `fractions.Fraction(str)`
@@ -107,7 +107,7 @@ pub struct RefutedConditions {
     /// Lemma 2 (initial-error and input blocks, sigma^2 a variable) is imposed with this e(0);
     /// `null` for Lemma 1 alone.
     pub initial_error: Option<[f64; 3]>,
-    /// `X_kk <= b_k^2 - m` is imposed, when present.
+    /// `X_kk <= b_k^2` is imposed (no margin, as the exact proof of a table checks it), when present.
     pub ellipsoid_box: Option<[f64; 3]>,
     /// `f` of `X >= f I`, exactly: `1/1000000`, or `1` for Lemma 1 alone.
     pub x_floor: String,
@@ -691,7 +691,7 @@ fn parse_dual(layout: Layout, blocks: &[Block], d: &DualPoint) -> Result<Vec<Vec
 
 /// `-sum_k <C_k, Z_k>`: the margin times the trace of every block but the floor and the faces,
 /// `f tr Z_floor`, minus `Z_00 + 2 e0' Z_(1..3, 0)` of the initial-error block, minus
-/// `(b_k^2 - m) z_k` of each face.
+/// `b_k^2 z_k` of each face (no margin on the box).
 fn dual_bound(data: &ExactData, blocks: &[Block], z: &[Vec<BigRational>]) -> BigRational {
     let (mut traces, mut bound) = (BigRational::zero(), BigRational::zero());
     let trace = |zb: &[BigRational], n: usize| (0..n).fold(BigRational::zero(), |t, i| t + &zb[n * i + i]);
@@ -710,7 +710,9 @@ fn dual_bound(data: &ExactData, blocks: &[Block], z: &[Vec<BigRational>]) -> Big
             }
             Block::Face(k) => {
                 if let Some(b2) = &data.b2 {
-                    bound -= (&b2[*k] - &data.margin) * &zb[0];
+                    // `b_k^2 - X_kk >= 0` with no margin: the exact proof of a table accepts
+                    // X_kk <= b_k^2, so a refutation must not ask more of the box.
+                    bound -= &b2[*k] * &zb[0];
                 }
             }
         }
