@@ -363,7 +363,7 @@ for lemma2, box in [(True, True), (True, False), (False, False), (False, True)]:
                                                     for k in range(2)]
             total += inner(c.sub(g, c.scale(eye(5), m)), zin[i])
     for k in range(len(zb)):
-        total += (b[k] * b[k] - m - X[k][k]) * zb[k]
+        total += (b[k] * b[k] - X[k][k]) * zb[k]
     gx, gm, gs, bound = c.dual_sums(vs, gamma, e0, b, f, zx, zl, zi, zin, zb)
     adjoint = -bound + inner(X, gx) + sum((inner(Ms[j], gm[j]) for j in range(16)), Fraction(0)) \
         + (s2 * gs if lemma2 else 0)
