@@ -1423,7 +1423,12 @@ mod tests {
             let len: usize = blocks.iter().map(|b| b.size() * (b.size() + 1) / 2).sum();
             let z: Vec<f64> = (0..len).map(|_| rng.random_range(-1.0..1.0)).collect();
             let x: Vec<f64> = (0..lmi.variables).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let want: f64 = z.iter().zip(lmi.slacks(&x)).map(|(a, b)| a * b).sum();
+            let mut want: f64 = z.iter().zip(lmi.slacks(&x)).map(|(a, b)| a * b).sum();
+            if boxed {
+                // The solver imposes the box with the margin, the refutation without it (as the
+                // exact proof of a table checks it): the faces' constants differ by m.
+                want += crate::certificate::CERTIFIED_MARGIN * z[len - 3..].iter().sum::<f64>();
+            }
             let data = ExactData::new(&c).unwrap();
             let zf = read_svec(&z, &blocks).unwrap();
             let g = full_grad(&data.f64s, &blocks, &zf);
