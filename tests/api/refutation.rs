@@ -8,30 +8,7 @@
 //! (`refusal_tests`).
 
 use crate::common::server::{problem, Server};
-use crate::common::{fixture, run_cli};
-use serde_json::Value;
-use std::path::Path;
-use std::process::Command;
-
-fn python() -> bool {
-    let ok = Command::new("python3").arg("--version").output().is_ok_and(|o| o.status.success());
-    if !ok {
-        assert!(std::env::var_os("CI").is_none(), "python3 is needed for the second re-check (CI)");
-        eprintln!("\n*** SKIPPED the Python re-check: python3 is not installed (under CI this fails) ***\n");
-    }
-    ok
-}
-
-fn client(args: &[&str]) -> (i32, Value, String) {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/client.py");
-    let out = Command::new("python3").arg(script).args(args).output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    (
-        out.status.code().unwrap_or(-1),
-        serde_json::from_str(stdout.trim()).unwrap_or(Value::Null),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use crate::common::{fixture, python, python_client as client, run_cli};
 
 fn paper() -> String {
     std::fs::read_to_string(fixture("paper/request.json")).unwrap()

@@ -3,7 +3,7 @@
 //! (`examples/client.py`) compared with the Rust runtime.
 
 use crate::common::server::{problem, Server};
-use crate::common::{fixture, run_cli};
+use crate::common::{fixture, python, python_client as client, run_cli};
 use base64::engine::general_purpose::URL_SAFE_NO_PAD;
 use base64::Engine;
 use nalgebra::{Matrix2x3, Vector3};
@@ -72,25 +72,6 @@ fn assert_rejected(result: (i32, Value, String), reason: &str) {
     let reasons = report["reasons"].to_string();
     assert!(reasons.contains(reason), "expected {reason:?} in {reasons}");
     assert!(stderr.contains("rejected"), "{stderr}");
-}
-
-fn python() -> bool {
-    let ok = Command::new("python3").arg("--version").output().is_ok_and(|o| o.status.success());
-    if !ok {
-        eprintln!("SKIPPED the Python reference client: python3 is not installed");
-    }
-    ok
-}
-
-fn client(args: &[&str]) -> (i32, Value, String) {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/client.py");
-    let out = Command::new("python3").arg(script).args(args).output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    (
-        out.status.code().unwrap_or(-1),
-        serde_json::from_str(stdout.trim()).unwrap_or(Value::Null),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
 }
 
 fn assert_client_rejects(args: &[&str], reason: &str) {

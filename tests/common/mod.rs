@@ -28,4 +28,29 @@ pub fn temp_json(value: &Value) -> (tempfile::TempDir, PathBuf) {
 pub fn read_fixture(rel: &str) -> Value {
     serde_json::from_str(&std::fs::read_to_string(fixture(rel)).unwrap()).unwrap()
 }
+/// Whether python3 runs. A missing one fails under CI (the Python re-checks are a second
+/// implementation, not an option) and is a named skip elsewhere.
+pub fn python() -> bool {
+    let ok = Command::new("python3").arg("--version").output().is_ok_and(|o| o.status.success());
+    if !ok {
+        assert!(std::env::var_os("CI").is_none(), "python3 is needed for the Python client's checks (CI)");
+        eprintln!(
+            "\n*** SKIPPED the Python client's checks: python3 is not installed (under CI this fails) ***\n"
+        );
+    }
+    ok
+}
+
+/// Runs `examples/client.py ARGS`: (exit code, stdout parsed as JSON or Null, stderr).
+pub fn python_client(args: &[&str]) -> (i32, Value, String) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/client.py");
+    let out = Command::new("python3").arg(script).args(args).output().expect("python3 runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    (
+        out.status.code().unwrap_or(-1),
+        serde_json::from_str(stdout.trim()).unwrap_or(Value::Null),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 pub mod server;
