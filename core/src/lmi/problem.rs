@@ -28,6 +28,16 @@ pub(crate) struct LmiProblem {
     pub variables: usize,
     pub objective: Vec<(Var, f64)>,
     pub constraints: Vec<PsdConstraint>,
+    /// How far inside the cone the returned dual point is kept: per constraint, a diagonal `D_k`
+    /// (empty: as the solver leaves it). The solver is given the objective `q - sum_k L_k^*(D_k)`
+    /// (`L_k` the linear part of constraint k) and `D_k` is added to every block of its dual
+    /// point: that is a dual point of *this* problem (its equations `sum_k L_k^*(Z_k) = q` hold
+    /// as well as the solver met its own) with every block at least `D_k`. Why: at an optimum the
+    /// dual blocks are singular, and the rounding a refutation makes exact pushes their zero
+    /// eigenvalues either way; `D_k` well above that rounding keeps them positive. The price is
+    /// the primal's shift: its optimum moves by about `sum_k <D_k, G_k(x*)>`. A zero entry of
+    /// `D_k` keeps a direction the dual cannot leave (a face every dual point lies on) out of it.
+    pub dual_interior: Vec<Vec<f64>>,
 }
 
 /// Which method solves: the dense interior-point method of [`super::dense_ipm`] or Clarabel.
@@ -143,10 +153,52 @@ impl LmiProblem {
     /// Solves with the method the settings name (falling back from one to the other is the
     /// searches' choice, not this layer's).
     pub(crate) fn solve(&self, settings: SolverSettings) -> LmiSolution {
+        if !self.dual_interior.is_empty() {
+            return self.solve_interior(settings);
+        }
         match settings.method {
             Method::Dense => self.solve_dense(settings),
             Method::Clarabel => self.solve_clarabel(settings),
         }
+    }
+
+    /// [`Self::solve`] with the dual point kept `dual_interior` inside the cone (see the field).
+    fn solve_interior(&self, settings: SolverSettings) -> LmiSolution {
+        assert_eq!(self.dual_interior.len(), self.constraints.len(), "one shift per constraint");
+        let mut shifted = LmiProblem { dual_interior: Vec::new(), ..self.clone() };
+        for (con, d) in self.constraints.iter().zip(&self.dual_interior) {
+            for (r, &d) in d.iter().enumerate() {
+                shifted.objective.extend(con.matrix.get(r, r).terms.iter().map(|&(v, k)| (v, -d * k)));
+            }
+        }
+        let mut sol = shifted.solve(settings);
+        if sol.z.is_empty() {
+            return sol;
+        }
+        let mut offset = 0;
+        for (con, d) in self.constraints.iter().zip(&self.dual_interior) {
+            for c in 0..con.matrix.rows() {
+                // svec's diagonal entries, the last of each column, are unscaled.
+                offset += c + 1;
+                sol.z[offset - 1] += d[c];
+            }
+        }
+        let q = self.objective_vector();
+        sol.report.objective = sol.x.iter().zip(&q).map(|(x, q)| x * q).sum();
+        sol
+    }
+
+    /// The same shift `d` on every diagonal entry of every constraint.
+    pub(crate) fn uniform_interior(&self, d: f64) -> Vec<Vec<f64>> {
+        self.constraints.iter().map(|c| vec![d; c.matrix.rows()]).collect()
+    }
+
+    fn objective_vector(&self) -> Vec<f64> {
+        let mut q = vec![0.0; self.variables];
+        for &(v, c) in &self.objective {
+            q[v] += c;
+        }
+        q
     }
 
     /// The dense method's answer: a candidate, or "undecided" where it did not converge.
@@ -184,10 +236,7 @@ impl LmiProblem {
     /// Assembles the standard form directly as CSC triplets and solves it with Clarabel.
     fn solve_clarabel(&self, settings: SolverSettings) -> LmiSolution {
         let (a, b, cones) = self.standard_form();
-        let mut q = vec![0.0; self.variables];
-        for &(v, c) in &self.objective {
-            q[v] += c;
-        }
+        let q = self.objective_vector();
         let p = CscMatrix::zeros((self.variables, self.variables));
         let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings.clarabel())
             .expect("the LMI layer assembles dimensionally consistent problems");

@@ -179,7 +179,19 @@ impl ControllerProblem<'_> {
 
     /// Solves one encoding at one accuracy; `None` when the encoding does not apply.
     pub fn solve(&self, encoding: Encoding, settings: SolverSettings) -> Option<ControllerCandidate> {
-        let (problem, layout) = self.build(encoding)?;
+        self.solve_with_dual_interior(encoding, settings, |_| Vec::new())
+    }
+
+    /// [`Self::solve`] with the dual point kept `dual_interior` inside the cone
+    /// ([`LmiProblem::dual_interior`]): what a refutation is made from.
+    pub(crate) fn solve_with_dual_interior(
+        &self,
+        encoding: Encoding,
+        settings: SolverSettings,
+        dual_interior: impl FnOnce(&LmiProblem) -> Vec<Vec<f64>>,
+    ) -> Option<ControllerCandidate> {
+        let (mut problem, layout) = self.build(encoding)?;
+        problem.dual_interior = dual_interior(&problem);
         let sol = problem.solve(settings);
         let x = Matrix3::from_fn(|r, c| layout.x.get(r, c).eval(&sol.x));
         let gains = match x.try_inverse() {
