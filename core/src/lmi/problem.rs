@@ -188,9 +188,15 @@ impl LmiProblem {
         sol
     }
 
-    /// The same shift `d` on every diagonal entry of every constraint.
-    pub(crate) fn uniform_interior(&self, d: f64) -> Vec<Vec<f64>> {
-        self.constraints.iter().map(|c| vec![d; c.matrix.rows()]).collect()
+    /// A shift of `d` on every diagonal entry of every constraint, divided by the entry's
+    /// constant where that exceeds 1: the shift costs the dual bound `D_k(r) C_k(r, r)`, and
+    /// a large constant (a fixed sigma^2 of 1000 on an input block that is slack) would
+    /// otherwise make that cost the bound's whole margin.
+    pub(crate) fn scaled_interior(&self, d: f64) -> Vec<Vec<f64>> {
+        self.constraints
+            .iter()
+            .map(|c| (0..c.matrix.rows()).map(|r| d / c.matrix.get(r, r).constant.abs().max(1.0)).collect())
+            .collect()
     }
 
     fn objective_vector(&self) -> Vec<f64> {

@@ -449,7 +449,10 @@ fn explain(
 ) -> Infeasibility {
     let mut scratch = Vec::new();
     let b = spec.error_box.bounds();
-    let (failed, refutation) = diagnose(spec, problem, refutation, &mut scratch);
+    let lemma1_holds = smallest
+        .as_ref()
+        .is_some_and(|o| o.verdict == lmi::Verdict::Candidate && o.sigma_squared.is_finite());
+    let (failed, refutation) = diagnose(spec, problem, refutation, lemma1_holds, &mut scratch);
     let confirm = |gamma: f64, sigma_squared: f64| {
         observer.is_some_and(|o| certifies_at(spec, gamma, sigma_squared, o))
     };
@@ -476,26 +479,30 @@ fn explain(
 }
 
 /// Which part of Lemma 1 + 2 (+ box) has no solution, each claim backed: "Lemma 1 fails" by an
-/// exact refutation of Lemma 1 alone (which then is the answer's proof: it says more), "the box
-/// fails" by certified gains without it.
+/// exact refutation of Lemma 1 alone (which then is the answer's proof: it says more), or said
+/// to rest on the solver alone where that refutation is not made; "the box fails" by certified
+/// gains without it; "the input limit" where the smallest sigma^2 at the certified margin has a
+/// point (`lemma1_holds`: Lemma 1 alone then holds).
 fn diagnose(
     spec: &ValidSpec,
     problem: &ControllerProblem,
     refutation: Refutation,
+    lemma1_holds: bool,
     runs: &mut Vec<SolverRun>,
 ) -> (FailedCondition, Refutation) {
-    let b = spec.error_box.bounds();
-    if refutation.kind == refutation::RefutationKind::Infeasible {
-        if refutation.conditions.initial_error.is_none() {
-            return (lemma1_failure(spec, problem), refutation);
-        }
+    if refutation.kind == refutation::RefutationKind::Infeasible
+        && refutation.conditions.initial_error.is_none()
+    {
+        return (lemma1_failure(spec, problem, true), refutation);
+    }
+    if !lemma1_holds {
         if let Some(lemma1) = search::refute_lemma1(problem, runs) {
-            return (lemma1_failure(spec, problem), lemma1);
+            return (lemma1_failure(spec, problem, true), lemma1);
         }
     }
     if problem.ellipsoid_box.is_some() {
         let without_box = ControllerProblem { ellipsoid_box: None, ..problem.clone() };
-        if certified_controller(&without_box, b, runs).is_certified() {
+        if certified_controller(&without_box, spec.error_box.bounds(), runs).is_certified() {
             return (
                 FailedCondition {
                     condition: "ellipsoid_in_box".into(),
@@ -505,22 +512,30 @@ fn diagnose(
             );
         }
     }
-    if refutation.kind == refutation::RefutationKind::Infeasible {
-        return (lemma1_failure(spec, problem), refutation);
+    if lemma1_holds {
+        (lemma2_failure(spec), refutation)
+    } else {
+        (lemma1_failure(spec, problem, false), refutation)
     }
-    (lemma2_failure(spec), refutation)
 }
 
-fn lemma1_failure(spec: &ValidSpec, problem: &ControllerProblem) -> FailedCondition {
+/// Lemma 1's failure; `proven` when the refutation attached is of Lemma 1 alone, else what the
+/// claim rests on is said.
+fn lemma1_failure(spec: &ValidSpec, problem: &ControllerProblem, proven: bool) -> FailedCondition {
     FailedCondition {
         condition: "lemma1_decay_rate".into(),
         reason: format!(
-            "no PDC gains reach the decay rate {} on this polytope, whatever the input limit{}",
+            "no PDC gains reach the decay rate {} on this polytope, whatever the input limit{}{}",
             spec.decay_rate,
             if problem.ellipsoid_box.is_some() {
                 " (so no fraction of e(0) can be covered either: a smaller decay rate is the change that helps)"
             } else {
                 ""
+            },
+            if proven {
+                ""
+            } else {
+                ": the solver finds no point of Lemma 1 + 2 at any sigma^2, which is not proven for Lemma 1 alone; the refutation attached proves this request infeasible (no gains below its sigma^2 bound)"
             }
         ),
     }

@@ -177,57 +177,103 @@ pub(crate) fn refutation_from(
     refutation::refute(kind, conditions, &solved.dual)
 }
 
-/// The smallest sigma^2 of the full problem at the certified margin: the dense method, Clarabel
-/// accurately where it does not converge or where its dual point proves nothing. Returns the
-/// optimum (for the suggestions) and the exact refutation it makes, if any.
-pub(crate) fn smallest_sigma_decided(
+/// How far inside the cone the dual points refutations are made from are kept
+/// ([`crate::lmi::LmiProblem::dual_interior`]), on every diagonal entry. Why this value: the
+/// solvers meet the dual equations to 1e-8 to 3e-7 of the dual's scale (the sigma^2 equation
+/// normalises it: `sum_i tr Z22_i = 1`, or `sum_k tr Z_k = 1` for the largest margin), and the
+/// correction onto them must stay well inside that shift. On the paper's request 1e-7 and 1e-6
+/// both survive; 1e-8 and below do not. The price: the smallest sigma^2 moves by
+/// `d sum_k tr G_k(x*)`, 0.02% on the paper's request at 1e-6, 0.001% at 3e-7.
+pub(crate) const DUAL_INTERIOR: f64 = 3e-7;
+
+/// [`ControllerProblem::solve`] with its dual point [`DUAL_INTERIOR`] inside the cone.
+fn solve_interior(problem: &ControllerProblem, settings: SolverSettings) -> Option<ControllerCandidate> {
+    problem.solve_with_dual_interior(Encoding::Full, settings, |p| p.scaled_interior(DUAL_INTERIOR))
+}
+
+/// The smallest sigma^2 of the full problem at the certified margin by `settings`, and the exact
+/// refutation its dual point makes (a bound, or where the solver found no point at all, a ray of
+/// Lemma 1 alone), if any.
+fn smallest_sigma_at(
     problem: &ControllerProblem,
+    settings: SolverSettings,
     runs: &mut Vec<SolverRun>,
     tried: &mut Vec<String>,
-) -> (Option<ControllerCandidate>, Option<Result<Refutation, String>>) {
+) -> Option<(ControllerCandidate, Result<Refutation, String>)> {
     let minimize = ControllerProblem {
         sigma_squared: SigmaSquared::Minimize,
         margin: MarginChoice::Certified,
         ..problem.clone()
     };
-    let mut best: (Option<ControllerCandidate>, Option<Result<Refutation, String>>) = (None, None);
-    for settings in [SolverSettings::DENSE, SolverSettings::ACCURATE] {
-        let Some(solved) = minimize.solve(Encoding::Full, settings) else { break };
-        runs.push(SolverRun {
-            stage: SMALLEST_SIGMA_STAGE.into(),
-            verdict: solved.verdict,
-            certified: false,
-            report: solved.report.clone(),
-        });
-        let refutation = match lemma1_ray(&minimize, &solved) {
-            // Without the box, a ray of infeasibility of Lemma 1 + 2 is one of Lemma 1 alone (see
-            // `lemma1_ray`): the stronger statement, at no extra solve.
+    let solved = solve_interior(&minimize, settings)?;
+    runs.push(SolverRun {
+        stage: SMALLEST_SIGMA_STAGE.into(),
+        verdict: solved.verdict,
+        certified: false,
+        report: solved.report.clone(),
+    });
+    // A dense run that gave up far from an optimum (where Lemma 1 alone fails it stops within
+    // ~15 iterations) has no dual point worth the exact check.
+    let near_optimum = solved.verdict == Verdict::Infeasible
+        || solved.sigma_squared.is_finite() && solved.report.gap_relative < 1e-4;
+    let refutation = if !near_optimum {
+        Err(format!("the solve ended {} far from an optimum", solved.report.status))
+    } else {
+        match lemma1_ray(&minimize, &solved) {
+            // Without the box, a ray of infeasibility of Lemma 1 + 2 is one of Lemma 1 alone
+            // (see `lemma1_ray`): the stronger statement, at no extra solve.
             Some((lemma1, ray)) => {
                 refutation_from(&lemma1, &ray).or_else(|_| refutation_from(&minimize, &solved))
             }
             None => refutation_from(&minimize, &solved),
-        };
-        tried.push(format!(
-            "smallest sigma^2 at margin {} (full encoding, {:?}): {}{}",
-            refutation::margin_text(),
-            settings.method,
-            solved.report.status,
-            match &refutation {
-                Ok(r) => format!(", refutation proven: {}", r.statement),
-                Err(why) => format!(", no refutation ({why})"),
-            }
-        ));
-        let proven = refutation.is_ok();
-        let better = best.0.as_ref().is_none_or(|b| b.verdict != Verdict::Candidate);
-        if better && solved.sigma_squared.is_finite() {
-            best.0 = Some(solved);
         }
-        best.1 = Some(refutation);
-        if proven {
-            break;
+    };
+    tried.push(format!(
+        "smallest sigma^2 at margin {} (full encoding, {:?}): {}{}",
+        refutation::margin_text(),
+        settings.method,
+        solved.report.status,
+        match &refutation {
+            Ok(r) => format!(", refutation proven: {}", r.statement),
+            Err(why) => format!(", no refutation ({why})"),
         }
+    ));
+    Some((solved, refutation))
+}
+
+/// The exact refutation the dual point of a largest-margin solve at a fixed sigma^2 makes, as a
+/// sigma^2 bound: that problem (`max t` with every LMI at margin t, `t <= 1`) has a dual point
+/// meeting the X and M equations homogeneously with `sum_k tr Z_k + z_t = 1`; dropping `z_t`
+/// and dividing by `sum_i tr Z22_i` (the input blocks' sigma^2 parts) gives a dual point of the
+/// smallest-sigma^2 problem, whose bound exceeds the fixed sigma^2 exactly when the largest
+/// margin is below the certified one (by more than the box faces' share of the dual). Its dual
+/// is strictly feasible for every request (no recession direction keeps `t` and the input
+/// blocks from growing), so this refutes even where Lemma 1 alone fails, where the
+/// smallest-sigma^2 problem has no point.
+fn refutation_from_margin(
+    problem: &ControllerProblem,
+    solved: &ControllerCandidate,
+) -> Result<Refutation, String> {
+    let SigmaSquared::Fixed(_) = problem.sigma_squared else {
+        return Err("a largest-margin refutation needs a fixed sigma^2".into());
+    };
+    let rules = crate::polytope::RULES;
+    let (floor, tuan, initial, input) = (6, rules * rules * 6, 10, 15);
+    let faces = if problem.ellipsoid_box.is_some() { 3 } else { 0 };
+    let z = &solved.dual;
+    if z.len() != floor + tuan + initial + rules * input + faces + 1 || !z.iter().all(|v| v.is_finite()) {
+        return Err(format!("the solve ended {} without a full finite dual point", solved.report.status));
     }
-    best
+    // svec of a 5x5 block: (3,3) and (4,4) are its 10th and 15th entries.
+    let first = floor + tuan + initial;
+    let s: f64 = (0..rules).map(|i| z[first + i * input + 9] + z[first + i * input + 14]).sum();
+    if !(s > 0.0) {
+        return Err("the dual point puts no weight on the input limit".into());
+    }
+    let scaled: Vec<f64> = z[..z.len() - 1].iter().map(|v| v / s).collect();
+    let minimize = ControllerProblem { sigma_squared: SigmaSquared::Minimize, ..problem.clone() };
+    let candidate = ControllerCandidate { verdict: Verdict::Candidate, dual: scaled, ..solved.clone() };
+    refutation_from(&minimize, &candidate)
 }
 
 /// Lemma 1 alone, with its ray of infeasibility, from a ray of the smallest-sigma^2 problem
@@ -296,39 +342,76 @@ fn refutes(refutation: &Refutation, requested: f64) -> bool {
     }
 }
 
+/// How a largest-margin solve at the requested sigma^2 ended.
+enum Room {
+    Certified(ControllerCandidate, ControllerCertificate),
+    Refuted(Refutation),
+    Neither,
+}
+
 /// The point with the most room at the requested sigma^2 (one margin variable on every LMI,
-/// maximised): where it beats the certified margin, its gains certify; it finds the points
-/// between s*(1e-6) and s*(2e-6) that the search margin misses.
-fn largest_margin_point(
+/// maximised), by `settings`: where it beats the certified margin, its gains certify (it finds the
+/// points between s*(1e-6) and s*(2e-6) that the search margin misses); where its dual point
+/// proves a sigma^2 bound above the request ([`refutation_from_margin`]), the request is refuted.
+fn largest_margin_at(
     problem: &ControllerProblem,
+    settings: SolverSettings,
     error_box: [f64; 3],
+    requested: f64,
     runs: &mut Vec<SolverRun>,
     tried: &mut Vec<String>,
-) -> Option<(ControllerCandidate, ControllerCertificate)> {
+) -> Room {
     let roomy = ControllerProblem { margin: MarginChoice::Largest, ..problem.clone() };
-    for settings in [SolverSettings::DENSE, SolverSettings::ACCURATE] {
-        let candidate = roomy.solve(Encoding::Full, settings)?;
-        let certificate = (candidate.verdict == Verdict::Candidate)
-            .then(|| certify_candidate(problem, &candidate, error_box));
-        let certified = certificate.as_ref().is_some_and(|c| c.holds);
-        runs.push(SolverRun {
-            stage: LARGEST_MARGIN_STAGE.into(),
-            verdict: candidate.verdict,
-            certified,
-            report: candidate.report.clone(),
-        });
+    let Some(candidate) = roomy.solve(Encoding::Full, settings) else { return Room::Neither };
+    let certificate =
+        (candidate.verdict == Verdict::Candidate).then(|| certify_candidate(problem, &candidate, error_box));
+    let certified = certificate.as_ref().is_some_and(|c| c.holds);
+    runs.push(SolverRun {
+        stage: LARGEST_MARGIN_STAGE.into(),
+        verdict: candidate.verdict,
+        certified,
+        report: candidate.report.clone(),
+    });
+    let margin = candidate.margin.unwrap_or(f64::NAN);
+    if let Some(cert) = certificate.filter(|c| c.holds) {
         tried.push(format!(
-            "the point with the most room at the requested sigma^2 (full encoding, {:?}): {}, margin {:.3e}, {}",
-            settings.method,
-            candidate.report.status,
-            candidate.margin.unwrap_or(f64::NAN),
-            if certified { "certified" } else { "not certified at the margin" }
+            "the point with the most room at the requested sigma^2 (full encoding, {:?}): margin {margin:.3e}, certified",
+            settings.method
         ));
-        if let Some(cert) = certificate.filter(|c| c.holds) {
-            return Some((candidate, cert));
-        }
+        return Room::Certified(candidate, cert);
     }
-    None
+    // Below the certified margin the dual point may refute; it is taken from a second solve with
+    // the dual kept inside the cone. (The first is not shifted: the shift costs the primal some
+    // of its margin, which a point just above s*(1e-6) has none of to spare.)
+    let refutation = if margin < crate::certificate::CERTIFIED_MARGIN {
+        match solve_interior(&roomy, settings) {
+            Some(inside) => {
+                runs.push(SolverRun {
+                    stage: format!("{LARGEST_MARGIN_STAGE} (dual inside the cone)"),
+                    verdict: inside.verdict,
+                    certified: false,
+                    report: inside.report.clone(),
+                });
+                refuting(refutation_from_margin(problem, &inside), requested)
+            }
+            None => Err("the encoding does not apply".into()),
+        }
+    } else {
+        Err("at or above the certified margin".into())
+    };
+    tried.push(format!(
+        "the point with the most room at the requested sigma^2 (full encoding, {:?}): {}, margin {margin:.3e}, {}",
+        settings.method,
+        candidate.report.status,
+        match &refutation {
+            Ok(r) => format!("refutation proven: {}", r.statement),
+            Err(why) => format!("not certified, no refutation ({why})"),
+        }
+    ));
+    match refutation {
+        Ok(r) => Room::Refuted(r),
+        Err(_) => Room::Neither,
+    }
 }
 
 /// How the decision on a fixed-sigma^2 request ended.
@@ -342,11 +425,11 @@ pub(crate) struct Decision {
 }
 
 /// [`certified_controller`] for a fixed sigma^2, deciding: the dense method on the symmetric
-/// restriction first (most feasible requests end there); else the smallest sigma^2 of the full
-/// problem at the certified margin, whose dual point, made exact, refutes the request when its
-/// bound exceeds it (or, where the solver finds no solution at all, its ray proves that); else
-/// the point with the most room at the requested sigma^2, then the full search. Undecided only
-/// when none of these settles it.
+/// restriction first (most feasible requests end there); then, by the dense method and again by
+/// Clarabel at its default tolerances, the smallest sigma^2 of the full problem at the certified
+/// margin (whose dual point, made exact, refutes the request when its bound exceeds it) and the
+/// point with the most room at the requested sigma^2 (which certifies, or whose dual point
+/// refutes); then the full search. Undecided only when none of these settles it.
 pub(crate) fn decide_controller(
     problem: &ControllerProblem,
     error_box: [f64; 3],
@@ -365,14 +448,22 @@ pub(crate) fn decide_controller(
     tried.push(
         "the symmetric restriction by the dense method at the search margin: no certified point".into(),
     );
-    let (smallest, refutation) = smallest_sigma_decided(problem, runs, &mut tried);
-    if let Some(Ok(r)) = refutation {
-        if refutes(&r, requested) {
-            return Decision { search: Search::Refuted(Box::new(r)), smallest, tried };
+    let mut smallest: Option<ControllerCandidate> = None;
+    for settings in [SolverSettings::DENSE, SolverSettings::ACCURATE] {
+        if let Some((solved, refutation)) = smallest_sigma_at(problem, settings, runs, &mut tried) {
+            let better = smallest.as_ref().is_none_or(|b| b.verdict != Verdict::Candidate);
+            if better && solved.sigma_squared.is_finite() {
+                smallest = Some(solved);
+            }
+            if let Ok(r) = refuting(refutation, requested) {
+                return Decision { search: Search::Refuted(Box::new(r)), smallest, tried };
+            }
         }
-    }
-    if let Some((c, k)) = largest_margin_point(problem, error_box, runs, &mut tried) {
-        return Decision { search: Search::Certified(c, k), smallest, tried };
+        match largest_margin_at(problem, settings, error_box, requested, runs, &mut tried) {
+            Room::Certified(c, k) => return Decision { search: Search::Certified(c, k), smallest, tried },
+            Room::Refuted(r) => return Decision { search: Search::Refuted(Box::new(r)), smallest, tried },
+            Room::Neither => {}
+        }
     }
     let search = match attempt(problem, Encoding::Full, &ACCURACIES[1..], error_box, runs) {
         Search::Certified(c, k) => Search::Certified(c, k),
@@ -398,6 +489,16 @@ pub(crate) fn decide_controller(
         }
     };
     Decision { search, smallest, tried }
+}
+
+/// The refutation, if it refutes the request at `requested` sigma^2, or why not.
+fn refuting(refutation: Result<Refutation, String>, requested: f64) -> Result<Refutation, String> {
+    let r = refutation?;
+    if refutes(&r, requested) {
+        Ok(r)
+    } else {
+        Err(format!("its bound {} does not exceed the request", r.bound))
+    }
 }
 
 /// Lemma 3 at observer decay rate `alpha`, certified.
