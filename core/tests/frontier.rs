@@ -23,17 +23,14 @@ fn at(decay_rate: f64, sigma_squared: f64) -> ValidSpec {
     from_json::<Specification>(&v.to_string()).unwrap().validate().unwrap()
 }
 
-/// The refusal of `spec`: never certified; an infeasible answer must be a proven one (an exact
-/// refutation that the re-check a client runs accepts; a solver status or a failed search is
-/// not one). `None` when undecided: the exact refutation does not yet survive every dual point
-/// (issue 24's note counts them).
-fn refuted(spec: &ValidSpec, what: &str) -> Option<Box<Infeasibility>> {
+/// The refusal of `spec`: never certified, never undecided (these requests are well away from
+/// the boundary, and the refutations are made from dual points inside the cone), and proven: an
+/// exact refutation that the re-check a client runs accepts (a solver status or a failed search
+/// is not one).
+fn refuted(spec: &ValidSpec, what: &str) -> Box<Infeasibility> {
     let refusal = match synthesize(spec) {
         Outcome::Infeasible(refusal) => refusal,
-        Outcome::Undecided(u) => {
-            println!("{what}: undecided: {}", u.reason);
-            return None;
-        }
+        Outcome::Undecided(u) => panic!("{what}: undecided: {}\n{:?}", u.reason, u.tried),
         Outcome::Certified(_) => panic!("{what}: certified"),
     };
     let refutation = refusal
@@ -43,7 +40,7 @@ fn refuted(spec: &ValidSpec, what: &str) -> Option<Box<Infeasibility>> {
     if let Err(why) = recheck_refutation(refutation) {
         panic!("{what}: the refutation does not re-check: {why}");
     }
-    Some(refusal)
+    refusal
 }
 
 /// The full problem's smallest sigma^2 at the certified margin, by Clarabel at its default
@@ -119,9 +116,7 @@ fn each_point_is_certified_and_refuted_half_a_percent_below() {
 
         let below = 0.995 * sigma2;
         checked += 1;
-        let Some(refusal) = refuted(&at(point.decay_rate, below), &format!("0.995 x {what}")) else {
-            continue;
-        };
+        let refusal = refuted(&at(point.decay_rate, below), &format!("0.995 x {what}"));
         let refutation = refusal.refutation.as_ref().unwrap();
         assert_eq!(refutation.kind, RefutationKind::SigmaSquaredBound, "{what}");
         let bound = refutation.sigma_squared_lower_bound.expect("a sigma^2 bound states it");
@@ -136,17 +131,24 @@ fn each_point_is_certified_and_refuted_half_a_percent_below() {
     assert!(values.windows(2).all(|w| w[0] < w[1]), "{values:?}");
 }
 
-/// 1% past the largest decay rate nothing is certified; an infeasible answer there refutes
-/// Lemma 1 alone exactly, whatever the input limit. (The Farkas kind of the exact refutation does
-/// not survive Clarabel's rays yet, so the answer is undecided today: issue 24's note.)
+/// 1% past the largest decay rate nothing is certified, whatever the input limit: the answer is
+/// a proven "infeasible" naming Lemma 1. Its proof is either of Lemma 1 alone (the Farkas kind:
+/// none at this decay rate) or a sigma^2 bound above the requested 1000 (from the largest-margin
+/// point's dual); the reason says which the claim about Lemma 1 rests on.
 #[test]
 fn lemma1_is_refuted_one_percent_past_the_largest_decay_rate() {
     let spec = at(0.05, 12.0);
     let f = frontier(&spec, Grid::new(2).unwrap(), 2);
     let top = f.largest_decay_rate.unwrap();
-    if let Some(past) = refuted(&at(1.01 * top, 1000.0), "1% past the largest decay rate") {
-        assert_eq!(past.failed[0].condition, "lemma1_decay_rate", "{:?}", past.failed);
-        assert_eq!(past.refutation.as_ref().unwrap().kind, RefutationKind::Infeasible);
+    let past = refuted(&at(1.01 * top, 1000.0), "1% past the largest decay rate");
+    assert_eq!(past.failed[0].condition, "lemma1_decay_rate", "{:?}", past.failed);
+    let refutation = past.refutation.as_ref().unwrap();
+    match refutation.kind {
+        RefutationKind::Infeasible => assert!(refutation.conditions.initial_error.is_none()),
+        RefutationKind::SigmaSquaredBound => {
+            assert!(refutation.sigma_squared_lower_bound.unwrap() > 1000.0, "{}", refutation.statement);
+            assert!(past.failed[0].reason.contains("not proven for Lemma 1 alone"), "{:?}", past.failed);
+        }
     }
 }
 

@@ -199,6 +199,14 @@ impl LmiProblem {
             .collect()
     }
 
+    /// The diagonal entries of every constraint at `x`, in order.
+    pub(crate) fn diagonal_slacks(&self, x: &[f64]) -> Vec<f64> {
+        self.constraints
+            .iter()
+            .flat_map(|c| (0..c.matrix.rows()).map(move |r| c.matrix.get(r, r).eval(x)))
+            .collect()
+    }
+
     fn objective_vector(&self) -> Vec<f64> {
         let mut q = vec![0.0; self.variables];
         for &(v, c) in &self.objective {

@@ -101,6 +101,10 @@ pub struct ControllerCandidate {
     pub dual: Vec<f64>,
     /// For [`MarginChoice::Largest`], the margin the solve reached.
     pub margin: Option<f64>,
+    /// `sum_k <W_k, G_k(x)>` at the solve's point, `W_k` the weights of
+    /// [`LmiProblem::scaled_interior`] for a unit shift: a dual shift of `d` costs its bound
+    /// `d` times this (what decides how large a shift a refutation can afford).
+    pub weighted_slack: f64,
     pub report: SolverReport,
 }
 
@@ -220,6 +224,9 @@ impl ControllerProblem<'_> {
             minimized.then(|| self.decay_rate_slope(encoding, &problem, &sol.x, &sol.z)).flatten();
         let lower_bound = minimized.then(|| problem.verified_lower_bound(&sol.z)).flatten();
         let margin = layout.margin.map(|t| sol.x[t]);
+        let weights = problem.scaled_interior(1.0).concat();
+        let diagonal = problem.diagonal_slacks(&sol.x);
+        let weighted_slack = weights.iter().zip(&diagonal).map(|(w, g)| w * g).sum();
         Some(ControllerCandidate {
             verdict,
             gains,
@@ -229,6 +236,7 @@ impl ControllerProblem<'_> {
             lower_bound,
             dual: sol.z,
             margin,
+            weighted_slack,
             report: sol.report,
         })
     }

@@ -186,9 +186,18 @@ pub(crate) fn refutation_from(
 /// `d sum_k tr G_k(x*)`, 0.02% on the paper's request at 1e-6, 0.001% at 3e-7.
 pub(crate) const DUAL_INTERIOR: f64 = 3e-7;
 
-/// [`ControllerProblem::solve`] with its dual point [`DUAL_INTERIOR`] inside the cone.
-fn solve_interior(problem: &ControllerProblem, settings: SolverSettings) -> Option<ControllerCandidate> {
-    problem.solve_with_dual_interior(Encoding::Full, settings, |p| p.scaled_interior(DUAL_INTERIOR))
+/// What share of the smallest sigma^2 the dual shift may cost its bound, at most: well inside
+/// the 0.1% the bound is to be within of the optimum.
+const SHIFT_PRICE: f64 = 1e-5;
+
+/// [`ControllerProblem::solve`] with its dual point `d` inside the cone (scaled per entry,
+/// [`crate::lmi::LmiProblem::scaled_interior`]).
+fn solve_interior(
+    problem: &ControllerProblem,
+    settings: SolverSettings,
+    d: f64,
+) -> Option<ControllerCandidate> {
+    problem.solve_with_dual_interior(Encoding::Full, settings, |p| p.scaled_interior(d))
 }
 
 /// The smallest sigma^2 of the full problem at the certified margin by `settings`, and the exact
@@ -205,13 +214,25 @@ fn smallest_sigma_at(
         margin: MarginChoice::Certified,
         ..problem.clone()
     };
-    let solved = solve_interior(&minimize, settings)?;
+    let mut solved = solve_interior(&minimize, settings, DUAL_INTERIOR)?;
     runs.push(SolverRun {
         stage: SMALLEST_SIGMA_STAGE.into(),
         verdict: solved.verdict,
         certified: false,
         report: solved.report.clone(),
     });
+    // Where the point's slacks are large (a large X), the shift would cost the bound more than
+    // SHIFT_PRICE of it: once more with the shift that costs that much.
+    let affordable = SHIFT_PRICE * solved.sigma_squared / solved.weighted_slack;
+    if solved.sigma_squared.is_finite() && affordable < DUAL_INTERIOR {
+        solved = solve_interior(&minimize, settings, affordable)?;
+        runs.push(SolverRun {
+            stage: format!("{SMALLEST_SIGMA_STAGE} (a smaller dual shift)"),
+            verdict: solved.verdict,
+            certified: false,
+            report: solved.report.clone(),
+        });
+    }
     // A dense run that gave up far from an optimum (where Lemma 1 alone fails it stops within
     // ~15 iterations) has no dual point worth the exact check.
     let near_optimum = solved.verdict == Verdict::Infeasible
@@ -384,7 +405,9 @@ fn largest_margin_at(
     // the dual kept inside the cone. (The first is not shifted: the shift costs the primal some
     // of its margin, which a point just above s*(1e-6) has none of to spare.)
     let refutation = if margin < crate::certificate::CERTIFIED_MARGIN {
-        match solve_interior(&roomy, settings) {
+        // The shift may cost the margin a quarter of its shortfall, at the point's slacks.
+        let affordable = 0.25 * (crate::certificate::CERTIFIED_MARGIN - margin) / candidate.weighted_slack;
+        match solve_interior(&roomy, settings, affordable.min(DUAL_INTERIOR)) {
             Some(inside) => {
                 runs.push(SolverRun {
                     stage: format!("{LARGEST_MARGIN_STAGE} (dual inside the cone)"),
