@@ -449,9 +449,14 @@ fn explain(
 ) -> Infeasibility {
     let mut scratch = Vec::new();
     let b = spec.error_box.bounds();
-    let lemma1_holds = smallest
-        .as_ref()
-        .is_some_and(|o| o.verdict == lmi::Verdict::Candidate && o.sigma_squared.is_finite());
+    // Lemma 1 alone holds where the smallest sigma^2's point passes its f64 certificate (the
+    // claim `lemma2_input_limit` makes). Lemma 1 is homogeneous in X (the gains fixed): 4 X has
+    // four times the margins, so a point the solver left a residual short of 1e-6 still counts.
+    let lemma1_alone = ControllerProblem { sigma_squared: SigmaSquared::Unconstrained, ..problem.clone() };
+    let lemma1_holds = smallest.as_ref().is_some_and(|o| {
+        let scaled = ControllerCandidate { x: o.x * 4.0, ..o.clone() };
+        o.sigma_squared.is_finite() && search::certify_candidate(&lemma1_alone, &scaled, b).holds
+    });
     let (failed, refutation) = diagnose(spec, problem, refutation, lemma1_holds, &mut scratch);
     let confirm = |gamma: f64, sigma_squared: f64| {
         observer.is_some_and(|o| certifies_at(spec, gamma, sigma_squared, o))

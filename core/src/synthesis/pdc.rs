@@ -199,7 +199,9 @@ impl ControllerProblem<'_> {
         let sol = problem.solve(settings);
         let x = Matrix3::from_fn(|r, c| layout.x.get(r, c).eval(&sol.x));
         let gains = match x.try_inverse() {
-            Some(xi) if sol.verdict == Verdict::Candidate => {
+            // A point that did not converge keeps its gains too (its verdict says what it is):
+            // a stalled smallest-sigma^2 point still shows Lemma 1 alone holding.
+            Some(xi) if sol.verdict != Verdict::Infeasible => {
                 layout.m.iter().map(|m| Matrix2x3::from_fn(|r, c| m.get(r, c).eval(&sol.x)) * xi).collect()
             }
             _ => vec![Matrix2x3::zeros(); RULES],

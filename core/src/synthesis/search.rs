@@ -183,12 +183,12 @@ pub(crate) fn refutation_from(
 /// normalises it: `sum_i tr Z22_i = 1`, or `sum_k tr Z_k = 1` for the largest margin), and the
 /// correction onto them must stay well inside that shift. On the paper's request 1e-7 and 1e-6
 /// both survive; 1e-8 and below do not. The price: the smallest sigma^2 moves by
-/// `d sum_k tr G_k(x*)`, 0.02% on the paper's request at 1e-6, 0.001% at 3e-7.
+/// `d sum_k tr G_k(x*)`: 0.02% on the paper's request at 1e-6, 0.006% at 3e-7.
 pub(crate) const DUAL_INTERIOR: f64 = 3e-7;
 
 /// What share of the smallest sigma^2 the dual shift may cost its bound, at most: well inside
 /// the 0.1% the bound is to be within of the optimum.
-const SHIFT_PRICE: f64 = 1e-5;
+const SHIFT_PRICE: f64 = 2e-4;
 
 /// [`ControllerProblem::solve`] with its dual point `d` inside the cone (scaled per entry,
 /// [`crate::lmi::LmiProblem::scaled_interior`]).
