@@ -177,10 +177,10 @@ impl LmiProblem {
         }
         let mut offset = 0;
         for (con, d) in self.constraints.iter().zip(&self.dual_interior) {
-            for c in 0..con.matrix.rows() {
+            for (c, d) in d.iter().enumerate().take(con.matrix.rows()) {
                 // svec's diagonal entries, the last of each column, are unscaled.
                 offset += c + 1;
-                sol.z[offset - 1] += d[c];
+                sol.z[offset - 1] += d;
             }
         }
         let q = self.objective_vector();

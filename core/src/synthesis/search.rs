@@ -288,7 +288,7 @@ fn refutation_from_margin(
     // svec of a 5x5 block: (3,3) and (4,4) are its 10th and 15th entries.
     let first = floor + tuan + initial;
     let s: f64 = (0..rules).map(|i| z[first + i * input + 9] + z[first + i * input + 14]).sum();
-    if !(s > 0.0) {
+    if s.is_nan() || s <= 0.0 {
         return Err("the dual point puts no weight on the input limit".into());
     }
     let scaled: Vec<f64> = z[..z.len() - 1].iter().map(|v| v / s).collect();
@@ -365,8 +365,8 @@ fn refutes(refutation: &Refutation, requested: f64) -> bool {
 
 /// How a largest-margin solve at the requested sigma^2 ended.
 enum Room {
-    Certified(ControllerCandidate, ControllerCertificate),
-    Refuted(Refutation),
+    Certified(Box<(ControllerCandidate, ControllerCertificate)>),
+    Refuted(Box<Refutation>),
     Neither,
 }
 
@@ -399,7 +399,7 @@ fn largest_margin_at(
             "the point with the most room at the requested sigma^2 (full encoding, {:?}): margin {margin:.3e}, certified",
             settings.method
         ));
-        return Room::Certified(candidate, cert);
+        return Room::Certified(Box::new((candidate, cert)));
     }
     // Below the certified margin the dual point may refute; it is taken from a second solve with
     // the dual kept inside the cone. (The first is not shifted: the shift costs the primal some
@@ -432,7 +432,7 @@ fn largest_margin_at(
         }
     ));
     match refutation {
-        Ok(r) => Room::Refuted(r),
+        Ok(r) => Room::Refuted(Box::new(r)),
         Err(_) => Room::Neither,
     }
 }
@@ -483,8 +483,11 @@ pub(crate) fn decide_controller(
             }
         }
         match largest_margin_at(problem, settings, error_box, requested, runs, &mut tried) {
-            Room::Certified(c, k) => return Decision { search: Search::Certified(c, k), smallest, tried },
-            Room::Refuted(r) => return Decision { search: Search::Refuted(Box::new(r)), smallest, tried },
+            Room::Certified(found) => {
+                let (c, k) = *found;
+                return Decision { search: Search::Certified(c, k), smallest, tried };
+            }
+            Room::Refuted(r) => return Decision { search: Search::Refuted(r), smallest, tried },
             Room::Neither => {}
         }
     }
