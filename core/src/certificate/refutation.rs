@@ -77,7 +77,7 @@
 
 use super::exact::{dyadic, integer_positive_definite, proven_premises, sym3_positive_definite, Sym3};
 use crate::polytope::{PremiseBounds, RULES};
-use nalgebra::{DMatrix, DVector, Matrix3};
+use nalgebra::{DMatrix, DVector};
 use num_bigint::BigInt;
 use num_rational::BigRational;
 use num_traits::{One, Signed, ToPrimitive, Zero};
@@ -836,13 +836,31 @@ fn read_svec(z: &[f64], blocks: &[Block]) -> Result<Vec<Vec<f64>>, String> {
         .collect())
 }
 
-/// The part of a block the correction may move: all of it, but for a Farkas ray only the X part
-/// of the input blocks (sigma^2's equation is `sum_i tr Z22_i = 0`, so their lower-right and
-/// off-diagonal parts are zero).
-fn movable(b: Block, farkas: bool) -> usize {
-    match b {
-        Block::Input(_) if farkas => 3,
-        b => b.size(),
+/// What a dual point is: a bound (from an optimum) or a Farkas ray, and for a ray whether it
+/// lies on Lemma 1's face.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Shape {
+    Bound,
+    /// A Farkas ray: every Tuan block has a zero first row and column (the primal's recession
+    /// direction `M_j = [[-1, 0, 0], [0, 0, 0]]` makes every `-N_ij` grow by `c e_0 e_0'`), and
+    /// with `x_face` so has the X floor (for Lemma 1 alone, `X = e_0 e_0'` is then one too: `A_i
+    /// e_0 = (0, -w, 0)` leaves `Y_ij` zero on that face). Input blocks have zero `R` and `S`.
+    Farkas {
+        x_face: bool,
+    },
+}
+
+/// The rows and columns of a block the correction may move (the rest is zero): all of them, but
+/// for a Farkas ray only 1..2 of the Tuan blocks (and of the X floor on its face) and only the X
+/// part of the input blocks (sigma^2's equation is `sum_i tr Z22_i = 0`, so their lower-right
+/// and off-diagonal parts are zero).
+fn movable(b: Block, shape: Shape) -> Vec<usize> {
+    match (b, shape) {
+        (Block::Tuan(..), Shape::Farkas { .. }) | (Block::XFloor, Shape::Farkas { x_face: true }) => {
+            vec![1, 2]
+        }
+        (Block::Input(_), Shape::Farkas { .. }) => vec![0, 1, 2],
+        (b, _) => (0..b.size()).collect(),
     }
 }
 
@@ -850,12 +868,13 @@ fn movable(b: Block, farkas: bool) -> usize {
 /// conditions' linear parts, the adjoint of the gradient) with `(grad L) lambda` the residual,
 /// from the Gram matrix of the gradients of the symmetric unit matrices of every movable entry.
 struct Correction {
-    cholesky: nalgebra::Cholesky<f64, nalgebra::Dyn>,
     sigma: bool,
-    /// Per block: `L_k(e_a)` (its movable part) for every variable a it involves.
-    maps: Vec<Vec<(usize, DMatrix<f64>)>>,
-    /// The Gram matrix's null direction for a Farkas ray (M_j = Phi_j), normalised.
-    null: Option<DVector<f64>>,
+    /// Per block: its movable rows and columns, and `L_k(e_a)` (on them) for every variable a it
+    /// involves.
+    maps: Vec<(Vec<usize>, Vec<(usize, DMatrix<f64>)>)>,
+    /// The variables no movable entry reaches (their equations are zero on the movable entries,
+    /// identically): the Gram matrix is singular there, and the residual zero.
+    null: Vec<usize>,
 }
 
 /// A gradient as the functional's values on the variables' basis: `E_rr` and `E_rc + E_cr` for
@@ -871,82 +890,48 @@ fn coordinates(g: &Grad<f64>, sigma: bool) -> Vec<f64> {
 }
 
 impl Correction {
-    fn new(
-        v: &Vertices<f64>,
-        blocks: &[Block],
-        robust: &[bool],
-        farkas: bool,
-        sigma: bool,
-    ) -> Result<Self, String> {
+    fn new(v: &Vertices<f64>, blocks: &[Block], shape: Shape, sigma: bool) -> Self {
         let vars = 6 + 6 * RULES + usize::from(sigma);
-        let mut gram = DMatrix::<f64>::zeros(vars, vars);
-        let mut units = Vec::new();
-        for (k, &b) in blocks.iter().enumerate() {
+        let mut reached = vec![false; vars];
+        let mut maps = Vec::with_capacity(blocks.len());
+        for &b in blocks {
             let n = b.size();
-            // Only robustly definite blocks move: a step of the size of the residual keeps them
-            // definite, where it would push nearly singular ones across.
-            let correctable = if robust[k] { movable(b, farkas) } else { 0 };
-            for c in 0..correctable {
+            let idx = movable(b, shape);
+            let m = idx.len();
+            let mut bm: Vec<(usize, DMatrix<f64>)> = Vec::new();
+            for c in 0..m {
                 for r in 0..=c {
                     let mut z = vec![0.0; n * n];
-                    (z[n * r + c], z[n * c + r]) = (1.0, 1.0);
+                    (z[n * idx[r] + idx[c]], z[n * idx[c] + idx[r]]) = (1.0, 1.0);
                     let mut g = Grad::zero();
                     add_block_grad(v, b, &z, &mut g);
-                    let g: Vec<(usize, f64)> =
-                        coordinates(&g, sigma).into_iter().enumerate().filter(|(_, x)| *x != 0.0).collect();
                     let norm2 = if r == c { 1.0 } else { 2.0 };
-                    for &(a, ga) in &g {
-                        for &(bb, gb) in &g {
-                            gram[(a, bb)] += ga * gb / norm2;
+                    for (a, ga) in coordinates(&g, sigma).into_iter().enumerate().filter(|(_, x)| *x != 0.0) {
+                        reached[a] = true;
+                        let entry = match bm.iter_mut().position(|(v, _)| *v == a) {
+                            Some(e) => e,
+                            None => {
+                                bm.push((a, DMatrix::zeros(m, m)));
+                                bm.len() - 1
+                            }
+                        };
+                        bm[entry].1[(r, c)] += ga / norm2;
+                        if r != c {
+                            bm[entry].1[(c, r)] += ga / norm2;
                         }
                     }
-                    units.push((k, r, c, norm2, g));
                 }
             }
+            maps.push((idx, bm));
         }
-        let mut maps: Vec<Vec<(usize, DMatrix<f64>)>> = vec![Vec::new(); blocks.len()];
-        for (k, r, c, norm2, g) in &units {
-            let m = movable(blocks[*k], farkas);
-            for &(a, ga) in g {
-                let entry = match maps[*k].iter_mut().find(|(v, _)| *v == a) {
-                    Some(e) => e,
-                    None => {
-                        maps[*k].push((a, DMatrix::zeros(m, m)));
-                        maps[*k].last_mut().unwrap_or_else(|| unreachable!())
-                    }
-                };
-                entry.1[(*r, *c)] += ga / norm2;
-                if r != c {
-                    entry.1[(*c, *r)] += ga / norm2;
-                }
-            }
-        }
-        let mut null = None;
-        if farkas {
-            // Without input blocks, M_j = Phi_j = [[e_y, -e_x, -1], [1, 0, 0]] (vertex j's) moves no
-            // Tuan condition (B_i Phi_j + (B_i Phi_j)' cancels in every pair): the Gram matrix is
-            // singular along it, and the residual is orthogonal to it. Adding that direction's
-            // outer product leaves the correction the same and the matrix definite.
-            let mut y = DVector::<f64>::zeros(vars);
-            for j in 0..RULES {
-                let phi = [v.ey[j], -v.ex[j], -1.0, 1.0, 0.0, 0.0];
-                for (k, p) in phi.iter().enumerate() {
-                    y[6 + 6 * j + k] = *p;
-                }
-            }
-            let scale = gram.diagonal().max();
-            let y = y.normalize();
-            gram += &y * y.transpose() * scale;
-            null = Some(y);
-        }
-        // A Tikhonov term: definite where the robust blocks alone leave a direction (nearly)
-        // uncovered; its bias is taken by the following rounds (iterative refinement).
-        let scale = gram.diagonal().max();
-        for a in 0..vars {
-            gram[(a, a)] += TIKHONOV * scale;
-        }
-        let cholesky = gram.cholesky().ok_or("the dual equations' Gram matrix is singular")?;
-        Ok(Self { cholesky, sigma, maps, null })
+        // For a Farkas ray the Tuan blocks' first rows and columns are zero, so M_j's first row
+        // and its `[1][0]` are reached by nothing (`B_i' Z`'s first row is `-Z`'s first row, and
+        // its `[1][0]` is `e_y Z_00 - e_x Z_10 - Z_20`); nor, on the X floor's face, is `X_00`
+        // (`H_i(Z)_00 = -2 w Z_10 + gamma Z_00`). This covers the Gram matrix's null direction of
+        // a whole ray, `M_j = Phi_j = [[e_y, -e_x, -1], [1, 0, 0]]` (vertex j's), which moves no
+        // Tuan condition: it lies in those entries.
+        let null = (0..vars).filter(|a| !reached[*a]).collect();
+        Self { sigma, maps, null }
     }
 
     fn residual(
@@ -966,9 +951,10 @@ impl Correction {
     }
 
     /// The correction restricted to each block's robust range: `Z_k += P_k L_k(y) P_k`, `P_k`
-    /// the projector `proj[k]`, `y` from the Gram matrix of the restricted maps (plus a Tikhonov
-    /// term where the ranges leave a direction nearly uncovered, whose bias the following rounds
-    /// take: iterative refinement). One Cholesky factorisation for every round.
+    /// the projector `proj[k]` (on the block's movable rows and columns), `y` from the Gram
+    /// matrix of the restricted maps (plus a Tikhonov term where the ranges leave a direction
+    /// nearly uncovered, whose bias the following rounds take: iterative refinement). One
+    /// Cholesky factorisation for every round.
     fn correct_projected(
         &self,
         v: &Vertices<f64>,
@@ -977,13 +963,13 @@ impl Correction {
         kind: RefutationKind,
         proj: &[DMatrix<f64>],
     ) -> Result<(), String> {
-        let vars = self.cholesky.l().nrows();
+        let vars = 6 + 6 * RULES + usize::from(self.sigma);
         let mut gram = DMatrix::<f64>::zeros(vars, vars);
         let restricted: Vec<Vec<(usize, DMatrix<f64>)>> = self
             .maps
             .iter()
             .zip(proj)
-            .map(|(maps, p)| maps.iter().map(|(a, la)| (*a, p * la * p)).collect())
+            .map(|((_, maps), p)| maps.iter().map(|(a, la)| (*a, p * la * p)).collect())
             .collect();
         for maps in &restricted {
             for (a, la) in maps {
@@ -992,11 +978,10 @@ impl Correction {
                 }
             }
         }
-        if let Some(y) = &self.null {
-            let scale = gram.diagonal().max();
-            gram += y * y.transpose() * scale;
-        }
         let scale = gram.diagonal().max();
+        for &a in &self.null {
+            gram[(a, a)] += scale;
+        }
         for a in 0..vars {
             gram[(a, a)] += TIKHONOV * scale;
         }
@@ -1004,7 +989,11 @@ impl Correction {
         for _ in 0..ROUNDS {
             let lambda = cholesky.solve(&self.residual(v, blocks, z, kind));
             for (k, maps) in restricted.iter().enumerate() {
-                let Some(m) = maps.first().map(|x| x.1.nrows()) else { continue };
+                let idx = &self.maps[k].0;
+                let m = idx.len();
+                if maps.is_empty() {
+                    continue;
+                }
                 let n = blocks[k].size();
                 let mut l = DMatrix::<f64>::zeros(m, m);
                 for (a, la) in maps {
@@ -1012,7 +1001,7 @@ impl Correction {
                 }
                 for r in 0..m {
                     for c in 0..m {
-                        z[k][n * r + c] += 0.5 * (l[(r, c)] + l[(c, r)]);
+                        z[k][n * idx[r] + idx[c]] += 0.5 * (l[(r, c)] + l[(c, r)]);
                     }
                 }
             }
@@ -1021,27 +1010,35 @@ impl Correction {
     }
 }
 
+/// The movable part (rows and columns `idx`) of a full row-major `n x n` block.
+fn sub(z: &[f64], n: usize, idx: &[usize]) -> DMatrix<f64> {
+    DMatrix::from_fn(idx.len(), idx.len(), |r, c| z[n * idx[r] + idx[c]])
+}
+
 /// The smallest eigenvalue of a block's movable part.
-fn smallest_eigenvalue(z: &[f64], n: usize, m: usize) -> f64 {
-    match m {
-        1 => z[0],
-        3 => Matrix3::from_fn(|r, c| z[n * r + c]).symmetric_eigenvalues().min(),
-        _ => DMatrix::from_fn(m, m, |r, c| z[n * r + c]).symmetric_eigenvalues().min(),
+fn smallest_eigenvalue(z: &[f64], n: usize, idx: &[usize]) -> f64 {
+    match idx.len() {
+        1 => z[n * idx[0] + idx[0]],
+        _ => sub(z, n, idx).symmetric_eigenvalues().min(),
     }
 }
 
 /// Absorbs the exact residual of every dual equation into designated blocks. Bound: M_j's into
-/// input j's off-diagonal part, sigma^2's into input 0's `Z_33`. Farkas: M_j's, which Tuan's
-/// blocks must take, in two passes: the one direction of M_j no `B_j' Z` reaches (the functional
-/// `phi_j(T) = T_10 + e_y T_00 - e_x T_01 - T_02`) moved on to M_(j+1) by `Z_01` of the pair block
-/// (j+1, j), then each remainder by the diagonal block (j, j) (`B_j' Z = T`, Z_11 = 0). Every pair
-/// block moves phi by opposite amounts in its two M's, and the residual's phis sum to zero, so
-/// the last one is zero (checked). Then X's into the X floor.
+/// input j's off-diagonal part, sigma^2's into input 0's `Z_33`. Farkas (every Tuan block on its
+/// face, first row and column zero): M_j's first row and `[1][0]` are identically zero there
+/// (checked); its `[1][1]` and `[1][2]` go to Tuan's diagonal block (j, j) (`B_j' Z`'s second
+/// row is `(0, -e_x Z_11 - Z_12, -e_x Z_12 - Z_22)` there: `Z_12` and `Z_22` take them). With
+/// the X floor on its face too (Lemma 1 alone), `X_00`'s residue is identically zero (checked)
+/// and `X_01`, `X_02`'s, which the floor's face cannot take, go to `Z_11` of two diagonal blocks
+/// (j1, j1 ^ 1) (`H_j(Z)_01 = -w Z_11`, `H_j(Z)_02 = -w Z_12`: with the `Z_12` M_j then needs,
+/// two equations in two unknowns, solvable where `w != 0` and the two `e_x` differ) before the M
+/// residue is taken. Then X's into the X floor (on its face: its lower-right 2x2).
 fn absorb(
-    kind: RefutationKind,
+    shape: Shape,
     data: &ExactData,
     blocks: &[Block],
     x_target: Block,
+    tuan_low: &[f64],
     zq: &mut [Vec<BigRational>],
 ) -> Result<(), String> {
     let (n, d) = integers(zq);
@@ -1054,7 +1051,7 @@ fn absorb(
         m: g.m.iter().map(|m| m.each_ref().map(q)).collect(),
         s: q(&g.s),
     };
-    if kind == RefutationKind::SigmaSquaredBound {
+    if shape == Shape::Bound {
         rho.s += BigRational::from_integer(TUAN_SCALED.into());
     }
     let at = |b: Block| blocks.iter().position(|x| *x == b).ok_or_else(|| format!("no block {}", b.name()));
@@ -1083,8 +1080,8 @@ fn absorb(
         rho.s -= gd.s;
         Ok(())
     };
-    match kind {
-        RefutationKind::SigmaSquaredBound => {
+    match shape {
+        Shape::Bound => {
             for j in 0..RULES {
                 let mut dz = vec![BigRational::zero(); 25];
                 for k in 0..6 {
@@ -1097,30 +1094,45 @@ fn absorb(
             dz[18] = &rho.s / &fifteen;
             add(zq, &mut rho, Block::Input(0), dz)?;
         }
-        RefutationKind::Infeasible => {
-            let phi = |j: usize, t: &Sym<BigRational>| &t[3] + &rv.ey[j] * &t[0] - &rv.ex[j] * &t[1] - &t[2];
-            for j in 0..RULES - 1 {
-                let c = phi(j, &rho.m[j]) / &fifteen;
-                if c.is_zero() {
+        Shape::Farkas { x_face } => {
+            if let Some(j) = (0..RULES).find(|&j| rho.m[j][..4].iter().any(|v| !v.is_zero())) {
+                return Err(format!("M_{j}'s residual is not zero off the Tuan blocks' face"));
+            }
+            let mut a = vec![BigRational::zero(); RULES];
+            if x_face {
+                if !rho.x[0].is_zero() {
+                    return Err("X_00's residual is not zero off the face".into());
+                }
+                // sum_j 15 w_j a_j = rho X_01; sum_j 15 w_j b_j = rho X_02 with b_j = -e_x a_j -
+                // rho M_j[1][1] / 30.
+                let p = &rho.x[1] / &fifteen;
+                let mut q = -(&rho.x[2] / &fifteen);
+                for j in 0..RULES {
+                    q -= &rv.w[j] * &rho.m[j][4] / &thirty;
+                }
+                let (j1, j2) = (0..RULES)
+                    .filter(|&j| {
+                        let k = j ^ 1;
+                        !rv.w[j].is_zero() && !rv.w[k].is_zero() && rv.ex[j] != rv.ex[k]
+                    })
+                    .map(|j| (j, j ^ 1))
+                    .max_by(|x, y| {
+                        tuan_low[x.0].min(tuan_low[x.1]).total_cmp(&tuan_low[y.0].min(tuan_low[y.1]))
+                    })
+                    .ok_or("no two Tuan blocks take X's off-diagonal residue (w = 0 or e_x fixed)")?;
+                let (e1, e2) = (&rv.ex[j1], &rv.ex[j2]);
+                a[j1] = (&p * e2 - &q) / (&rv.w[j1] * (e2 - e1));
+                a[j2] = (&q - &p * e1) / (&rv.w[j2] * (e2 - e1));
+            }
+            for (j, aj) in a.into_iter().enumerate() {
+                let ex = &rv.ex[j];
+                let b = -(ex * &aj) - &rho.m[j][4] / &thirty;
+                let c = -(ex * &b) - &rho.m[j][5] / &thirty;
+                if aj.is_zero() && b.is_zero() && c.is_zero() {
                     continue;
                 }
-                let two = BigRational::from_integer(2.into());
-                let t = c / (two * (&rv.ex[j] - &rv.ex[j + 1]));
-                let mut dz = vec![BigRational::zero(); 9];
-                (dz[1], dz[3]) = (t.clone(), t);
-                add(zq, &mut rho, Block::Tuan(j + 1, j), dz)?;
-            }
-            if !phi(RULES - 1, &rho.m[RULES - 1]).is_zero() {
-                return Err("the M equations' residual has a part no Lemma 1 block absorbs".into());
-            }
-            for j in 0..RULES {
-                let t: Vec<BigRational> = rho.m[j].iter().map(|v| v / &thirty).collect();
-                let (ey, ex) = (&rv.ey[j], &rv.ex[j]);
-                let (z00, z01, z02) = (-&t[0], -&t[1], -&t[2]);
-                let z12 = ey * &z01 - &t[4];
-                let z22 = ey * &z02 - ex * &z12 - &t[5];
-                let zero = BigRational::zero();
-                let dz = vec![z00, z01.clone(), z02.clone(), z01, zero, z12.clone(), z02, z12, z22];
+                let zero = BigRational::zero;
+                let dz = vec![zero(), zero(), zero(), zero(), aj, b.clone(), zero(), b, c];
                 add(zq, &mut rho, Block::Tuan(j, j), dz)?;
             }
         }
@@ -1140,11 +1152,11 @@ fn absorb(
     add(zq, &mut rho, x_target, dz)
 }
 
-/// Raises the eigenvalues of a block's movable part below `floor` to it; returns the projector
-/// onto its eigenvectors with eigenvalues at least `robust`.
-fn lift(z: &mut [f64], n: usize, m: usize, floor: f64, robust: f64) -> DMatrix<f64> {
-    let a = DMatrix::from_fn(m, m, |r, c| z[n * r + c]);
-    let eig = a.symmetric_eigen();
+/// Raises the eigenvalues of a block's movable part (rows and columns `idx`) below `floor` to
+/// it; returns the projector onto its eigenvectors with eigenvalues at least `robust`.
+fn lift(z: &mut [f64], n: usize, idx: &[usize], floor: f64, robust: f64) -> DMatrix<f64> {
+    let m = idx.len();
+    let eig = sub(z, n, idx).symmetric_eigen();
     let mut d = DMatrix::<f64>::zeros(m, m);
     let mut p = DMatrix::<f64>::zeros(m, m);
     for (i, &l) in eig.eigenvalues.iter().enumerate() {
@@ -1158,7 +1170,7 @@ fn lift(z: &mut [f64], n: usize, m: usize, floor: f64, robust: f64) -> DMatrix<f
     }
     for r in 0..m {
         for c in 0..m {
-            z[n * r + c] += 0.5 * (d[(r, c)] + d[(c, r)]);
+            z[n * idx[r] + idx[c]] += 0.5 * (d[(r, c)] + d[(c, r)]);
         }
     }
     p
@@ -1205,19 +1217,21 @@ pub(crate) fn refute(
     let layout = conditions.layout();
     let blocks = layout.blocks();
     let farkas = kind == RefutationKind::Infeasible;
+    let shape = if farkas { Shape::Farkas { x_face: !layout.lemma2 && !layout.boxed } } else { Shape::Bound };
     let mut zf = read_svec(z, &blocks)?;
     let largest = |zf: &[Vec<f64>]| zf.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
     if farkas {
-        // A ray has no scale: make its largest entry 1.
+        // A ray has no scale: make its largest entry 1; and put it on its face (every entry
+        // outside the movable rows and columns is zero on every ray).
         let s = largest(&zf);
         if s == 0.0 {
             return Err("the dual point is zero".into());
         }
         for (b, zb) in blocks.iter().zip(zf.iter_mut()) {
             let n = b.size();
+            let keep = movable(*b, shape);
             for (e, v) in zb.iter_mut().enumerate() {
-                let keep = movable(*b, true);
-                *v = if e / n < keep && e % n < keep { *v / s } else { 0.0 };
+                *v = if keep.contains(&(e / n)) && keep.contains(&(e % n)) { *v / s } else { 0.0 };
             }
         }
     }
@@ -1229,16 +1243,15 @@ pub(crate) fn refute(
     let big = largest(&zf);
     let mut proj = Vec::with_capacity(blocks.len());
     for (b, zb) in blocks.iter().zip(zf.iter_mut()) {
-        let (n, m) = (b.size(), movable(*b, farkas));
-        let low = smallest_eigenvalue(zb, n, m);
+        let (n, idx) = (b.size(), movable(*b, shape));
+        let low = smallest_eigenvalue(zb, n, &idx);
         if low < -SHIFT_LIMIT * big {
             return Err(format!("{} is far from positive semidefinite (eigenvalue {low:e})", b.name()));
         }
-        let p = lift(zb, n, m, FLOOR * big, ROBUST * big);
+        let p = lift(zb, n, &idx, FLOOR * big, ROBUST * big);
         proj.push(p);
     }
-    let all = vec![true; blocks.len()];
-    let correction = Correction::new(&data.f64s, &blocks, &all, farkas, layout.lemma2 && !farkas)?;
+    let correction = Correction::new(&data.f64s, &blocks, shape, layout.lemma2 && !farkas);
     correction.correct_projected(&data.f64s, &blocks, &mut zf, kind, &proj)?;
     // X's exact residue goes to the most definite block that adds to X's equation alone.
     let x_target = blocks
@@ -1248,7 +1261,7 @@ pub(crate) fn refute(
             matches!(b, Block::XFloor | Block::InitialError | Block::Input(_)) && !farkas
                 || **b == Block::XFloor
         })
-        .map(|(b, zb)| (*b, smallest_eigenvalue(zb, b.size(), movable(*b, farkas))))
+        .map(|(b, zb)| (*b, smallest_eigenvalue(zb, b.size(), &movable(*b, shape))))
         .fold((Block::XFloor, f64::NEG_INFINITY), |a, c| if c.1 > a.1 { c } else { a })
         .0;
     let mut zq: Vec<Vec<BigRational>> = zf
@@ -1263,7 +1276,15 @@ pub(crate) fn refute(
                 .collect::<Result<Vec<_>, _>>()
         })
         .collect::<Result<_, _>>()?;
-    absorb(kind, &data, &blocks, x_target, &mut zq)?;
+    // The face blocks' margins on their movable parts: which diagonal Tuan blocks take X's
+    // off-diagonal residue when the X floor is on its face.
+    let tuan_low: Vec<f64> = (0..RULES)
+        .map(|j| {
+            let k = blocks.iter().position(|b| *b == Block::Tuan(j, j)).unwrap_or(0);
+            smallest_eigenvalue(&zf[k], 3, &movable(blocks[k], shape))
+        })
+        .collect();
+    absorb(shape, &data, &blocks, x_target, &tuan_low, &mut zq)?;
     let bound = dual_bound(&data, &blocks, &zq);
     if !bound.is_positive() {
         return Err(format!(
@@ -1330,6 +1351,62 @@ pub(crate) mod bench_support {
         pub fn refute(&self) -> Result<Refutation, String> {
             refute(self.kind, self.conditions.clone(), &self.z)
         }
+    }
+}
+
+/// The solve a refutation of Lemma 1 alone is made from (solver side: nothing of it is trusted,
+/// [`refute`] checks what comes of it).
+pub(crate) mod lemma1_ray {
+    use crate::lmi::{AffineMatrix, SolverReport, SolverSettings};
+    use crate::synthesis::pdc::{ControllerProblem, Encoding, MarginChoice, SigmaSquared};
+
+    /// The shift that keeps the ray inside its face (relative to the ray's normalisation `sum_ij
+    /// tr Z_ij + z_t = 1`): see [`solve`].
+    pub(crate) const SHIFTS: [f64; 3] = [1e-8, 1e-7, 1e-9];
+
+    /// A solve of Lemma 1 alone's largest margin, on its face.
+    pub(crate) struct Ray {
+        /// The dual point in the refutation's layout (svec order, 3x3 blocks, zero first rows and
+        /// columns), without the `t <= 1` entry.
+        pub z: Vec<f64>,
+        /// The largest margin the solve reached.
+        pub margin: Option<f64>,
+        pub report: SolverReport,
+    }
+
+    /// Lemma 1 alone's largest margin (`max t` subject to `X >= I`, `-N_ij >= t I`, `t <= 1`),
+    /// its X floor and Tuan conditions restricted to rows and columns 1..2: every Farkas ray lies
+    /// on that face (see [`super::Shape`]), so the restricted problem's dual is a ray with exact
+    /// zeros there, where the full problem's dual is only near them (a solver converges to a face
+    /// at the square root of its tolerance). The dual is kept `shift` inside (every restricted
+    /// block at least `shift I`, `z_t` at least `shift`). Where the margin is negative, the dual
+    /// without `z_t` is a Farkas ray of Lemma 1 at any margin below `-t`: its X and M equations
+    /// are homogeneous and `m sum_ij tr Z_ij + tr Z_floor > 0`.
+    pub(crate) fn solve(problem: &ControllerProblem, settings: SolverSettings, shift: f64) -> Option<Ray> {
+        let roomy = ControllerProblem {
+            sigma_squared: SigmaSquared::Unconstrained,
+            ellipsoid_box: None,
+            margin: MarginChoice::Largest,
+            ..problem.clone()
+        };
+        let (mut lmi, layout) = roomy.build(Encoding::Full)?;
+        let t = layout.margin?;
+        for c in &mut lmi.constraints {
+            if c.matrix.rows() == 3 {
+                let m = &c.matrix;
+                c.matrix = AffineMatrix::from_fn(2, 2, |r, cc| m.get(r + 1, cc + 1).clone());
+            }
+        }
+        lmi.dual_interior = lmi.constraints.iter().map(|c| vec![shift; c.matrix.rows()]).collect();
+        let sol = lmi.solve(settings);
+        let margin = sol.x.get(t).copied();
+        if sol.z.len() != 3 * (lmi.constraints.len() - 1) + 1 {
+            return Some(Ray { z: Vec::new(), margin, report: sol.report });
+        }
+        // 2x2 svec (0,0), (0,1), (1,1) into 3x3 svec (0,0), (0,1), (1,1), (0,2), (1,2), (2,2) at
+        // (1,1), (1,2), (2,2).
+        let z = sol.z[..sol.z.len() - 1].chunks(3).flat_map(|b| [0.0, 0.0, b[0], 0.0, b[1], b[2]]).collect();
+        Some(Ray { z, margin, report: sol.report })
     }
 }
 
