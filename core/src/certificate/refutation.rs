@@ -864,6 +864,9 @@ fn movable(b: Block, shape: Shape) -> Vec<usize> {
     }
 }
 
+/// One block's `L_k(e_a)` (on its movable part) for every variable a it involves.
+type BlockMaps = Vec<(usize, DMatrix<f64>)>;
+
 /// The least-squares correction onto the dual equations in f64: `Z += L(lambda)` (L the
 /// conditions' linear parts, the adjoint of the gradient) with `(grad L) lambda` the residual,
 /// from the Gram matrix of the gradients of the symmetric unit matrices of every movable entry.
@@ -871,7 +874,7 @@ struct Correction {
     sigma: bool,
     /// Per block: its movable rows and columns, and `L_k(e_a)` (on them) for every variable a it
     /// involves.
-    maps: Vec<(Vec<usize>, Vec<(usize, DMatrix<f64>)>)>,
+    maps: Vec<(Vec<usize>, BlockMaps)>,
     /// The variables no movable entry reaches (their equations are zero on the movable entries,
     /// identically): the Gram matrix is singular there, and the residual zero.
     null: Vec<usize>,
@@ -898,7 +901,7 @@ impl Correction {
             let n = b.size();
             let idx = movable(b, shape);
             let m = idx.len();
-            let mut bm: Vec<(usize, DMatrix<f64>)> = Vec::new();
+            let mut bm: BlockMaps = Vec::new();
             for c in 0..m {
                 for r in 0..=c {
                     let mut z = vec![0.0; n * n];
@@ -1357,7 +1360,7 @@ pub(crate) mod bench_support {
 /// The solve a refutation of Lemma 1 alone is made from (solver side: nothing of it is trusted,
 /// [`refute`] checks what comes of it).
 pub(crate) mod lemma1_ray {
-    use crate::lmi::{AffineMatrix, SolverReport, SolverSettings};
+    use crate::lmi::{AffineMatrix, SolverReport, SolverSettings, Verdict};
     use crate::synthesis::pdc::{ControllerProblem, Encoding, MarginChoice, SigmaSquared};
 
     /// The shift that keeps the ray inside its face (relative to the ray's normalisation `sum_ij
@@ -1369,8 +1372,9 @@ pub(crate) mod lemma1_ray {
         /// The dual point in the refutation's layout (svec order, 3x3 blocks, zero first rows and
         /// columns), without the `t <= 1` entry.
         pub z: Vec<f64>,
-        /// The largest margin the solve reached.
+        /// The largest margin the solve reached (where `verdict` is a candidate).
         pub margin: Option<f64>,
+        pub verdict: Verdict,
         pub report: SolverReport,
     }
 
@@ -1401,12 +1405,12 @@ pub(crate) mod lemma1_ray {
         let sol = lmi.solve(settings);
         let margin = sol.x.get(t).copied();
         if sol.z.len() != 3 * (lmi.constraints.len() - 1) + 1 {
-            return Some(Ray { z: Vec::new(), margin, report: sol.report });
+            return Some(Ray { z: Vec::new(), margin, verdict: sol.verdict, report: sol.report });
         }
         // 2x2 svec (0,0), (0,1), (1,1) into 3x3 svec (0,0), (0,1), (1,1), (0,2), (1,2), (2,2) at
         // (1,1), (1,2), (2,2).
         let z = sol.z[..sol.z.len() - 1].chunks(3).flat_map(|b| [0.0, 0.0, b[0], 0.0, b[1], b[2]]).collect();
-        Some(Ray { z, margin, report: sol.report })
+        Some(Ray { z, margin, verdict: sol.verdict, report: sol.report })
     }
 }
 
@@ -1656,37 +1660,160 @@ mod tests {
         assert_bound_refutation(SolverSettings::DENSE);
     }
 
-    /// The paper's polytope at decay rate 1.0 (its largest is ~0.088): Lemma 1 alone is
-    /// infeasible, Clarabel's ray refutes it exactly.
-    #[test]
-    #[ignore = "not yet: the ray's x_floor is nearly singular along e_0 (~8e-9), and the correction drains it; see the report of helper R2"]
-    fn lemma1_alone_above_the_largest_decay_rate_is_refuted_from_the_farkas_ray() {
-        let (spec, polytope) = paper();
-        for gamma in [0.2, 1.0] {
-            let p = problem(&spec, &polytope, SigmaSquared::Unconstrained, gamma);
-            let (lmi, _) = p.build(Encoding::Full).unwrap();
-            let sol = lmi.solve(SolverSettings::ACCURATE);
-            assert_eq!(sol.verdict, Verdict::Infeasible, "{:?}", sol.report);
-            let c = conditions_of(&p);
-            assert_eq!(c.x_floor, "1");
-            let r = refute(RefutationKind::Infeasible, c.clone(), &sol.z).unwrap();
-            assert!(q(&recheck(&r).unwrap()).is_positive());
-            assert!(r.statement.starts_with("no PDC gains reach decay rate"), "{}", r.statement);
-            assert!(r.dual.input.is_empty() && r.dual.initial_error.is_none());
-            let e = tampered(&r, |t| {
-                nudge(&mut t.dual.lemma1[100][0][2]);
-                nudge(&mut t.dual.lemma1[100][2][0]);
-            });
-            assert!(e.unwrap_err().starts_with("equation"));
-            let e = tampered(&r, |t| nudge(&mut t.dual.x_floor[2][2]));
-            assert!(e.unwrap_err().starts_with("equation X[2][2]"));
-            // The same ray at a decay rate the polytope reaches refutes nothing.
-            let mut feasible = r.clone();
-            feasible.conditions.decay_rate = 0.01;
-            assert!(recheck(&feasible).unwrap_err().starts_with("equation"));
-            let negated: Vec<f64> = sol.z.iter().map(|v| -v).collect();
+    /// Lemma 1 alone's refutation as the search makes it, checked and tampered with; the time of
+    /// `refute` on the ray and of the whole.
+    fn assert_lemma1_refuted(p: &ControllerProblem) -> (f64, f64) {
+        let t0 = std::time::Instant::now();
+        let mut runs = Vec::new();
+        let r = crate::synthesis::search::refute_lemma1(p, &mut runs).unwrap_or_else(|| {
+            panic!(
+                "gamma {}: no refutation; {:?}",
+                p.decay_rate,
+                runs.iter().map(|r| (&r.stage, &r.report.status)).collect::<Vec<_>>()
+            )
+        });
+        let whole = t0.elapsed().as_secs_f64();
+        assert!(runs.last().is_some_and(|r| r.certified));
+        assert_eq!(r.kind, RefutationKind::Infeasible);
+        assert_eq!(r.conditions.x_floor, "1");
+        assert!(q(&recheck(&r).unwrap()).is_positive());
+        assert!(r.statement.starts_with("no PDC gains reach decay rate"), "{}", r.statement);
+        assert!(r.dual.input.is_empty() && r.dual.initial_error.is_none());
+        // Every block on the face: first row and column zero.
+        for z in std::iter::once(&r.dual.x_floor).chain(&r.dual.lemma1) {
+            assert!((0..3).all(|k| q(&z[0][k]).is_zero() && q(&z[k][0]).is_zero()));
+        }
+        // One number changed (kept symmetric), anywhere: the check fails.
+        let e = tampered(&r, |t| {
+            nudge(&mut t.dual.lemma1[100][1][2]);
+            nudge(&mut t.dual.lemma1[100][2][1]);
+        });
+        assert!(e.unwrap_err().starts_with("equation"));
+        let e = tampered(&r, |t| nudge(&mut t.dual.lemma1[37][2][2]));
+        assert!(e.unwrap_err().starts_with("equation"));
+        let e = tampered(&r, |t| nudge(&mut t.dual.x_floor[2][2]));
+        assert!(e.unwrap_err().starts_with("equation X[2][2]"));
+        let e = tampered(&r, |t| {
+            nudge(&mut t.dual.lemma1[5][0][1]);
+            nudge(&mut t.dual.lemma1[5][1][0]);
+        });
+        assert!(e.is_err());
+        assert!(tampered(&r, |t| t.bound = "1".into()).unwrap_err().starts_with("bound: stated"));
+        // The same ray at a decay rate the polytope reaches refutes nothing.
+        let mut feasible = r.clone();
+        feasible.conditions.decay_rate = 0.01;
+        assert!(recheck(&feasible).unwrap_err().starts_with("equation"));
+        // Through JSON and back it holds.
+        let back: Refutation = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert_eq!(recheck(&back), Ok(r.bound.clone()));
+        // The refute step alone, on the ray the search used.
+        let c = conditions_of(p);
+        let ray = lemma1_ray::solve(p, SolverSettings::ACCURATE, lemma1_ray::SHIFTS[0]).unwrap();
+        let t0 = std::time::Instant::now();
+        let again = refute(RefutationKind::Infeasible, c.clone(), &ray.z);
+        let refute_time = t0.elapsed().as_secs_f64();
+        if again.is_ok() {
+            let negated: Vec<f64> = ray.z.iter().map(|v| -v).collect();
             assert!(refute(RefutationKind::Infeasible, c, &negated).is_err());
         }
+        (refute_time, whole)
+    }
+
+    fn median(mut v: Vec<f64>) -> f64 {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    }
+
+    /// The paper's polytope above its largest decay rate (~0.088): Lemma 1 alone is infeasible,
+    /// the ray on its face refutes it exactly.
+    #[test]
+    fn lemma1_alone_above_the_largest_decay_rate_is_refuted_from_the_farkas_ray() {
+        let (spec, polytope) = paper();
+        let mut times = Vec::new();
+        for gamma in [0.09, 0.1, 0.2, 0.5] {
+            let p = problem(&spec, &polytope, SigmaSquared::Unconstrained, gamma);
+            times.push(assert_lemma1_refuted(&p));
+        }
+        eprintln!(
+            "paper: median refute {:.3}s, whole {:.3}s",
+            median(times.iter().map(|t| t.0).collect()),
+            median(times.iter().map(|t| t.1).collect())
+        );
+        // Below the largest decay rate there is nothing to refute.
+        let p = problem(&spec, &polytope, SigmaSquared::Unconstrained, 0.05);
+        assert!(crate::synthesis::search::refute_lemma1(&p, &mut Vec::new()).is_none());
+    }
+
+    /// Lemma 1 alone's largest margin (its sign: whether Lemma 1 holds at some margin, scaled).
+    fn lemma1_margin(p: &ControllerProblem, gamma: f64) -> f64 {
+        let l = ControllerProblem { decay_rate: gamma, margin: MarginChoice::Largest, ..p.clone() };
+        l.solve(Encoding::Full, SolverSettings::ACCURATE).and_then(|c| c.margin).unwrap_or(f64::NAN)
+    }
+
+    /// Seeded random polytopes (the ranges of the benchmarks' `random_infeasible`) at 1.02 times
+    /// their largest decay rate (bisected on the sign of Lemma 1's largest margin).
+    #[test]
+    fn lemma1_alone_just_above_random_polytopes_largest_decay_rates_is_refuted() {
+        use crate::specification::{DelaySpec, ErrorBox, InputLimit, ObserverSpec, VelocityBounds};
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(2024);
+        let (mut tried, mut refuted, mut times) = (0, 0, Vec::new());
+        let mut failures = Vec::new();
+        while tried < 8 {
+            let v_min = rng.random_range(0.05..0.5);
+            let (x, y, theta) =
+                (rng.random_range(0.05..0.5), rng.random_range(0.05..0.5), rng.random_range(0.2..2.0));
+            let spec = Specification {
+                velocity_bounds: VelocityBounds {
+                    v_min,
+                    v_max: v_min + rng.random_range(0.1..1.5),
+                    w_max: rng.random_range(0.2..3.0),
+                },
+                error_box: ErrorBox { x, y, theta },
+                decay_rate: 0.1,
+                input_limit: InputLimit { sigma_squared: 5.0, initial_error: [0.0, 0.0, 0.0] },
+                observer: ObserverSpec { decay_rate: 0.5 },
+                delay: DelaySpec { tau: 0.1, predictor_gain: None },
+                require_ellipsoid_in_box: false,
+            };
+            let bounds = format!("{:?}", spec.velocity_bounds);
+            let Ok(valid) = spec.validate() else { continue };
+            let polytope = Polytope::from_spec(&valid);
+            let p = problem(&valid, &polytope, SigmaSquared::Unconstrained, valid.decay_rate);
+            let (mut lo, mut hi) = (0.0, 4.0);
+            if lemma1_margin(&p, lo).is_nan() || lemma1_margin(&p, lo) <= 0.0 || lemma1_margin(&p, hi) >= 0.0
+            {
+                continue;
+            }
+            for _ in 0..30 {
+                let mid = 0.5 * (lo + hi);
+                if lemma1_margin(&p, mid) > 0.0 {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            tried += 1;
+            let gamma = 1.02 * hi;
+            let p = ControllerProblem { decay_rate: gamma, ..p };
+            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| assert_lemma1_refuted(&p))) {
+                Ok(t) => {
+                    refuted += 1;
+                    times.push(t);
+                }
+                Err(_) => failures.push(format!("{bounds} at gamma {gamma}")),
+            }
+            eprintln!(
+                "case {tried}: largest decay rate {hi:.5}, refuted {}",
+                failures.len() + refuted == tried && refuted == tried - failures.len()
+            );
+        }
+        eprintln!(
+            "random: {refuted}/{tried} refuted, median refute {:.3}s, whole {:.3}s; failed: {failures:?}",
+            median(times.iter().map(|t| t.0).collect()),
+            median(times.iter().map(|t| t.1).collect())
+        );
+        assert!(failures.is_empty(), "{failures:?}");
     }
 
     #[test]

@@ -270,20 +270,39 @@ fn lemma1_ray<'a>(
 /// Clarabel's ray of infeasibility of the full problem at the certified margin, made exact.
 /// `None` where Clarabel finds a point or its ray proves nothing.
 pub(crate) fn refute_lemma1(problem: &ControllerProblem, runs: &mut Vec<SolverRun>) -> Option<Refutation> {
-    let lemma1 = ControllerProblem {
-        sigma_squared: SigmaSquared::Unconstrained,
-        ellipsoid_box: None,
-        margin: MarginChoice::Certified,
-        ..problem.clone()
-    };
-    let solved = lemma1.solve(Encoding::Full, SolverSettings::ACCURATE)?;
-    runs.push(SolverRun {
-        stage: "lemma1 full".into(),
-        verdict: solved.verdict,
-        certified: false,
-        report: solved.report.clone(),
-    });
-    refutation_from(&lemma1, &solved).ok()
+    // Lemma 1 alone's largest margin on the face every Farkas ray lies on, its dual kept inside
+    // the face (`refutation::lemma1_ray`): where the margin is negative, that dual is a ray, and
+    // `refute` makes it exact. The dense method first, Clarabel where it proves nothing; a few
+    // shifts, as the room inside the face shrinks near the largest decay rate.
+    let conditions = RefutedConditions::new(
+        &PolytopeReport::new(problem.polytope).premises,
+        problem.decay_rate,
+        None,
+        None,
+    );
+    for settings in [SolverSettings::DENSE, SolverSettings::ACCURATE] {
+        for shift in refutation::lemma1_ray::SHIFTS {
+            let ray = refutation::lemma1_ray::solve(problem, settings, shift)?;
+            let refuted = (!ray.z.is_empty())
+                .then(|| refutation::refute(RefutationKind::Infeasible, conditions.clone(), &ray.z).ok())
+                .flatten();
+            let solved = ray.verdict == Verdict::Candidate;
+            runs.push(SolverRun {
+                stage: format!("lemma1 largest margin on the face (dual shift {shift:e})"),
+                verdict: if refuted.is_some() { Verdict::Infeasible } else { Verdict::Undecided },
+                certified: refuted.is_some(),
+                report: ray.report,
+            });
+            if refuted.is_some() {
+                return refuted;
+            }
+            // Room at the margin: Lemma 1 alone holds (scaled), nothing to refute.
+            if solved && ray.margin.is_some_and(|t| t >= 0.0) {
+                return None;
+            }
+        }
+    }
+    None
 }
 
 /// Whether a refutation proves the request at `requested` sigma^2 infeasible.
