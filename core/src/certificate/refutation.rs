@@ -70,10 +70,19 @@
 //! entry, L the conditions' linear parts; one Cholesky factorisation with a Tikhonov term, six
 //! rounds of iterative refinement), then it is read as exact rationals and the last
 //! rounding residue is absorbed exactly: for a bound, M_j's residual into `input[j]`'s R, sigma^2's
-//! into `input[0]`'s S, X's into `x_floor`; for a Farkas ray (where S and R are zero), M_j's into
-//! Tuan's blocks (`lemma1[16 (j+1) + j]`, then `lemma1[17 j]`), X's into `x_floor`. The result is
-//! checked by [`recheck`], the same function a client calls. Nothing of the solver is trusted: a
-//! point that fails the check refutes nothing.
+//! into `input[0]`'s S, X's into `x_floor`. A Farkas ray lies on a face of the cone, and is made
+//! on it: every `lemma1` block has a zero first row and column (the primal's recession direction
+//! `M_j = [[-1, 0, 0], [0, 0, 0]]` for every j grows every `-N_ij` by `c e_0 e_0'`), and for
+//! Lemma 1 alone so has `x_floor` (on that face `X = e_0 e_0'` is one too), S and R of the input
+//! blocks are zero; those entries are set to zero exactly and everything above moves the rest
+//! only. On that face M_j's first row and `[1][0]` are identically zero (and, for Lemma 1 alone,
+//! X's `[0][0]`); M_j's `[1][1]` and `[1][2]` residue goes into `lemma1[17 j]`'s `Z_12`, `Z_22`,
+//! X's `[0][1]` and `[0][2]` (for Lemma 1 alone) into `Z_11` of two diagonal blocks `lemma1[17 j]`,
+//! `lemma1[17 (j ^ 1)]` first, the rest of X's into `x_floor`. For Lemma 1 alone the ray comes
+//! from the largest margin (`max t`: `X >= I`, `-N_ij >= t I`, `t <= 1`) restricted to that
+//! face, its dual kept 1e-8 inside it (where t < 0 its dual without t's entry is a ray). The
+//! result is checked by [`recheck`], the same function a client calls. Nothing of the solver is
+//! trusted: a point that fails the check refutes nothing.
 
 use super::exact::{dyadic, integer_positive_definite, proven_premises, sym3_positive_definite, Sym3};
 use crate::polytope::{PremiseBounds, RULES};
@@ -1785,7 +1794,7 @@ mod tests {
             {
                 continue;
             }
-            for _ in 0..30 {
+            for _ in 0..20 {
                 let mid = 0.5 * (lo + hi);
                 if lemma1_margin(&p, mid) > 0.0 {
                     lo = mid;
