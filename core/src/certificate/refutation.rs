@@ -1372,9 +1372,11 @@ pub(crate) mod lemma1_ray {
     use crate::lmi::{AffineMatrix, SolverReport, SolverSettings, Verdict};
     use crate::synthesis::pdc::{ControllerProblem, Encoding, MarginChoice, SigmaSquared};
 
-    /// The shift that keeps the ray inside its face (relative to the ray's normalisation `sum_ij
-    /// tr Z_ij + z_t = 1`): see [`solve`].
-    pub(crate) const SHIFTS: [f64; 3] = [1e-8, 1e-7, 1e-9];
+    /// The shift that keeps the ray inside its face first tried (relative to the ray's
+    /// normalisation `sum_ij tr Z_ij + z_t = 1`): well above the solver's dual residual (~1e-9),
+    /// below the room inside the face near the largest decay rate (1e-7 leaves none on the
+    /// paper's polytope 2% past it): see [`solve`].
+    pub(crate) const SHIFT: f64 = 1e-8;
 
     /// A solve of Lemma 1 alone's largest margin, on its face.
     pub(crate) struct Ray {
@@ -1683,6 +1685,8 @@ mod tests {
         });
         let whole = t0.elapsed().as_secs_f64();
         assert!(runs.last().is_some_and(|r| r.certified));
+        let last = runs.last().map(|r| (r.stage.clone(), r.report.settings.method));
+        eprintln!("gamma {}: {} solves, refuted by {last:?}", p.decay_rate, runs.len());
         assert_eq!(r.kind, RefutationKind::Infeasible);
         assert_eq!(r.conditions.x_floor, "1");
         assert!(q(&recheck(&r).unwrap()).is_positive());
@@ -1717,7 +1721,7 @@ mod tests {
         assert_eq!(recheck(&back), Ok(r.bound.clone()));
         // The refute step alone, on the ray the search used.
         let c = conditions_of(p);
-        let ray = lemma1_ray::solve(p, SolverSettings::ACCURATE, lemma1_ray::SHIFTS[0]).unwrap();
+        let ray = lemma1_ray::solve(p, SolverSettings::ACCURATE, lemma1_ray::SHIFT).unwrap();
         let t0 = std::time::Instant::now();
         let again = refute(RefutationKind::Infeasible, c.clone(), &ray.z);
         let refute_time = t0.elapsed().as_secs_f64();

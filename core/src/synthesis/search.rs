@@ -281,7 +281,10 @@ pub(crate) fn refute_lemma1(problem: &ControllerProblem, runs: &mut Vec<SolverRu
         None,
     );
     for settings in [SolverSettings::DENSE, SolverSettings::ACCURATE] {
-        for shift in refutation::lemma1_ray::SHIFTS {
+        let mut tried: Vec<f64> = Vec::new();
+        let mut shift = refutation::lemma1_ray::SHIFT;
+        while !tried.contains(&shift) && tried.len() < 3 {
+            tried.push(shift);
             let ray = refutation::lemma1_ray::solve(problem, settings, shift)?;
             let refuted = (!ray.z.is_empty())
                 .then(|| refutation::refute(RefutationKind::Infeasible, conditions.clone(), &ray.z).ok())
@@ -300,6 +303,13 @@ pub(crate) fn refute_lemma1(problem: &ControllerProblem, runs: &mut Vec<SolverRu
             if solved && ray.margin.is_some_and(|t| t >= 0.0) {
                 return None;
             }
+            // The dense method that does not converge does not at another shift either. A solve
+            // that ended without an optimum had too large a shift (no ray that far inside: the
+            // shifted primal is unbounded); one whose ray the rounding broke, too small a one.
+            if !solved && settings.method == Method::Dense {
+                break;
+            }
+            shift = if solved { shift * 10.0 } else { shift / 10.0 };
         }
     }
     None
