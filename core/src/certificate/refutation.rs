@@ -1369,7 +1369,7 @@ pub(crate) mod bench_support {
 /// The solve a refutation of Lemma 1 alone is made from (solver side: nothing of it is trusted,
 /// [`refute`] checks what comes of it).
 pub(crate) mod lemma1_ray {
-    use crate::lmi::{AffineMatrix, SolverReport, SolverSettings, Verdict};
+    use crate::lmi::{AffineExpr, AffineMatrix, SolverReport, SolverSettings, Verdict};
     use crate::synthesis::pdc::{ControllerProblem, Encoding, MarginChoice, SigmaSquared};
 
     /// The shift that keeps the ray inside its face first tried (relative to the ray's
@@ -1412,6 +1412,39 @@ pub(crate) mod lemma1_ray {
                 c.matrix = AffineMatrix::from_fn(2, 2, |r, cc| m.get(r + 1, cc + 1).clone());
             }
         }
+        // X_00, M_j's first row and M_j[1][0] now enter no condition: left out (free variables of
+        // no condition leave the dense method's Newton system singular).
+        let mut used = vec![false; lmi.variables];
+        for &(v, _) in &lmi.objective {
+            used[v] = true;
+        }
+        for c in &lmi.constraints {
+            let n = c.matrix.rows();
+            for (r, cc) in (0..n).flat_map(|r| (0..n).map(move |cc| (r, cc))) {
+                for &(v, k) in &c.matrix.get(r, cc).terms {
+                    used[v] |= k != 0.0;
+                }
+            }
+        }
+        let mut index = vec![usize::MAX; lmi.variables];
+        let mut kept = 0;
+        for (v, u) in used.iter().enumerate() {
+            if *u {
+                index[v] = kept;
+                kept += 1;
+            }
+        }
+        let renumber = |e: &AffineExpr| AffineExpr {
+            constant: e.constant,
+            terms: e.terms.iter().filter(|(_, k)| *k != 0.0).map(|&(v, k)| (index[v], k)).collect(),
+        };
+        for c in &mut lmi.constraints {
+            let m = &c.matrix;
+            c.matrix = AffineMatrix::from_fn(m.rows(), m.cols(), |r, cc| renumber(m.get(r, cc)));
+        }
+        lmi.objective = lmi.objective.iter().map(|&(v, k)| (index[v], k)).collect();
+        lmi.variables = kept;
+        let t = index[t];
         lmi.dual_interior = lmi.constraints.iter().map(|c| vec![shift; c.matrix.rows()]).collect();
         let sol = lmi.solve(settings);
         let margin = sol.x.get(t).copied();
