@@ -16,13 +16,8 @@ fn a_request_that_must_cover_its_start_answers_with_the_coverable_fraction() {
     request["require_ellipsoid_in_box"] = Value::Bool(true);
     let (_dir, path) = temp_json(&request);
     let (code, out, err) = run_cli(&["synth", path.to_str().unwrap()]);
-    // Undecided, never certified or an unproven infeasible, while the exact refutation's Farkas
-    // kind does not survive the solver's ray (issue 24's note): no fraction is suggested then.
-    if out["status"] == "undecided" {
-        assert_eq!(code, 1);
-        assert!(!out["reason"].as_str().unwrap_or("").is_empty() && out["tried"].is_array(), "{out}");
-        return;
-    }
+    // Proven infeasible (the sigma^2 bound of the largest-margin point's dual, above the request:
+    // an answer is never undecided here), naming the box, with the fraction a synthesis certifies.
     assert_eq!((code, out["status"].as_str()), (1, Some("infeasible")), "{err}");
     assert_eq!(out["failed"][0]["condition"], "ellipsoid_in_box", "{out}");
     assert!(out["failed"][0]["reason"].as_str().unwrap().contains("cover"), "{out}");
