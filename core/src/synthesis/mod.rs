@@ -462,7 +462,8 @@ fn explain(
         observer.is_some_and(|o| certifies_at(spec, gamma, sigma_squared, o))
     };
     let mut nearest = NearestFeasible::default();
-    if refutation.kind == refutation::RefutationKind::SigmaSquaredBound {
+    // A larger sigma^2 helps only where Lemma 1 alone holds.
+    if refutation.kind == refutation::RefutationKind::SigmaSquaredBound && lemma1_holds {
         // The optimum the dual point came with (the dense method's, when its point proved the
         // bound, sits a little above the true optimum): the suggestion is confirmed either way.
         // The proven bound is below the optimum: the larger of the two is the better start.
@@ -470,8 +471,11 @@ fn explain(
         let optimum = refutation.sigma_squared_lower_bound.map_or(solved, |b| solved.max(b));
         nearest.sigma_squared = nearest::suggest_sigma_squared(optimum, &|s| confirm(spec.decay_rate, s));
     }
-    let known =
-        smallest.as_ref().filter(|o| o.verdict != lmi::Verdict::Infeasible && o.sigma_squared.is_finite());
+    // Where Lemma 1 alone holds, the optimum steers the root-find (a stalled dense one too: the
+    // answer is confirmed either way); where it fails, the largest margin does.
+    let known = smallest
+        .as_ref()
+        .filter(|o| lemma1_holds && o.verdict != lmi::Verdict::Infeasible && o.sigma_squared.is_finite());
     nearest.decay_rate =
         nearest::largest_decay_rate_from(problem, b, known.map(Into::into), &confirm, &mut scratch);
     Infeasibility {

@@ -9,7 +9,7 @@
 //! need two or three solves where a bisection to the same resolution needs a dozen.
 //! Every value suggested here has been certified, not only solved.
 
-use super::pdc::{ControllerCandidate, ControllerProblem, Encoding, SigmaSquared};
+use super::pdc::{ControllerCandidate, ControllerProblem, Encoding, MarginChoice, SigmaSquared};
 use super::search::SolverRun;
 use crate::lmi::{SolverSettings, Verdict};
 
@@ -133,6 +133,13 @@ pub(crate) fn largest_decay_rate_from(
     let SigmaSquared::Fixed(requested) = problem.sigma_squared else {
         return bisect_decay_rate(problem, requested_or_nan(problem), confirm);
     };
+    if known.is_none() {
+        // No optimum at the requested rate (Lemma 1 alone fails there): ln s* is no guide where
+        // it blows up, the largest margin is.
+        if let Some(found) = largest_by_margin(problem, requested, confirm, runs) {
+            return Some(found);
+        }
+    }
     let roots = Roots { problem, requested };
     let top = match known {
         Some(known) => roots.measured(problem.decay_rate, known, Verdict::Candidate),
@@ -151,6 +158,74 @@ fn requested_or_nan(problem: &ControllerProblem) -> f64 {
         SigmaSquared::Fixed(s) => s,
         _ => f64::NAN,
     }
+}
+
+/// The largest margin every LMI can have at `gamma` with the requested sigma^2, on the symmetric
+/// restriction (what a synthesis tries first; its margin is at most the full problem's), minus
+/// the certified margin: positive where gains certify, decreasing in gamma (each Lemma 1 block
+/// loses `gamma` times a positive semidefinite X-term), finite everywhere. By the dense method,
+/// Clarabel's early stop where it does not converge; `None` where neither answers.
+fn margin_excess(problem: &ControllerProblem, gamma: f64, runs: &mut Vec<SolverRun>) -> Option<f64> {
+    let roomy = ControllerProblem { decay_rate: gamma, margin: MarginChoice::Largest, ..problem.clone() };
+    let solved = roomy.solve_dense_first(Encoding::Symmetric, SolverSettings::FAST, |c| {
+        record(runs, "largest decay rate, largest margin symmetric", c, false)
+    })?;
+    let t = solved.margin.filter(|t| t.is_finite() && solved.verdict == Verdict::Candidate)?;
+    Some(t - crate::certificate::CERTIFIED_MARGIN)
+}
+
+/// The largest decay rate for the requested sigma^2 where no optimum at the requested rate steers:
+/// a bracket found by halving the requested rate, then regula falsi (Illinois) on
+/// [`margin_excess`] to the bisection tolerance; the answer is the lower end, once `confirm`
+/// certifies it.
+fn largest_by_margin(
+    problem: &ControllerProblem,
+    requested: f64,
+    confirm: &Confirm,
+    runs: &mut Vec<SolverRun>,
+) -> Option<f64> {
+    let mut hi = (problem.decay_rate, margin_excess(problem, problem.decay_rate, runs)?);
+    if hi.1 > 0.0 {
+        return None;
+    }
+    let mut lo = hi;
+    for _ in 0..6 {
+        let gamma = 0.5 * lo.0;
+        let f = margin_excess(problem, gamma, runs)?;
+        if f > 0.0 {
+            lo = (gamma, f);
+            break;
+        }
+        (hi, lo) = ((gamma, f), (gamma, f));
+    }
+    if lo.1 <= 0.0 {
+        return None;
+    }
+    let mut kept = 0i32;
+    for _ in 0..MAX_PROBES {
+        let tol = BISECTION_RELATIVE_TOLERANCE * hi.0;
+        if hi.0 - lo.0 <= tol {
+            break;
+        }
+        // Illinois: the end kept twice in a row has its value halved (`kept` counts the other
+        // end's moves: positive while the upper one moves).
+        let (f_lo, f_hi) = match kept {
+            k if k >= 2 => (lo.1 * 0.5f64.powi(k - 1), hi.1),
+            k if k <= -2 => (lo.1, hi.1 * 0.5f64.powi(-k - 1)),
+            _ => (lo.1, hi.1),
+        };
+        let secant = lo.0 + f_lo * (hi.0 - lo.0) / (f_lo - f_hi);
+        let gamma = secant.clamp(lo.0 + 0.25 * tol, hi.0 - 0.25 * tol);
+        let f = margin_excess(problem, gamma, runs)?;
+        if f > 0.0 {
+            lo = (gamma, f);
+            kept = if kept < 0 { kept - 1 } else { -1 };
+        } else {
+            hi = (gamma, f);
+            kept = if kept > 0 { kept + 1 } else { 1 };
+        }
+    }
+    confirm(lo.0, requested).then_some(lo.0)
 }
 
 /// The plain bisection, each step confirmed: the fallback when the root-find cannot conclude.
