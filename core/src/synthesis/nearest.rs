@@ -225,7 +225,21 @@ fn largest_by_margin(
             kept = if kept > 0 { kept + 1 } else { 1 };
         }
     }
-    confirm(lo.0, requested).then_some(lo.0)
+    confirmed_near(lo.0, requested, confirm)
+}
+
+/// Decay rates a little below a root-find's answer, tried in turn where the answer itself sits
+/// too close to the boundary for the synthesis to certify it (a random request's did, and the
+/// bisection that followed took ten syntheses): within 0.3%, inside the 0.5% a suggestion is
+/// allowed from the optimum.
+const DECAY_RATE_RETRIES: [f64; 3] = [1.0, 1.0 - 1e-3, 1.0 - 3e-3];
+
+/// The first of [`DECAY_RATE_RETRIES`] times `gamma` that `confirm` certifies.
+fn confirmed_near(gamma: f64, requested: f64, confirm: &Confirm) -> Option<f64> {
+    if gamma <= 0.0 {
+        return None;
+    }
+    DECAY_RATE_RETRIES.iter().map(|f| gamma * f).find(|&g| confirm(g, requested))
 }
 
 /// The plain bisection, each step confirmed: the fallback when the root-find cannot conclude.
@@ -321,7 +335,7 @@ impl Roots<'_, '_> {
             }
             (lo, encoding) = (confirm, Encoding::Full);
         }
-        (lo.gamma > 0.0 && confirm(lo.gamma, self.requested)).then_some(lo.gamma)
+        confirmed_near(lo.gamma, self.requested, confirm)
     }
 
     /// Whether `encoding` (the full problem or the relaxation) refutes the requested sigma^2 at
