@@ -262,7 +262,7 @@ fn synthesize_with(spec: &ValidSpec, threads: usize, suggest: Suggest) -> Outcom
         // Proven whatever Lemma 3 gave: no certifiable controller exists.
         (Search::Refuted(refutation), observer) => {
             let observer = observer.ok().map(|(o, _)| observer_gains(&o));
-            let mut report = explain(spec, &problem, *refutation, smallest, observer.as_ref(), runs);
+            let mut report = explain(spec, &problem, *refutation, smallest, observer.as_ref(), runs, threads);
             if suggest == Suggest::Fraction {
                 if let Some(observer) = &observer {
                     suggest_fraction(spec, &problem, observer, threads, &mut report);
@@ -446,6 +446,7 @@ fn explain(
     smallest: Option<ControllerCandidate>,
     observer: Option<&ObserverGains>,
     runs: Vec<SolverRun>,
+    threads: usize,
 ) -> Infeasibility {
     let mut scratch = Vec::new();
     let b = spec.error_box.bounds();
@@ -461,23 +462,37 @@ fn explain(
     let confirm = |gamma: f64, sigma_squared: f64| {
         observer.is_some_and(|o| certifies_at(spec, gamma, sigma_squared, o))
     };
-    let mut nearest = NearestFeasible::default();
     // A larger sigma^2 helps only where Lemma 1 alone holds.
-    if refutation.kind == refutation::RefutationKind::SigmaSquaredBound && lemma1_holds {
+    let sigma_squared = || {
+        if refutation.kind != refutation::RefutationKind::SigmaSquaredBound || !lemma1_holds {
+            return None;
+        }
         // The optimum the dual point came with (the dense method's, when its point proved the
         // bound, sits a little above the true optimum): the suggestion is confirmed either way.
         // The proven bound is below the optimum: the larger of the two is the better start.
         let solved = smallest.as_ref().map_or(f64::NAN, |o| o.sigma_squared);
         let optimum = refutation.sigma_squared_lower_bound.map_or(solved, |b| solved.max(b));
-        nearest.sigma_squared = nearest::suggest_sigma_squared(optimum, &|s| confirm(spec.decay_rate, s));
-    }
+        nearest::suggest_sigma_squared(optimum, &|s| confirm(spec.decay_rate, s))
+    };
     // Where Lemma 1 alone holds, the optimum steers the root-find (a stalled dense one too: the
     // answer is confirmed either way); where it fails, the largest margin does.
     let known = smallest
         .as_ref()
         .filter(|o| lemma1_holds && o.verdict != lmi::Verdict::Infeasible && o.sigma_squared.is_finite());
-    nearest.decay_rate =
-        nearest::largest_decay_rate_from(problem, b, known.map(Into::into), &confirm, &mut scratch);
+    let mut decay_rate =
+        || nearest::largest_decay_rate_from(problem, b, known.map(Into::into), &confirm, &mut scratch);
+    // The two suggestions are independent searches: on two threads where the caller gives two
+    // (each answer is the same either way).
+    let (sigma_squared, decay_rate) = if threads >= 2 {
+        std::thread::scope(|scope| {
+            let sigma = scope.spawn(sigma_squared);
+            let gamma = decay_rate();
+            (sigma.join().expect("a sigma^2 suggestion does not panic"), gamma)
+        })
+    } else {
+        (sigma_squared(), decay_rate())
+    };
+    let nearest = NearestFeasible { sigma_squared, decay_rate, ..NearestFeasible::default() };
     Infeasibility {
         margin: refutation::margin_text(),
         failed: vec![failed],

@@ -228,11 +228,12 @@ fn largest_by_margin(
     confirmed_near(lo.0, requested, confirm)
 }
 
-/// Decay rates a little below a root-find's answer, tried in turn where the answer itself sits
-/// too close to the boundary for the synthesis to certify it (a random request's did, and the
-/// bisection that followed took ten syntheses): within 0.3%, inside the 0.5% a suggestion is
-/// allowed from the optimum.
-const DECAY_RATE_RETRIES: [f64; 3] = [1.0, 1.0 - 1e-3, 1.0 - 3e-3];
+/// The decay rates a synthesis is asked to certify, as fractions of a root-find's answer, in turn.
+/// The answer itself sits within the probes' accuracy of the boundary, and there the synthesis
+/// may prove it infeasible instead (a random request's did, twice, for 260 ms, and the bisection
+/// that followed took ten syntheses); 0.1% below it leaves room. Within 0.3% of the answer, so
+/// inside the 0.5% a suggestion is allowed from the optimum.
+const DECAY_RATE_RETRIES: [f64; 2] = [1.0 - 1e-3, 1.0 - 3e-3];
 
 /// The first of [`DECAY_RATE_RETRIES`] times `gamma` that `confirm` certifies.
 fn confirmed_near(gamma: f64, requested: f64, confirm: &Confirm) -> Option<f64> {

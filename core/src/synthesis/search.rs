@@ -503,12 +503,27 @@ pub(crate) fn decide_controller(
     let mut smallest: Option<ControllerCandidate> = None;
     for settings in [SolverSettings::DENSE, SolverSettings::ACCURATE] {
         if let Some((solved, refutation)) = smallest_sigma_at(problem, settings, runs, &mut tried) {
+            // The dense method gives up early where no sigma^2 works: Lemma 1 alone likely fails,
+            // and its Farkas ray on the face (one small solve) proves the stronger statement,
+            // where the largest margin's bound would take two full solves and say less.
+            let gave_up = settings.method == Method::Dense
+                && solved.verdict == Verdict::Undecided
+                && solved.report.iterations < SolverSettings::DENSE.max_iter / 2;
             let better = smallest.as_ref().is_none_or(|b| b.verdict != Verdict::Candidate);
             if better && solved.sigma_squared.is_finite() {
                 smallest = Some(solved);
             }
             if let Ok(r) = refuting(refutation, requested) {
                 return Decision { search: Search::Refuted(Box::new(r)), smallest, tried };
+            }
+            if gave_up {
+                match refute_lemma1(problem, runs) {
+                    Some(r) => {
+                        tried.push(format!("Lemma 1 alone on its face: refutation proven: {}", r.statement));
+                        return Decision { search: Search::Refuted(Box::new(r)), smallest, tried };
+                    }
+                    None => tried.push("Lemma 1 alone on its face: no refutation".into()),
+                }
             }
         }
         match largest_margin_at(problem, settings, error_box, requested, runs, &mut tried) {
