@@ -1507,10 +1507,15 @@ mod tests {
     }
 
     /// The paper's smallest-sigma^2 problem solved by `settings`: (conditions, z, primal optimum).
-    fn paper_bound(settings: SolverSettings) -> (RefutedConditions, Vec<f64>, f64) {
+    /// The paper's smallest sigma^2 solved by `settings`, its dual kept `interior` inside the cone
+    /// (0: as the solver leaves it).
+    fn paper_bound(settings: SolverSettings, interior: f64) -> (RefutedConditions, Vec<f64>, f64) {
         let (spec, polytope) = paper();
         let p = problem(&spec, &polytope, SigmaSquared::Minimize, spec.decay_rate);
-        let (lmi, _) = p.build(Encoding::Full).unwrap();
+        let (mut lmi, _) = p.build(Encoding::Full).unwrap();
+        if interior > 0.0 {
+            lmi.dual_interior = lmi.scaled_interior(interior);
+        }
         let sol = lmi.solve(settings);
         // The dense method stops at its iteration limit at this margin ("undecided", gap ~1e-7):
         // its dual point is close to optimal all the same, and a refutation trusts none of it.
@@ -1633,8 +1638,8 @@ mod tests {
         *s = (q(s) + BigRational::new(BigInt::one(), BigInt::one() << 70)).to_string();
     }
 
-    fn assert_bound_refutation(settings: SolverSettings) {
-        let (conditions, z, primal) = paper_bound(settings);
+    fn assert_bound_refutation(settings: SolverSettings, interior: f64) {
+        let (conditions, z, primal) = paper_bound(settings, interior);
         let r = refute(RefutationKind::SigmaSquaredBound, conditions.clone(), &z).unwrap();
         let bound = q(&recheck(&r).unwrap());
         assert_eq!(bound, q(&r.bound));
@@ -1695,13 +1700,15 @@ mod tests {
 
     #[test]
     fn the_paper_s_smallest_sigma_squared_is_refuted_below_from_clarabel_s_dual_point() {
-        assert_bound_refutation(SolverSettings::ACCURATE);
+        assert_bound_refutation(SolverSettings::ACCURATE, 0.0);
     }
 
+    /// The dense method's point, as the search takes it: kept inside the cone by the search's
+    /// shift. (Its point as the solver leaves it, at a dual residual of ~3e-7, leaves a residue
+    /// (~1e-5) that the singular blocks cannot take: that is why the shift exists.)
     #[test]
-    #[ignore = "not yet: the dense method's point (dual residual ~3e-7) leaves a residual (~1e-5) the blocks' robust ranges do not cover; see the report of helper R2"]
     fn the_paper_s_smallest_sigma_squared_is_refuted_below_from_the_dense_method_s_dual_point() {
-        assert_bound_refutation(SolverSettings::DENSE);
+        assert_bound_refutation(SolverSettings::DENSE, crate::synthesis::search::DUAL_INTERIOR);
     }
 
     /// Lemma 1 alone's refutation as the search makes it, checked and tampered with; the time of
