@@ -262,6 +262,23 @@ fn smallest_sigma_at(
     Some((solved, refutation))
 }
 
+/// The svec lengths of the full encoding's dual blocks, in `ControllerProblem::build`'s order:
+/// X's floor (3x3), Tuan's `rules^2` conditions (3x3), the initial-error block (4x4), the `rules`
+/// input blocks (5x5); the box's faces and `t <= 1` follow where imposed.
+#[derive(Clone, Copy)]
+struct FullDual {
+    rules: usize,
+    floor: usize,
+    tuan: usize,
+    initial: usize,
+    input: usize,
+}
+
+const FULL_DUAL: FullDual = {
+    let rules = crate::polytope::RULES;
+    FullDual { rules, floor: 6, tuan: rules * rules * 6, initial: 10, input: 15 }
+};
+
 /// The exact refutation the dual point of a largest-margin solve at a fixed sigma^2 makes, as a
 /// sigma^2 bound: that problem (`max t` with every LMI at margin t, `t <= 1`) has a dual point
 /// meeting the X and M equations homogeneously with `sum_k tr Z_k + z_t = 1`; dropping `z_t`
@@ -278,8 +295,7 @@ fn refutation_from_margin(
     let SigmaSquared::Fixed(_) = problem.sigma_squared else {
         return Err("a largest-margin refutation needs a fixed sigma^2".into());
     };
-    let rules = crate::polytope::RULES;
-    let (floor, tuan, initial, input) = (6, rules * rules * 6, 10, 15);
+    let FullDual { rules, floor, tuan, initial, input } = FULL_DUAL;
     let faces = if problem.ellipsoid_box.is_some() { 3 } else { 0 };
     let z = &solved.dual;
     if z.len() != floor + tuan + initial + rules * input + faces + 1 || !z.iter().all(|v| v.is_finite()) {
@@ -307,8 +323,7 @@ fn lemma1_ray<'a>(
     problem: &ControllerProblem<'a>,
     solved: &ControllerCandidate,
 ) -> Option<(ControllerProblem<'a>, ControllerCandidate)> {
-    let rules = crate::polytope::RULES;
-    let (floor, tuan, initial, input) = (6, rules * rules * 6, 10, 15);
+    let FullDual { rules, floor, tuan, initial, input } = FULL_DUAL;
     if solved.verdict != Verdict::Infeasible
         || problem.ellipsoid_box.is_some()
         || problem.sigma_squared == SigmaSquared::Unconstrained
