@@ -174,17 +174,29 @@ fn sym<const N: usize>(a: &SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
     (a + a.transpose()) * 0.5
 }
 
-/// The longest step `alpha <= 1` (times [`STEP_FRACTION`]) with `A + alpha dA >= 0`, from
-/// `L^-1` of `A = L L'`: `alpha <= -1 / lambda_min(L^-1 dA L^-T)`.
-fn longest<const N: usize>(l_inv: &SMatrix<f64, N, N>, d: &SMatrix<f64, N, N>) -> f64 {
-    let lmin = smallest_eigenvalue(&(l_inv * d * l_inv.transpose()));
-    if lmin == f64::NEG_INFINITY {
+/// The longest step `alpha <= within` (times [`STEP_FRACTION`]) with `A + alpha dA >= 0`, from
+/// `L^-1` of `A = L L'`: `alpha <= -1 / lambda_min(L^-1 dA L^-T)`. Where the block allows the
+/// whole of `within` (the step so far: most blocks of most steps), one Cholesky factor of
+/// `L^-1 dA L^-T + (STEP_FRACTION / within) I` says so; the smallest eigenvalue (the cubic's
+/// roots, nalgebra's QR above 3x3: a fifth of a solve where it ran on every block) only where
+/// it does not.
+fn longest<const N: usize>(l_inv: &SMatrix<f64, N, N>, d: &SMatrix<f64, N, N>, within: f64) -> f64 {
+    let w = sym(&(l_inv * d * l_inv.transpose()));
+    if within > 0.0 && w.iter().all(|v| v.is_finite()) {
+        let shifted = w + SMatrix::<f64, N, N>::identity() * (STEP_FRACTION / within);
+        if Cholesky::new(shifted).is_some() {
+            return within;
+        }
+    }
+    let lmin = smallest_eigenvalue(&w);
+    let alpha = if lmin == f64::NEG_INFINITY {
         0.0
     } else if lmin < 0.0 {
         (-STEP_FRACTION / lmin).min(1.0)
     } else {
         1.0
-    }
+    };
+    alpha.min(within)
 }
 
 impl<const N: usize> Family for Lmis<N> {
@@ -253,8 +265,8 @@ impl<const N: usize> Family for Lmis<N> {
             let lin = self.linear(k, dx);
             let ds = self.rp[k] + lin;
             let dz = self.w[k] - sym(&(self.z[k] * lin * self.s_inv[k]));
-            ap = ap.min(longest(&self.s_l_inv[k], &ds));
-            ad = ad.min(longest(&self.z_l_inv[k], &dz));
+            ap = longest(&self.s_l_inv[k], &ds, ap);
+            ad = longest(&self.z_l_inv[k], &dz, ad);
             if corrector {
                 self.combined[k] = (ds, dz);
             } else {
