@@ -57,8 +57,21 @@ pub(crate) fn impose_tuan(
     y: impl Fn(usize, usize) -> AffineMatrix,
 ) {
     let n = 3;
+    // Each Y_ij once: the 240 pair conditions name Y_ii, Y_ij and Y_ji each, 736 products where
+    // 256 are distinct (building the problem was a tenth of an infeasible answer's time).
+    let mut ys: Vec<Option<AffineMatrix>> = vec![None; RULES * RULES];
     for &(i, j) in pairs {
-        let neg = if i == j { y(i, i) } else { y(i, i).scaled(TUAN_WEIGHT).plus(&y(i, j)).plus(&y(j, i)) };
+        for (a, b) in [(i, i), (i, j), (j, i)] {
+            if ys[a * RULES + b].is_none() {
+                ys[a * RULES + b] = Some(y(a, b));
+            }
+        }
+        let at = |a: usize, b: usize| ys[a * RULES + b].as_ref().expect("computed above");
+        let neg = if i == j {
+            at(i, i).clone()
+        } else {
+            at(i, i).clone().scaled(TUAN_WEIGHT).plus(at(i, j)).plus(at(j, i))
+        };
         problem.psd(margin.identity(n).plus(&neg).scaled(-1.0));
     }
 }
