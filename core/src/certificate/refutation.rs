@@ -700,20 +700,24 @@ fn parse_dual(layout: Layout, blocks: &[Block], d: &DualPoint) -> Result<Vec<Vec
 
 /// `-sum_k <C_k, Z_k>`: the margin times the trace of every block but the floor and the faces,
 /// `f tr Z_floor`, minus `Z_00 + 2 e0' Z_(1..3, 0)` of the initial-error block, minus
-/// `b_k^2 z_k` of each face (no margin on the box).
-fn dual_bound(data: &ExactData, blocks: &[Block], z: &[Vec<BigRational>]) -> BigRational {
-    let (mut traces, mut bound) = (BigRational::zero(), BigRational::zero());
-    let trace = |zb: &[BigRational], n: usize| (0..n).fold(BigRational::zero(), |t, i| t + &zb[n * i + i]);
-    for (b, zb) in blocks.iter().zip(z) {
+/// `b_k^2 z_k` of each face (no margin on the box). On the blocks as integers `n` over their
+/// common denominator `d` ([`integers`]): sums of integers, a dozen rational products, one
+/// division (rational sums of ~190-bit fractions cost a gcd each, and took 2 ms a bound).
+fn dual_bound(data: &ExactData, blocks: &[Block], n: &[Vec<BigInt>], d: &BigInt) -> BigRational {
+    let (mut traces, mut floor) = (BigInt::zero(), BigInt::zero());
+    let mut minus = BigRational::zero();
+    let trace = |nb: &[BigInt], size: usize| (0..size).fold(BigInt::zero(), |t, i| t + &nb[size * i + i]);
+    let whole = |v: &BigInt| BigRational::from_integer(v.clone());
+    for (b, nb) in blocks.iter().zip(n) {
         match b {
-            Block::XFloor => bound += &data.x_floor * trace(zb, 3),
-            Block::Tuan(..) | Block::Input(_) => traces += trace(zb, b.size()),
+            Block::XFloor => floor += trace(nb, 3),
+            Block::Tuan(..) | Block::Input(_) => traces += trace(nb, b.size()),
             Block::InitialError => {
-                traces += trace(zb, 4);
-                bound -= &zb[0];
+                traces += trace(nb, 4);
+                minus += whole(&nb[0]);
                 if let Some(e0) = &data.e0 {
                     for (r, e) in e0.iter().enumerate() {
-                        bound -= e * &zb[4 * (r + 1)] * BigRational::from_integer(2.into());
+                        minus += e * whole(&(&nb[4 * (r + 1)] * 2));
                     }
                 }
             }
@@ -721,12 +725,33 @@ fn dual_bound(data: &ExactData, blocks: &[Block], z: &[Vec<BigRational>]) -> Big
                 if let Some(b2) = &data.b2 {
                     // `b_k^2 - X_kk >= 0` with no margin: the exact proof of a table accepts
                     // X_kk <= b_k^2, so a refutation must not ask more of the box.
-                    bound -= &b2[*k] * &zb[0];
+                    minus += &b2[*k] * whole(&nb[0]);
                 }
             }
         }
     }
-    bound + traces * &data.margin
+    (&data.x_floor * whole(&floor) + &data.margin * whole(&traces) - minus) / whole(d)
+}
+
+/// What a dual point `z` of the conditions `data` and `blocks` describe proves, exactly: every
+/// block positive semidefinite, every dual equation met (sigma^2's with 1 for a bound), and the
+/// bound. `Err` names the first failure. The one proof [`recheck`] runs on a parsed refutation
+/// and [`refute`] on the numbers it is about to publish.
+fn proven_bound(
+    kind: RefutationKind,
+    data: &ExactData,
+    blocks: &[Block],
+    z: &[Vec<BigRational>],
+) -> Result<BigRational, String> {
+    let (n, d) = integers(z);
+    for ((b, ints), rats) in blocks.iter().zip(&n).zip(z) {
+        if !block_psd(b.size(), ints, rats) {
+            return Err(format!("{} not positive semidefinite", b.name()));
+        }
+    }
+    let g = full_grad(&data.integer, blocks, &n);
+    residual_is_zero(kind, &g, &(&data.integer.unit * BigInt::from(TUAN_SCALED) * &d), blocks)?;
+    Ok(dual_bound(data, blocks, &n, &d))
 }
 
 /// The largest f64 at or below `q`, proven so exactly.
@@ -763,15 +788,7 @@ fn check(r: &Refutation) -> Result<BigRational, String> {
     let layout = c.layout();
     let blocks = layout.blocks();
     let z = parse_dual(layout, &blocks, &r.dual)?;
-    let (n, d) = integers(&z);
-    for ((b, ints), rats) in blocks.iter().zip(&n).zip(&z) {
-        if !block_psd(b.size(), ints, rats) {
-            return Err(format!("{} not positive semidefinite", b.name()));
-        }
-    }
-    let g = full_grad(&data.integer, &blocks, &n);
-    residual_is_zero(r.kind, &g, &(&data.integer.unit * BigInt::from(TUAN_SCALED) * &d), &blocks)?;
-    let bound = dual_bound(&data, &blocks, &z);
+    let bound = proven_bound(r.kind, &data, &blocks, &z)?;
     let stated: BigRational =
         r.bound.parse().map_err(|_| format!("bound = {:?} is not an exact rational", r.bound))?;
     if stated != bound {
@@ -1216,7 +1233,8 @@ const METHOD: &str = "a dual point of the conditions at margin 1/1000000 (the so
 /// module's table, as `ControllerProblem::build` lays them out for the full encoding) of the
 /// problem `conditions` describes, minimising sigma^2 when `kind` is `SigmaSquaredBound`
 /// (`z` from an optimum), a certificate of infeasibility when `Infeasible` (`z` the solver's ray).
-/// `Err` names why no proof came of it; the result has passed [`recheck`].
+/// `Err` names why no proof came of it; the result has passed the proof [`recheck`] runs, on
+/// the numbers it publishes.
 pub(crate) fn refute(
     kind: RefutationKind,
     conditions: RefutedConditions,
@@ -1297,7 +1315,8 @@ pub(crate) fn refute(
         })
         .collect();
     absorb(shape, &data, &blocks, x_target, &tuan_low, &mut zq)?;
-    let bound = dual_bound(&data, &blocks, &zq);
+    // The proof `recheck` runs, on these very numbers (their text, parsed, is the same rationals).
+    let bound = proven_bound(kind, &data, &blocks, &zq)?;
     if !bound.is_positive() {
         return Err(format!(
             "the dual point bounds {} by {bound}: it refutes nothing",
@@ -1320,7 +1339,6 @@ pub(crate) fn refute(
         dual: dual_point(&blocks, &zq),
         conditions,
     };
-    check(&refutation)?;
     Ok(refutation)
 }
 
@@ -1579,7 +1597,8 @@ mod tests {
             linear /= TUAN_SCALED as f64;
             let zq: Vec<Vec<BigRational>> =
                 zf.iter().map(|b| b.iter().map(|&v| BigRational::from_float(v).unwrap()).collect()).collect();
-            let constant = -dual_bound(&data, &blocks, &zq).to_f64().unwrap();
+            let (n, d) = integers(&zq);
+            let constant = -dual_bound(&data, &blocks, &n, &d).to_f64().unwrap();
             let got = constant + linear;
             assert!(
                 (got - want).abs() < 1e-9 * want.abs().max(1.0),
