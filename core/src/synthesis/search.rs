@@ -190,6 +190,15 @@ pub(crate) const DUAL_INTERIOR: f64 = 3e-7;
 /// the 0.1% the bound is to be within of the optimum.
 const SHIFT_PRICE: f64 = 2e-4;
 
+/// The dense method's settings for the smallest sigma^2 whose dual point is to refute: a 1e-5
+/// gap where the search's early stop asks 1e-6. On the paper's request its dual residual stalls
+/// near 1e-6 from the 30th iteration on, and the eight more it took to end on short steps
+/// (a quarter of the solve) bought nothing: the refutation corrects the dual point onto its
+/// equations exactly anyway, and 1e-5 of sigma^2 is a hundredth of the 0.1% the bound is to be
+/// within of the optimum.
+const BOUND_BY_DENSE: SolverSettings =
+    SolverSettings { tol_gap_abs: 1e-5, tol_gap_rel: 1e-5, tol_feas: 1e-5, ..SolverSettings::DENSE };
+
 /// [`ControllerProblem::solve`] with its dual point `d` inside the cone (scaled per entry,
 /// [`crate::lmi::LmiProblem::scaled_interior`]).
 fn solve_interior(
@@ -214,6 +223,7 @@ fn smallest_sigma_at(
         margin: MarginChoice::Certified,
         ..problem.clone()
     };
+    let settings = if settings.method == Method::Dense { BOUND_BY_DENSE } else { settings };
     let mut solved = solve_interior(&minimize, settings, DUAL_INTERIOR)?;
     runs.push(SolverRun {
         stage: SMALLEST_SIGMA_STAGE.into(),
