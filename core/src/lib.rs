@@ -27,6 +27,7 @@ mod pipeline;
 pub mod plot;
 mod polytope;
 mod predictor;
+pub mod runtime;
 mod simulation;
 mod specification;
 mod synthesis;

@@ -46,6 +46,12 @@ impl VerifiedTable {
         self.verification.report()
     }
 
+    /// The verification's nominal run with its traces (every step of each case, or every few
+    /// up to 4000 points): what a robot's closed loop is compared with.
+    pub fn nominal(&self) -> &crate::Simulation {
+        &self.verification.nominal
+    }
+
     /// Draws the verification's figures (`report.svg`): only for a caller that keeps
     /// them. `None` when they cannot be drawn within [`crate::plot::MAX_REPORT_BYTES`].
     pub fn draw_report(&self) -> Option<String> {

@@ -3,8 +3,9 @@
 
 use super::metrics::{Accumulator, Lyapunov, Metrics};
 use crate::controller::{
-    rk4, tracking_error, unicycle_step, PdcController, Pose, PredictorObserver, Reference,
+    tracking_error, unicycle_step, PdcController, Pose, PredictorObserver, PredictorSign, Reference,
 };
+use crate::runtime::{Estimator, Measurement, Runtime, RuntimeConfig};
 use nalgebra::Vector3;
 use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -207,42 +208,16 @@ impl Loop<'_> {
         let noise = if case == Case::Ideal { None } else { self.noise };
         let mut sensor = Sensor::new(delay, self.initial_pose, noise);
         let mut q = self.initial_pose;
-        let mut e_hat = tracking_error(&self.references[0].pose, &sensor.initial());
-        let mut q_hat = sensor.initial();
+        // The age the robot takes its measurements to have: the table's tau (a robot knows tau,
+        // not the delay its camera has today), none in the ideal case.
         let model_delay = if case == Case::Ideal { 0 } else { self.model_delay_steps };
-        let mut history = DelayLine::new(model_delay, q_hat);
+        let age = model_delay as f64 * self.dt;
+        let mut runtime = self.runtime(case, model_delay, sensor.initial(), age);
         for (n, r) in self.references.iter().enumerate() {
             let t = n as f64 * self.dt;
             let measured = sensor.measure(n, q);
-            let (e_control, u_b, u, outside) = match case {
-                Case::Ideal | Case::RawDelayed => {
-                    let e = tracking_error(&r.pose, &measured);
-                    let s = self.controller.schedule(r.v, r.w, &e);
-                    let u_b = self.controller.feedback(&s, &e);
-                    (e, u_b, self.controller.command(r, &e, &u_b), s.outside)
-                }
-                Case::TsObserver => {
-                    let e = tracking_error(&r.pose, &measured);
-                    let s = self.controller.schedule(r.v, r.w, &e);
-                    let u_b = self.controller.feedback(&s, &e_hat);
-                    let u = self.controller.command(r, &e_hat, &u_b);
-                    let model = self.controller.observer_model(&s);
-                    let current = e_hat;
-                    e_hat = rk4(&e_hat, self.dt, |x| model.rate(x, &u_b, &e));
-                    (current, u_b, u, s.outside)
-                }
-                Case::Predictor => {
-                    let predictor = self.predictor.expect("the predictor case has a predictor");
-                    let e = tracking_error(&r.pose, &q_hat);
-                    let s = self.controller.schedule(r.v, r.w, &e);
-                    let u_b = self.controller.feedback(&s, &e);
-                    let u = self.controller.command(r, &e, &u_b);
-                    let delayed = history.push(n, q_hat);
-                    let c = predictor.correction(&measured, &delayed);
-                    q_hat = predictor.step(&q_hat, &u, &c, self.dt);
-                    (e, u_b, u, s.outside)
-                }
-            };
+            let command = runtime.step(Some(Measurement { pose: measured, age }), r);
+            let (e_control, u_b, u, outside) = (command.error, command.u_b, command.u, command.flags.outside);
             // The ideal case measures the true pose: its control error is the true one.
             let e_true = if case == Case::Ideal { e_control } else { tracking_error(&r.pose, &q) };
             if n % self.trace_every == 0 {
@@ -261,5 +236,32 @@ impl Loop<'_> {
             q = unicycle_step(&q, &u, &Vector3::zeros(), self.dt);
         }
         (acc.finish(), trace)
+    }
+
+    /// The robot's runtime as `case` runs it: the predictor with the table's gain (negated for
+    /// Eq. 22's printed sign), the TS observer, or the measured error fed back as it is.
+    fn runtime(&self, case: Case, model_delay: usize, first: Pose, age: f64) -> Runtime {
+        let (estimator, gain) = match case {
+            Case::Ideal | Case::RawDelayed => (Estimator::Direct, None),
+            Case::TsObserver => (Estimator::TsObserver, None),
+            // Without a delay (tau = 0, no gain) there is nothing to predict: the measurement is
+            // the current pose, fed back as it is.
+            Case::Predictor => match self.predictor {
+                Some(p) => {
+                    let sign = if p.sign == PredictorSign::Corrected { 1.0 } else { -1.0 };
+                    (Estimator::Predictor, Some(sign * p.gain))
+                }
+                None => (Estimator::Direct, None),
+            },
+        };
+        let config = RuntimeConfig {
+            controller: self.controller.clone(),
+            control_period: self.dt,
+            tau: age,
+            predictor_gain: gain,
+            sigma_squared: self.sigma_squared,
+            estimator,
+        };
+        Runtime::simulated(config, model_delay, Measurement { pose: first, age }, &self.references[0])
     }
 }
