@@ -148,6 +148,11 @@ fn c_matrices(ms: &[Rows]) -> String {
     format!("{{\n{}\n}}", items.join(",\n"))
 }
 
+/// The name a table's C header is served and saved under (`pdc_controller.h` names it so).
+pub fn c_header_file_name(table_id: &str) -> String {
+    format!("pdc_gains_{table_id}.h")
+}
+
 /// A C header of `static const double` arrays with the table id and specification hash.
 pub fn c_header(table: &GainTable) -> String {
     let p = &table.provenance;
@@ -201,6 +206,19 @@ pub fn c_header(table: &GainTable) -> String {
         double(table.predictor.gain.unwrap_or(0.0), true)
     );
     let _ = writeln!(h, "static const double PDC_PREDICTOR_TAU = {};\n", double(table.predictor.tau, true));
+    let _ =
+        writeln!(h, "/* The control period the table was verified for (s): the runtime refuses another */");
+    let _ =
+        writeln!(h, "static const double PDC_CONTROL_PERIOD = {};", double(table.verification.step, true));
+    let _ = writeln!(h, "/* The input limit sigma^2: |u_B|^2 above it is flagged */");
+    let sigma_squared = table.specification.specification.input_limit.sigma_squared;
+    let _ = writeln!(h, "static const double PDC_SIGMA_SQUARED = {};\n", double(sigma_squared, true));
+    let _ =
+        writeln!(h, "/* pdc_controller.h's pdc_table, for automatic storage: pdc_table t = PDC_TABLE; */");
+    let _ = writeln!(
+        h,
+        "#define PDC_TABLE {{{{PDC_PREMISE_LO, PDC_PREMISE_HI, PDC_F, PDC_K, PDC_PREDICTOR_GAIN}}, \\\n    PDC_CONTROL_PERIOD, PDC_PREDICTOR_TAU, PDC_SIGMA_SQUARED}}\n"
+    );
     let _ = writeln!(h, "#endif /* {guard} */");
     h
 }

@@ -1,6 +1,7 @@
 /* pdc_check.c: runs the C runtime on cases read from stdin, for the comparison with the Rust
- * runtime (core/tests/c_runtime.rs). Compile with the table's header as "pdc_gains.h":
- *     cc -std=c99 -Wall -Wextra -Werror -I DIR_OF_pdc_gains.h pdc_check.c pdc_controller.c -lm
+ * runtime (core/tests/c_runtime.rs). Compile with the table's header under its served name:
+ *     cc -std=c99 -Wall -Wextra -Werror -DPDC_TABLE_HEADER='"pdc_gains_<id>.h"' -I DIR \
+ *         pdc_check.c pdc_controller.c -lm
  * Each input line: v_r w_r e[3] e_hat[3] q_hat[3] measured[3] delayed_estimate[3] u[2] dt
  * reference[3]. Each output line: outside u[2] q_hat_next[3] error[3], where u is the law's
  * command at (e, e_hat), q_hat_next the predictor's step with the line's u (so the checks are
@@ -8,7 +9,7 @@
 #include <stdio.h>
 
 #include "pdc_controller.h"
-#include "pdc_gains.h"
+#include PDC_TABLE_HEADER
 
 int main(void) {
     pdc_gains g = {PDC_PREMISE_LO, PDC_PREMISE_HI, PDC_F, PDC_K, PDC_PREDICTOR_GAIN};

@@ -1,11 +1,10 @@
 /* pdc_controller.h: the pdc-gains controller runtime in C99, for a robot whose controller is in C.
  *
- * What it computes is what the Rust runtime computes (core/src/controller.rs), and the tests hold
- * it to that within 1e-12 (core/tests/c_runtime.rs): the memberships from the premises, the PDC
- * law u = u_F - sum h_i F_i e_hat with u_F = (v_r cos e_theta_hat, w_r), and one step of the
- * predictor observer (Eq. 22 with its sign corrected). The numbers come from a gain table's C
- * header (`pdc-gains export TABLE --format c-header`, or `GET /v1/gain-tables/{id}?format=c-header`);
- * verify the table's JWS before trusting them.
+ * What it computes is what the Rust runtime computes (core/src/runtime.rs and
+ * core/src/controller.rs), and the tests hold it to that within 1e-12 over whole closed loops
+ * (core/tests/c_runtime.rs). The numbers come from a gain table's C header, served as
+ * `pdc_gains_<id>.h` (`GET /v1/gain-tables/{id}?format=c-header`, or `pdc-gains export TABLE
+ * --format c-header`); verify the table's JWS before trusting them.
  *
  * What the gains prove is decided before they are loaded, not here: this runtime parses no JSON
  * and cannot see a table's `verdict`. A table whose `verdict` is "covered" proves the
@@ -18,23 +17,51 @@
  * `examples/client.py --require-covered` (refuses otherwise, and re-proves the coverage).
  * Neither proves the loop with the delay, the observer and the noise: that is simulated.
  *
- *     #include "pdc_gains.h"        (the table's header: PDC_PREMISE_LO, PDC_F, ...)
+ * The whole control period, as the verification runs it:
+ *
  *     #include "pdc_controller.h"
- *     pdc_gains g = {PDC_PREMISE_LO, PDC_PREMISE_HI, PDC_F, PDC_K, PDC_PREDICTOR_GAIN};
+ *     #include "pdc_gains_<id>.h"      (the table's header, under the name it is served with)
  *
- * Every control period, with the reference (pose, v_r, w_r) and the latest measurement, which is
- * tau old:
- *  1. e = pdc_tracking_error(reference pose, q_hat): the predicted pose's error;
- *  2. pdc_control(&g, v_r, w_r, e, e, u): the command to apply now;
- *  3. c = pdc_predictor_correction(&g, measurement, q_hat as it was tau ago), then
- *     q_hat = pdc_unicycle_step(q_hat, u, c, dt). The robot keeps the last tau/dt values of q_hat
- *     (a ring buffer) for the second argument.
+ *     pdc_table table = PDC_TABLE;     (automatic storage: the header's numbers are const
+ *                                       variables, not constant expressions)
+ *     pdc_runtime rt;                  (about 25 KB: static or on the heap on a small stack)
+ *     int err = pdc_runtime_init(&rt, &table, my_control_period, first_pose, first_age,
+ *                                reference_pose);
+ *     if (err) { puts(pdc_runtime_error(err)); refuse the table; }
+ *     every control period:
+ *         pdc_output cmd;
+ *         pdc_runtime_step(&rt, new_pose_or_NULL, its_age, reference_pose, v_r, w_r, &cmd);
+ *         apply cmd.u = (v, w) until the next period; watch cmd.flags (PDC_FLAG_*), cmd.u_b.
  *
- * A premise outside its bounds has its grade clamped to [0, 1] (the law uses the nearest point of
- * the polytope, which the certificate covers, though the TS model there no longer equals the
- * plant); pdc_schedule reports it. No allocation, no global state; link with -lm. */
+ * What the runtime decides, once for every robot (core/src/runtime.rs says why):
+ *  - the estimator: the predictor observer (Eq. 22, sign corrected) when the table has a delay
+ *    (tau > 0), the TS observer (Eq. 17, one RK4 step per period) when it has none;
+ *  - the start: the estimate starts at the first measurement (the predictor's history too: the
+ *    robot is taken to have stood there), the TS observer's estimate at its error;
+ *  - the history holds q_hat at each control instant before that period's step;
+ *  - a measurement is compared with the estimate at the instant it was taken, `age` seconds ago,
+ *    interpolated linearly between control instants (13.2 periods are 13.2, not 13); an age
+ *    within 1e-9 of a whole number of periods is taken as whole; no new measurement (NULL):
+ *    the last one is reused, a period older;
+ *  - a measurement older than the predictor tolerates (pi / (2 l)) or than the history holds is
+ *    not used (PDC_FLAG_STALE); one that is not finite or has a negative age is refused
+ *    (PDC_FLAG_REJECTED);
+ *  - init refuses a table verified for another control period than the robot's (to 1e-9
+ *    relative), one whose predictor fails 0 < l tau < pi/2, and a tau longer than the history.
+ *
+ * The parts (pdc_schedule, pdc_feedback, pdc_control, pdc_predictor_correction,
+ * pdc_unicycle_step) stay available for a robot that composes its own loop. A premise outside its
+ * bounds has its grade clamped to [0, 1] (the law uses the nearest point of the polytope, which
+ * the certificate covers, though the TS model there no longer equals the plant); the step
+ * reports it. No allocation, no global state; link with -lm. */
 #ifndef PDC_CONTROLLER_H
 #define PDC_CONTROLLER_H
+
+/* Control periods of predictor history: raise it (-DPDC_RUNTIME_HISTORY=...) for a delay of
+ * more than PDC_RUNTIME_HISTORY - 2 periods; the Rust runtime's HISTORY_CAPACITY is the same. */
+#ifndef PDC_RUNTIME_HISTORY
+#define PDC_RUNTIME_HISTORY 1024
+#endif
 
 /* Two sector bounds for each of four premises. */
 #define PDC_RUNTIME_RULES 16
@@ -61,6 +88,79 @@ typedef struct pdc_scheduling {
     /* 1 when a premise lay outside its bounds (and its grade was clamped). */
     int outside;
 } pdc_scheduling;
+
+/* A table's numbers for the runtime: the table's header initialises one with PDC_TABLE. */
+typedef struct pdc_table {
+    pdc_gains gains;
+    /* The control period the table was verified for (s). */
+    double control_period;
+    /* The measurement delay the table was made for (s); 0: no predictor, the TS observer. */
+    double tau;
+    /* The input limit: |u_B|^2 above it is flagged. */
+    double sigma_squared;
+} pdc_table;
+
+/* Which estimate the law feeds back (pdc_runtime_init picks the table's). */
+enum pdc_estimator { PDC_ESTIMATOR_PREDICTOR = 0, PDC_ESTIMATOR_TS_OBSERVER = 1 };
+
+/* Flags of one step. */
+#define PDC_FLAG_OUTSIDE 1          /* a premise lay outside its bounds (grade clamped) */
+#define PDC_FLAG_OVER_INPUT_LIMIT 2 /* |u_B|^2 > sigma^2 */
+#define PDC_FLAG_STALE 4            /* no measurement within the predictor's reach: predicted only */
+#define PDC_FLAG_REJECTED 8         /* this step's measurement was not finite or had a negative age */
+
+/* pdc_runtime_init's refusals (0: accepted). */
+#define PDC_ERROR_CONTROL_PERIOD (-1)
+#define PDC_ERROR_OTHER_CONTROL_PERIOD (-2)
+#define PDC_ERROR_TAU (-3)
+#define PDC_ERROR_PREDICTOR_GAIN (-4)
+#define PDC_ERROR_UNSTABLE (-5)
+#define PDC_ERROR_HISTORY (-6)
+#define PDC_ERROR_SIGMA_SQUARED (-7)
+#define PDC_ERROR_FIRST_MEASUREMENT (-8)
+
+/* The runtime's state between control periods. */
+typedef struct pdc_runtime {
+    pdc_table table;
+    int estimator;
+    /* The oldest age a correction uses (s). */
+    double reach;
+    /* q_hat at the last control instants, newest at head. */
+    double history[PDC_RUNTIME_HISTORY][3];
+    int head;
+    double q_hat[3];
+    double e_hat[3];
+    /* The last usable measurement and its age now (s). */
+    double last[3];
+    double last_age;
+} pdc_runtime;
+
+/* One control period's output. */
+typedef struct pdc_output {
+    /* (v, w) to apply until the next step. */
+    double u[2];
+    /* The feedback part -sum h_i F_i e_hat. */
+    double u_b[2];
+    /* The error the law fed back: the predicted pose's, or the TS observer's estimate. */
+    double error[3];
+    /* The memberships h_i. */
+    double h[PDC_RUNTIME_RULES];
+    /* PDC_FLAG_* */
+    int flags;
+} pdc_output;
+
+/* Starts a runtime for `table`, called every `robot_period` seconds, from the first measurement
+ * (`age` seconds old) and the reference at that instant; 0, or a PDC_ERROR_* refusal. */
+int pdc_runtime_init(pdc_runtime *rt, const pdc_table *table, double robot_period, const double first[3],
+                     double age, const double reference[3]);
+/* Starts again from a measurement, as init does (the table kept). */
+void pdc_runtime_reset(pdc_runtime *rt, const double first[3], double age, const double reference[3]);
+/* One control period: the measurement that arrived since the last step (NULL: none) and its age,
+ * the reference pose and velocities at this instant; the command to apply until the next step. */
+void pdc_runtime_step(pdc_runtime *rt, const double *measured, double age, const double reference[3], double v_r,
+                      double w_r, pdc_output *out);
+/* What a PDC_ERROR_* code means. */
+const char *pdc_runtime_error(int code);
 
 /* sin(x)/x, continuous at 0. */
 double pdc_sinc(double x);
