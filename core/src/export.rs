@@ -208,8 +208,11 @@ pub fn c_header(table: &GainTable) -> String {
     let _ = writeln!(h, "static const double PDC_PREDICTOR_TAU = {};\n", double(table.predictor.tau, true));
     let _ =
         writeln!(h, "/* The control period the table was verified for (s): the runtime refuses another */");
-    let _ =
-        writeln!(h, "static const double PDC_CONTROL_PERIOD = {};", double(table.verification.step, true));
+    let _ = writeln!(
+        h,
+        "static const double PDC_CONTROL_PERIOD = {};",
+        double(table.verification.control_period(), true)
+    );
     let _ = writeln!(h, "/* The input limit sigma^2: |u_B|^2 above it is flagged */");
     let sigma_squared = table.specification.specification.input_limit.sigma_squared;
     let _ = writeln!(h, "static const double PDC_SIGMA_SQUARED = {};\n", double(sigma_squared, true));

@@ -48,6 +48,7 @@ pub use given_gains::{certify_given_gains, CertificationRequest};
 pub use input::{deserialize, from_json, InputError};
 pub use pipeline::{make_table, simulate, Effort, FailedVerification, Refusal, VerifiedTable};
 pub use simulation::cases::Case;
+pub use simulation::robot::Robot;
 pub use simulation::{Simulation, SimulationError, SimulationReport, SimulationRequest};
 pub use specification::{
     DelaySpec, ErrorBox, InputLimit, ObserverSpec, Specification, ValidSpec, VelocityBounds,

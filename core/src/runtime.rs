@@ -95,7 +95,7 @@ impl RuntimeConfig {
         let k = table.observer.gains.iter().map(|m| nalgebra::Matrix3::from_fn(|r, c| m[r][c])).collect();
         Self {
             controller: PdcController::new(bounds, f, k),
-            control_period: table.verification.step,
+            control_period: table.verification.control_period(),
             tau: table.predictor.tau,
             predictor_gain: table.predictor.gain,
             sigma_squared: table.specification.specification.input_limit.sigma_squared,

@@ -83,6 +83,13 @@ pub struct VerificationSettings {
     /// (default 0.25), and always below 0.9 of the predictor's largest tolerated delay.
     #[serde(default = "default_delay_band")]
     pub delay_band: f64,
+    /// The robot the table is for (`{}`: a small lab robot, 100 Hz, 30 ms wheel servos; see
+    /// `Robot`): the verification simulates its control period and actuators, the table records
+    /// it, and its runtime refuses another control period. Absent: the ideal kinematic unicycle
+    /// commanded every `step` (1 ms), which is 35-70 times kinder to the tracking error than a
+    /// robot with motors.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<crate::simulation::robot::Robot>,
 }
 
 impl Default for VerificationSettings {
@@ -95,6 +102,7 @@ impl Default for VerificationSettings {
             cases: crate::simulation::all_cases(),
             scenarios: DEFAULT_SCENARIOS,
             delay_band: DEFAULT_DELAY_BAND,
+            robot: None,
         }
     }
 }
@@ -129,6 +137,7 @@ impl VerificationSettings {
             predictor_sign: self.predictor_sign,
             slow_down_to_fit: self.slow_down_to_fit,
             cases: with_ideal(&self.cases),
+            robot: self.robot,
         }
     }
 }

@@ -282,3 +282,42 @@ fn walk(v: &Value, path: &str, f: &mut impl FnMut(&str, &serde_json::Number)) {
         _ => {}
     }
 }
+
+/// A table for a robot: its verification runs the robot's control period and wheel servos (the
+/// ideal case stays the certificate's kinematic loop), records the robot, and the table's C
+/// header and runtime carry its control period. The lag is what the ideal plant missed: the
+/// predictor's tracking-phase RMS grows from a fraction of a millimetre to several (a MuJoCo
+/// robot with 30 ms servos at 100 Hz measured 7-8 mm), and a servo twice as slow costs more.
+#[test]
+fn a_table_for_a_robot_is_verified_on_its_dynamics_and_says_so() {
+    let tracking = |request: &Value| {
+        let table = made(request).expect("verified");
+        let v = report(&table);
+        (v["predictor"]["rms_position_error_tracking"].as_f64().unwrap(), v, table)
+    };
+    let (ideal, plain, _) = tracking(&feasible());
+    let mut request = feasible();
+    request["simulation"] = json!({"robot": {}});
+    let (robot, v, table) = tracking(&request);
+    let mut slower = feasible();
+    slower["simulation"] = json!({"robot": {"actuator_time_constant": 0.06}});
+    let (slow, _, _) = tracking(&slower);
+    assert!(plain.get("robot").is_none(), "no robot part, none recorded");
+    assert_eq!(v["robot"]["control_period"].as_f64(), Some(0.01));
+    assert_eq!(v["robot"]["actuator_time_constant"].as_f64(), Some(0.03));
+    assert!(
+        robot > 10.0 * ideal && slow > 1.5 * robot,
+        "tracking RMS: ideal {ideal}, robot {robot}, slower {slow}"
+    );
+    // The ideal case is the proof's loop either way: the same numbers with and without a robot.
+    assert_eq!(v["ideal"], plain["ideal"]);
+    assert_eq!(table.verification().control_period(), 0.01);
+    eprintln!("predictor tracking RMS: ideal plant {ideal:.2e} m, default robot {robot:.2e} m, 60 ms servos {slow:.2e} m");
+    // A control period that is not a whole number of integration steps is refused by name.
+    let mut uneven = feasible();
+    uneven["simulation"] = json!({"robot": {"control_period": 0.0105}});
+    let err = TableSpecification::from_json(&uneven.to_string())
+        .and_then(|r| r.validate().map(|_| ()))
+        .expect_err("refused");
+    assert_eq!(err.field, "simulation.robot.control_period", "{err}");
+}

@@ -2,6 +2,7 @@
 //! runtime fed with what that case's controller would see.
 
 use super::metrics::{Accumulator, Lyapunov, Metrics};
+use super::robot::{Actuators, Robot};
 use crate::controller::{
     tracking_error, unicycle_step, PdcController, Pose, PredictorObserver, PredictorSign, Reference,
 };
@@ -138,6 +139,8 @@ pub(crate) struct Loop<'a> {
     pub lyapunov: Option<Lyapunov>,
     /// Record every this many steps.
     pub trace_every: usize,
+    /// The robot the runs simulate (not the ideal case's): its control period and actuators.
+    pub robot: Option<Robot>,
 }
 
 /// A fixed delay of `d` steps: `push(n, x_n)` returns `x_(n-d)`, or the fill value before that.
@@ -212,11 +215,21 @@ impl Loop<'_> {
         // not the delay its camera has today), none in the ideal case.
         let model_delay = if case == Case::Ideal { 0 } else { self.model_delay_steps };
         let age = model_delay as f64 * self.dt;
-        let mut runtime = self.runtime(case, model_delay, sensor.initial(), age);
+        // The ideal case is the certificate's loop, kinematic and commanded every step, whatever
+        // the robot; the others run at the robot's control period through its actuators.
+        let robot = if case == Case::Ideal { None } else { self.robot };
+        let period_steps = robot.map_or(1, |r| r.steps_per_period(self.dt));
+        let control_period = period_steps as f64 * self.dt;
+        let mut actuators = robot.map(Actuators::new);
+        let mut runtime = self.runtime(case, control_period, sensor.initial(), age);
+        let mut held = None;
         for (n, r) in self.references.iter().enumerate() {
             let t = n as f64 * self.dt;
             let measured = sensor.measure(n, q);
-            let command = runtime.step(Some(Measurement { pose: measured, age }), r);
+            if n % period_steps == 0 {
+                held = Some(runtime.step(Some(Measurement { pose: measured, age }), r));
+            }
+            let command = held.expect("step 0 is a control instant");
             let (e_control, u_b, u, outside) = (command.error, command.u_b, command.u, command.flags.outside);
             // The ideal case measures the true pose: its control error is the true one.
             let e_true = if case == Case::Ideal { e_control } else { tracking_error(&r.pose, &q) };
@@ -233,14 +246,15 @@ impl Loop<'_> {
             if !acc.record(t, &e_true, &u_b, outside) || !e_control.iter().all(|x| x.is_finite()) {
                 break;
             }
-            q = unicycle_step(&q, &u, &Vector3::zeros(), self.dt);
+            let applied = actuators.as_mut().map_or(u, |a| a.advance(&u, self.dt));
+            q = unicycle_step(&q, &applied, &Vector3::zeros(), self.dt);
         }
         (acc.finish(), trace)
     }
 
     /// The robot's runtime as `case` runs it: the predictor with the table's gain (negated for
     /// Eq. 22's printed sign), the TS observer, or the measured error fed back as it is.
-    fn runtime(&self, case: Case, model_delay: usize, first: Pose, age: f64) -> Runtime {
+    fn runtime(&self, case: Case, control_period: f64, first: Pose, age: f64) -> Runtime {
         let (estimator, gain) = match case {
             Case::Ideal | Case::RawDelayed => (Estimator::Direct, None),
             Case::TsObserver => (Estimator::TsObserver, None),
@@ -256,12 +270,13 @@ impl Loop<'_> {
         };
         let config = RuntimeConfig {
             controller: self.controller.clone(),
-            control_period: self.dt,
+            control_period,
             tau: age,
             predictor_gain: gain,
             sigma_squared: self.sigma_squared,
             estimator,
         };
-        Runtime::simulated(config, model_delay, Measurement { pose: first, age }, &self.references[0])
+        let delay_periods = (age / control_period).ceil() as usize;
+        Runtime::simulated(config, delay_periods, Measurement { pose: first, age }, &self.references[0])
     }
 }

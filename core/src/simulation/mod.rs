@@ -3,6 +3,7 @@
 
 pub(crate) mod cases;
 pub(crate) mod metrics;
+pub(crate) mod robot;
 pub(crate) mod verdict;
 
 use crate::controller::{PdcController, Pose, PredictorObserver, PredictorSign, Reference};
@@ -89,6 +90,11 @@ pub struct SimulationSettings {
     pub slow_down_to_fit: bool,
     #[serde(default = "all_cases")]
     pub cases: Vec<Case>,
+    /// The robot to simulate: its control period (commands held over it, the plant integrated
+    /// at `step`), its wheel servos' lag and wheel-speed limit; the ideal case stays the
+    /// certificate's kinematic loop. Absent: the ideal kinematic unicycle commanded every step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<robot::Robot>,
 }
 
 impl Default for SimulationSettings {
@@ -100,6 +106,7 @@ impl Default for SimulationSettings {
             predictor_sign: PredictorSign::default(),
             slow_down_to_fit: false,
             cases: all_cases(),
+            robot: None,
         }
     }
 }
@@ -162,6 +169,17 @@ pub struct SimulationReport {
     /// A table's verification: the reference it ran on and how it was fitted to the polytope.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reference: Option<crate::trajectory::ReferenceChoice>,
+    /// The robot simulated (absent: the ideal kinematic unicycle, commanded every `step`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<robot::Robot>,
+}
+
+impl SimulationReport {
+    /// The control period the runs were simulated with: the robot's, else every step. A
+    /// robot's runtime refuses a table verified for another.
+    pub fn control_period(&self) -> f64 {
+        self.robot.map_or(self.step, |r| r.control_period)
+    }
 }
 
 /// Metrics keyed by case, e.g. `predictor.rms_position_error`; only the cases simulated.
@@ -234,6 +252,9 @@ fn check_settings(s: &SimulationSettings) -> Result<(), InputError> {
     }
     if s.cases.is_empty() {
         return Err(InputError::new("simulation.cases", "must name at least one case"));
+    }
+    if let Some(robot) = &s.robot {
+        robot.check("simulation.robot", s.step)?;
     }
     distinct_cases(&s.cases)
 }
@@ -521,6 +542,7 @@ impl Plan {
             error_box: self.spec.error_box.bounds(),
             lyapunov: self.lyapunov,
             trace_every: (self.references.len() / run.trace_points.max(1)).max(1),
+            robot: self.settings.robot,
         }
     }
 
@@ -541,6 +563,7 @@ impl Plan {
             cases,
             scenarios: None,
             reference: None,
+            robot: self.settings.robot,
         }
     }
 }
