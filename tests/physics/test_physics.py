@@ -619,8 +619,9 @@ def physics(args, work, wall):
         # (no noise) must agree to rounding, the noisy predictor within the factor (another draw).
         vi = (verification.get("ideal") or {}).get("rms_position_error_tracking")
         hi = plain["ideal"]["rms_position_error_tracking"]
-        check("this loop on the verification's unicycle reproduces its ideal case", vi is not None and hi is not None
-              and abs(hi - vi) <= 1e-6 * vi, f"{num(hi).strip()} mm against {num(vi).strip()} mm")
+        same = vi is not None and hi is not None and abs(hi - vi) <= 1e-6 * vi
+        check("this loop on the verification's unicycle reproduces its ideal case", same,
+              f"{hi * 1e3:.9f} mm against {vi * 1e3:.9f} mm" if vi and hi else "no tracking phase")
         vp = (verification.get("predictor") or {}).get("rms_position_error_tracking")
         hp = ratio(plain["predictor"]["rms_position_error_tracking"], vp)
         check(f"this loop on the verification's unicycle reproduces its predictor case within x{AGREEMENT_FACTOR}",
@@ -655,9 +656,10 @@ def physics(args, work, wall):
 
     h = heavy_runs["predictor"]
     stays = h["diverged_at"] is None and h["time_outside_error_box"] == 0.0
+    heavier = show(ratio(h["rms_position_error_tracking"], p["rms_position_error_tracking"]))
     print(f"physics: heavier, slower robot ({HEAVIER} x mass, {SLOWER} x time constant), predictor: tracking RMS "
-          f"{fmt(h['rms_position_error_tracking']).strip()} ({show(ratio(h['rms_position_error_tracking'], p['rms_position_error_tracking']))}"
-          f" x the default robot's), max error {fmt(h['max_position_error']).strip()}, "
+          f"{fmt(h['rms_position_error_tracking']).strip()} ({heavier} x the default robot's), "
+          f"max error {fmt(h['max_position_error']).strip()}, "
           f"{h['time_outside_error_box']:.2f} s outside the error box ({'stays in it' if stays else 'leaves it'}), "
           f"max |u_B| {h['max_feedback_input']:.3f} against sqrt(sigma^2) {math.sqrt(sigma2):.3f} "
           f"(margin x{math.sqrt(sigma2) / max(h['max_feedback_input'], 1e-300):.2f}), "
