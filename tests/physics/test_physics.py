@@ -3,8 +3,7 @@
 
 Starts `pdc-gains serve` on 127.0.0.1:0 (temporary data dir and token, stopped at the end), asks
 it for the paper-feasible table (fixtures/paper-feasible/request.json) with the default robot
-part (`"robot": {}`), or, where the service does not know that field yet, for the same request
-verified at the robot's 10 ms control period (`"simulation": {"step": 0.01}`). Fetches the table
+part (`"simulation": {"robot": {}}`: 10 ms control period, 30 ms wheel servos). Fetches the table
 (the JWS and the document) and its C header, compiles the C runtime (examples/c/pdc_controller.c)
 with that header and tests/physics/pdc_shim.c into a shared library, loads it with ctypes and
 checks that the numbers it was compiled with are the signed payload's, bit for bit (the JWS
@@ -41,11 +40,8 @@ Asserted: the library's numbers are the signed table's; the runtime accepts the 
 (pdc_runtime_init, in every loop); the reference replays the verification's; the servo's time
 constants are 25 to 35 ms (the heavy robot's twice the default's); the harness checks above (for
 a table without a robot part); the predictor's MuJoCo run tracks (reaches the tracking phase
-inside the divergence bound); and, only for a table with a robot part, that its predictor
-tracking RMS and the verification's agree within a factor of 1.5. A table without one is
-verified on the ideal unicycle (no actuator lag), whose RMS the robot cannot be expected to
-meet: the output says "robot part missing: comparison not asserted". The whole run must take at
-most 120 s.
+inside the divergence bound); the table records its robot part; and its predictor tracking RMS
+and the verification's agree within a factor of 1.5. The whole run must take at most 120 s.
 
 Usage: test_physics.py --bin target/debug/pdc-gains [--keep DIR]. Prints "physics: N passed, N
 failed" last; exit 0 only when nothing failed.
@@ -162,17 +158,12 @@ class Service:
 
 
 def get_table(service):
-    """The paper-feasible table with the default robot part, or at a 10 ms step without it."""
+    """The paper-feasible table with the default robot part (`simulation.robot`)."""
     with open(REQUEST) as f:
         request = json.load(f)
     started = time.monotonic()
-    status, body = service.request("POST", "/v1/gain-tables", dict(request, robot={}))
-    how = 'fixtures/paper-feasible/request.json with "robot": {}'
-    if status == 422 and json.loads(body).get("field") == "robot":
-        print(f"physics: the service refuses the robot part ({json.loads(body).get('detail')}); asking "
-              'without it, verified at "simulation": {"step": 0.01}', flush=True)
-        status, body = service.request("POST", "/v1/gain-tables", dict(request, simulation={"step": 0.01}))
-        how = 'fixtures/paper-feasible/request.json with "simulation": {"step": 0.01} (no robot part)'
+    status, body = service.request("POST", "/v1/gain-tables", dict(request, simulation={"robot": {}}))
+    how = 'fixtures/paper-feasible/request.json with "simulation": {"robot": {}}'
     if status not in (200, 201):
         raise RuntimeError(f"POST /v1/gain-tables answered {status}: {body[:2000]!r}")
     made = json.loads(body)
@@ -647,12 +638,10 @@ def physics(args, work, wall):
     statement = (f"MuJoCo {fmt(p['rms_position_error_tracking']).strip()} against the verification's "
                  f"{fmt(v).strip()} (ratio {show(r)}, within x{AGREEMENT_FACTOR}: "
                  f"{'yes' if r is not None and 1 / AGREEMENT_FACTOR <= r <= AGREEMENT_FACTOR else 'no'})")
-    if part is not None:
-        check(f"predictor tracking RMS agrees with the verification's within a factor of {AGREEMENT_FACTOR}",
-              r is not None and 1 / AGREEMENT_FACTOR <= r <= AGREEMENT_FACTOR, statement)
-    else:
-        print(f"physics: robot part missing: comparison not asserted ({statement}; the verification "
-              "simulated the ideal unicycle, without the actuator lag)")
+    check("the table records the robot it was verified for (verification.robot)", part is not None,
+          json.dumps(part) if part is not None else "no robot part in the table")
+    check(f"predictor tracking RMS agrees with the verification's within a factor of {AGREEMENT_FACTOR}",
+          r is not None and 1 / AGREEMENT_FACTOR <= r <= AGREEMENT_FACTOR, statement)
 
     h = heavy_runs["predictor"]
     stays = h["diverged_at"] is None and h["time_outside_error_box"] == 0.0
