@@ -3,7 +3,7 @@
 //! which a robot with motors is not: on a 6.5 kg robot with 30 ms wheel servos at 100 Hz the
 //! predictor's tracking error was 35-70 times the ideal plant's.
 
-use crate::input::{positive, InputError};
+use crate::input::{non_negative, positive, InputError};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
@@ -73,13 +73,7 @@ impl Robot {
                 format!("must be a whole number of integration steps (simulation.step = {step} s), got {steps} steps"),
             ));
         }
-        let lag = self.actuator_time_constant;
-        if !(lag.is_finite() && lag >= 0.0) {
-            return Err(InputError::new(
-                field("actuator_time_constant"),
-                "must be a non-negative number (s)",
-            ));
-        }
+        non_negative(&field("actuator_time_constant"), self.actuator_time_constant)?;
         positive(&field("track_width"), self.track_width)?;
         positive(&field("wheel_radius"), self.wheel_radius)?;
         if let Some(limit) = self.wheel_speed_limit {
@@ -130,7 +124,9 @@ impl Actuators {
             return c;
         }
         let decay = (-h / t).exp();
-        let mean = c + (self.u - c) * (t / h * (1.0 - decay));
+        // 1 - e^(-h/T) by exp_m1: exact to rounding for a slow servo (h/T near 0), where the
+        // difference of two numbers near 1 would lose its digits.
+        let mean = c + (self.u - c) * (t / h * -(-h / t).exp_m1());
         self.u = c + (self.u - c) * decay;
         mean
     }
