@@ -9,7 +9,9 @@
 //! nudged below a margin by less than f64 noise fails. The guarantee (what the proof covers) is
 //! stated again from the same numbers and the table's published one re-proven (`guarantee`); a
 //! robot that needs a proven start also requires its initial error covered (`coverage`, with
-//! [`Policy::require_covered`]). Finally `not_after` is compared with `now`.
+//! [`Policy::require_covered`]). The predictor observer is re-checked from the table's gain and
+//! delay (`predictor`): `0 < l tau < pi/2`, its published analysis and rightmost root, and that
+//! they are the ones its specification prescribes. Finally `not_after` is compared with `now`.
 //! The table is accepted only when every check holds.
 
 use crate::certificate::exact::{prove_exact, ExactClaim};
@@ -380,6 +382,7 @@ fn run(
     report.not_after = table.not_after.clone();
     checks.add("payload", true, "a gain table");
     check_identity(&table, checks);
+    check_predictor(&table, checks);
     check_certificate(&table, policy, checks, report);
     check_expiry(&table, now, policy.allow_expired, checks);
 }
@@ -405,6 +408,188 @@ fn check_identity(table: &GainTable, checks: &mut Checks) {
             Err(e) => format!("the specification does not parse: {e}"),
         },
     );
+}
+
+/// Relative residual a published rightmost root may leave in `s + l e^(-s tau) = 0`, against the
+/// size of its terms `|s| + |l e^(-s tau)|`. The service solves for the root to about 1e-15
+/// relative (Halley on Lambert W) and publishes it in shortest round-trip form, so its residual
+/// is rounding, ~1e-16 of the terms; at the double root of the default gain (`l tau = 1/e`) the
+/// root itself is only accurate to ~1e-8 but the residual is quadratic in that error (the
+/// derivative vanishes there), still ~1e-16. 1e-9 leaves six orders of room for the robot's own
+/// `exp`, and refuses a root moved by more than about 1e-9 of its size (3e-5 at the double root).
+const ROOT_RESIDUAL: f64 = 1e-9;
+
+/// How far below -1 the real part of `s tau` may lie at the double root `l tau = 1/e`, where
+/// the principal branch (W0) meets the next real one (W-1) at `s tau = -1` and a computed root is
+/// accurate to ~1e-8 either side of it.
+const BRANCH_SLACK: f64 = 1e-6;
+
+fn or_null(x: Option<f64>) -> String {
+    x.map_or("null".to_string(), |x| x.to_string())
+}
+
+/// The predictor observer re-checked from the table's published numbers, never from its `stable`
+/// flag: each axis' estimation error obeys `phi' = -l phi(t - tau)`, which decays exactly when
+/// `0 < l tau < pi/2` (decided on the published f64 `l` and `tau`; with no delay, when l > 0). A
+/// delay needs a gain. The published analysis must be that of this gain and delay (`l tau`, the
+/// flag, `pi/(2 l)`), and its rightmost root a root of `s + l e^(-s tau) = 0` (within
+/// [`ROOT_RESIDUAL`]) on the principal branch (`|Im s tau| < pi`, `Re s tau >= -1`: the rightmost
+/// of all roots) with `Re s < 0`. The gain and delay a robot runs must be those its
+/// specification (hashed into the id) prescribes: `delay.predictor_gain`, else `1/(e tau)`, none
+/// at tau = 0.
+fn check_predictor(table: &GainTable, checks: &mut Checks) {
+    use crate::predictor::GainSource;
+    use nalgebra::Complex;
+    use std::f64::consts::{E, FRAC_PI_2, PI};
+    let p = &table.predictor;
+    let a = &p.analysis;
+    let tau = p.tau;
+    let mut failed: Vec<String> = Vec::new();
+    let tau_valid = tau.is_finite() && tau >= 0.0;
+    if !tau_valid {
+        failed.push(format!("tau = {tau} s is not a finite delay >= 0"));
+    }
+    let mut stable_now = None;
+    match p.gain {
+        None if tau > 0.0 => failed.push(format!(
+            "no gain for the delay tau = {tau} s > 0: no predictor would compensate the delayed measurements"
+        )),
+        None => {
+            stable_now = Some(true);
+            let published = [
+                a.gain_delay_product,
+                a.decay_rate,
+                a.largest_tolerated_delay,
+                a.rightmost_root.map(|r| r.re),
+            ];
+            if published.iter().any(Option::is_some) {
+                failed.push(
+                    "no gain, yet an analysis of one (l tau, root, decay, tolerated delay) is published"
+                        .into(),
+                );
+            }
+        }
+        Some(l) => {
+            let lt = l * tau;
+            let stable = if tau > 0.0 { 0.0 < lt && lt < FRAC_PI_2 } else { tau == 0.0 && l > 0.0 };
+            stable_now = Some(stable);
+            let below_pi_2 = lt < FRAC_PI_2;
+            if tau == 0.0 && !stable {
+                failed.push(format!("l = {l} is not above 0: with no delay phi' = -l phi does not decay"));
+            } else if tau_valid && !below_pi_2 {
+                failed.push(format!(
+                    "l tau = {lt} >= pi/2 (l = {l} 1/s, tau = {tau} s): the delayed loop phi' = -l phi(t - tau) is unstable (stable gains are below pi/(2 tau) = {})",
+                    FRAC_PI_2 / tau
+                ));
+            } else if tau_valid && !stable {
+                failed.push(format!(
+                    "l tau = {lt} is not above 0 (l = {l} 1/s, tau = {tau} s): the loop phi' = -l phi(t - tau) does not decay"
+                ));
+            }
+            if a.gain_delay_product != Some(lt) {
+                failed.push(format!(
+                    "gain_delay_product {} is not l tau = {lt}",
+                    or_null(a.gain_delay_product)
+                ));
+            }
+            let tolerated = (l > 0.0).then(|| FRAC_PI_2 / l);
+            if a.largest_tolerated_delay != tolerated {
+                failed.push(format!(
+                    "largest_tolerated_delay {} is not pi/(2 l) = {}",
+                    or_null(a.largest_tolerated_delay),
+                    or_null(tolerated)
+                ));
+            }
+            match a.rightmost_root {
+                None => failed.push(format!("no rightmost root is published for the gain l = {l}")),
+                Some(root) => {
+                    let s = Complex::new(root.re, root.im);
+                    let delayed = (-s * tau).exp() * l;
+                    let (residual, size) = ((s + delayed).norm(), s.norm() + delayed.norm());
+                    let solves = residual <= ROOT_RESIDUAL * size;
+                    if !solves {
+                        failed.push(format!(
+                            "the rightmost root {:?} {:+?}i does not solve s + l e^(-s tau) = 0: residual {:.2e} of its terms' size, above {ROOT_RESIDUAL:e}",
+                            root.re,
+                            root.im,
+                            residual / size
+                        ));
+                    }
+                    let w = s * tau;
+                    let principal = w.im.abs() < PI && w.re >= -1.0 - BRANCH_SLACK;
+                    if !principal {
+                        failed.push(format!(
+                            "the published root is not the rightmost: s tau = {:?} {:+?}i is off the principal branch (|Im| < pi, Re >= -1)",
+                            w.re, w.im
+                        ));
+                    }
+                    let decays = root.re < 0.0;
+                    if !decays {
+                        failed.push(format!(
+                            "the rightmost root has Re(s) = {} >= 0: the estimation error does not decay",
+                            root.re
+                        ));
+                    }
+                    if a.decay_rate != Some(-root.re) {
+                        failed.push(format!(
+                            "decay_rate {} is not -Re(rightmost root) = {}",
+                            or_null(a.decay_rate),
+                            -root.re
+                        ));
+                    }
+                }
+            }
+        }
+    }
+    if let Some(stable) = stable_now.filter(|s| *s != a.stable) {
+        failed.push(format!("the table says stable = {}, the published l and tau give {stable}", a.stable));
+    }
+    if a.tau != tau || a.gain != p.gain {
+        failed.push(format!(
+            "the analysis is of tau = {} s and gain {}, the predictor runs tau = {tau} s and gain {}",
+            a.tau,
+            or_null(a.gain),
+            or_null(p.gain)
+        ));
+    }
+    // What the specification, hashed into the id, prescribes.
+    let delay = &table.specification.specification.delay;
+    let (gain, source) = match (delay.predictor_gain, delay.tau > 0.0) {
+        (Some(l), _) => (Some(l), GainSource::Given),
+        (None, true) => (Some(1.0 / (E * delay.tau)), GainSource::FastestDecay),
+        (None, false) => (None, GainSource::NoDelay),
+    };
+    if tau != delay.tau || p.gain != gain {
+        failed.push(format!(
+            "the predictor runs tau = {tau} s and gain {}, the specification prescribes tau = {} s and gain {} (delay.predictor_gain, else 1/(e tau), none at tau = 0)",
+            or_null(p.gain),
+            delay.tau,
+            or_null(gain)
+        ));
+    }
+    if a.gain_source != source {
+        let name = |g: GainSource| serde_json::to_string(&g).unwrap_or_default();
+        failed.push(format!(
+            "gain_source {} is not the specification's {}",
+            name(a.gain_source),
+            name(source)
+        ));
+    }
+    let holds = failed.is_empty();
+    let detail = if holds {
+        match (p.gain, &a.rightmost_root) {
+            (Some(l), Some(root)) => format!(
+                "l tau = {} < pi/2 (l = {l} 1/s, tau = {tau} s): the delayed loop phi' = -l phi(t - tau) is stable, its rightmost root {:?} {:+?}i solves s + l e^(-s tau) = 0",
+                l * tau,
+                root.re,
+                root.im
+            ),
+            _ => "no delay and no gain: no predictor runs".into(),
+        }
+    } else {
+        failed.join("; ")
+    };
+    checks.add("predictor", holds, detail);
 }
 
 /// Lemma 1 + 2 and Lemma 3 re-checked from the table's matrices on the rebuilt polytope.
@@ -617,6 +802,7 @@ mod tests {
     use crate::gain_table::Provenance;
     use crate::pipeline::{make_table, Effort};
     use ed25519_dalek::{Signer, SigningKey};
+    use nalgebra::Complex;
     use std::sync::OnceLock;
 
     const PAPER: &str = include_str!("../../fixtures/paper-feasible/request.json");
@@ -777,6 +963,162 @@ mod tests {
         let other_id = serde_json::json!({"id": "0", "table": table, "jws": jws}).to_string();
         assert!(SignedInput::parse(&other_id).unwrap().mismatch().unwrap().contains("at id (\"0\" unsigned"));
         assert!(SignedInput::parse(&table.to_string()).unwrap_err().contains("no \"jws\""));
+    }
+
+    fn predictor_detail(r: &VerifyReport) -> &str {
+        &r.checks.iter().find(|c| c.name == "predictor").expect("a predictor check").detail
+    }
+
+    fn signed_and_verified(t: &serde_json::Value) -> VerifyReport {
+        let (jws, key) = signed(&t.to_string(), "EdDSA", 1);
+        verify(&jws, &[key], at(NOW), Policy::default())
+    }
+
+    #[test]
+    fn a_fresh_tables_predictor_holds() {
+        let r = signed_and_verified(&serde_json::from_str(table_json()).unwrap());
+        assert!(r.accepted, "{r:?}");
+        let detail = predictor_detail(&r);
+        assert!(detail.starts_with("l tau = 0.36787944117144") && detail.contains("< pi/2"), "{detail}");
+    }
+
+    /// The predictor edited and signed again: the signature, identity and certificates hold (the
+    /// predictor is not in them), the predictor check alone refuses it and says what it found.
+    #[test]
+    fn an_unstable_or_inconsistent_predictor_is_refused_even_when_signed() {
+        use serde_json::{json, Value};
+        let table: Value = serde_json::from_str(table_json()).unwrap();
+        let tau = table["predictor"]["tau"].as_f64().unwrap();
+        let l = 1.62 / tau;
+        let lt = l * tau;
+        let unstable = crate::predictor::analyze(tau, Some(l));
+        assert!(!unstable.stable && unstable.rightmost_root.unwrap().re > 0.0);
+        // A root of s + l e^(-s tau) = 0 on a branch left of the rightmost (Im s tau near 7.46).
+        let l0 = table["predictor"]["gain"].as_f64().unwrap();
+        let mut other = Complex::new(-20.0 / tau, 8.0 / tau);
+        for _ in 0..100 {
+            let e = (-other * tau).exp();
+            other -= (other + e * l0) / (Complex::new(1.0, 0.0) - e * (l0 * tau));
+        }
+        assert!((other * tau).im > std::f64::consts::PI && other.re < 0.0, "{other}");
+        type Edit = Box<dyn Fn(&mut Value)>;
+        let cases: Vec<(&str, Edit, Vec<String>)> = vec![
+            (
+                "gain raised, analysis as published",
+                Box::new(move |t| {
+                    t["predictor"]["gain"] = json!(l);
+                    t["predictor"]["analysis"]["gain"] = json!(l);
+                }),
+                vec![
+                    format!("l tau = {lt} >= pi/2 (l = {l} 1/s, tau = {tau} s): the delayed loop phi' = -l phi(t - tau) is unstable"),
+                    "gain_delay_product 0.36787944117144".into(),
+                    "does not solve s + l e^(-s tau) = 0".into(),
+                    "the table says stable = true, the published l and tau give false".into(),
+                ],
+            ),
+            (
+                "gain raised, analysis that of the raised gain",
+                Box::new(move |t| {
+                    t["predictor"]["gain"] = json!(l);
+                    t["predictor"]["analysis"] = serde_json::to_value(&unstable).unwrap();
+                }),
+                vec![
+                    format!("l tau = {lt} >= pi/2"),
+                    "the rightmost root has Re(s) = ".into(),
+                    "the specification prescribes tau = 0.132 s and gain 2.78696546342".into(),
+                ],
+            ),
+            (
+                "stable flipped",
+                Box::new(|t| t["predictor"]["analysis"]["stable"] = json!(false)),
+                vec!["the table says stable = false, the published l and tau give true".into()],
+            ),
+            (
+                "gain removed",
+                Box::new(|t| t["predictor"]["gain"] = Value::Null),
+                vec!["no gain for the delay tau = 0.132 s > 0: no predictor would compensate".into()],
+            ),
+            (
+                "gain and its analysis removed",
+                Box::new(|t| {
+                    t["predictor"]["gain"] = Value::Null;
+                    let a = &mut t["predictor"]["analysis"];
+                    for k in ["gain", "gain_delay_product", "rightmost_root", "decay_rate", "largest_tolerated_delay"] {
+                        a[k] = Value::Null;
+                    }
+                    a["gain_source"] = json!("no_delay");
+                }),
+                vec!["no gain for the delay tau = 0.132 s > 0".into()],
+            ),
+            (
+                "negative delay",
+                Box::new(|t| {
+                    t["predictor"]["tau"] = json!(-0.132);
+                    t["predictor"]["analysis"]["tau"] = json!(-0.132);
+                }),
+                vec!["tau = -0.132 s is not a finite delay >= 0".into()],
+            ),
+            (
+                "root moved",
+                Box::new(|t| {
+                    let re = t["predictor"]["analysis"]["rightmost_root"]["re"].as_f64().unwrap();
+                    t["predictor"]["analysis"]["rightmost_root"]["re"] = json!(re * 1.001);
+                    t["predictor"]["analysis"]["decay_rate"] = json!(-re * 1.001);
+                }),
+                vec!["the rightmost root -7.58".into(), "does not solve s + l e^(-s tau) = 0".into()],
+            ),
+            (
+                "a root that is not the rightmost",
+                Box::new(move |t| {
+                    t["predictor"]["analysis"]["rightmost_root"] = json!({"re": other.re, "im": other.im});
+                    t["predictor"]["analysis"]["decay_rate"] = json!(-other.re);
+                }),
+                vec!["the published root is not the rightmost: s tau = -3.088".into()],
+            ),
+        ];
+        for (name, edit, expected) in cases {
+            let mut t = table.clone();
+            edit(&mut t);
+            let r = signed_and_verified(&t);
+            assert_eq!(failed(&r), ["predictor"], "{name}: {r:?}");
+            let detail = predictor_detail(&r);
+            assert!(detail.starts_with(&expected[0]), "{name}: {detail}");
+            for e in &expected {
+                assert!(detail.contains(e.as_str()), "{name}: {e:?} in {detail}");
+            }
+            assert!(r.reasons[0].starts_with("predictor: "), "{name}: {:?}", r.reasons);
+        }
+    }
+
+    /// With no delay the specification may still give a gain: the loop phi' = -l phi then
+    /// decays for l > 0 (root -l), and the table the service makes of it holds.
+    #[test]
+    fn without_delay_a_given_gain_or_none_holds() {
+        use crate::gain_table::Predictor;
+        let table: GainTable = serde_json::from_str(table_json()).unwrap();
+        let with = |gain: Option<f64>| {
+            let mut t = table.clone();
+            t.specification.specification.delay.tau = 0.0;
+            t.specification.specification.delay.predictor_gain = gain;
+            t.predictor = Predictor::from_spec(&t.specification.specification);
+            t
+        };
+        let check = |t: &GainTable| {
+            let mut checks = Checks(Vec::new());
+            check_predictor(t, &mut checks);
+            checks.0.pop().unwrap()
+        };
+        for gain in [None, Some(2.0)] {
+            let c = check(&with(gain));
+            assert!(c.holds, "{gain:?}: {c:?}");
+        }
+        let mut t = with(Some(2.0));
+        t.specification.specification.delay.predictor_gain = None;
+        let c = check(&t);
+        assert!(
+            !c.holds && c.detail.contains("the specification prescribes tau = 0 s and gain null"),
+            "{c:?}"
+        );
     }
 
     /// The Python reference client on `jws` with the pinned `key`: (exit code, its JSON answer).
