@@ -4,7 +4,9 @@
 At start-up a robot fetches its profile's table as a compact JWS
 (GET /v1/profiles/{name}/gain-table, Accept: application/jose), verifies it against the JWKS file
 shipped with the robot (pinned keys, looked up by the header's kid; the service's JWKS is never
-trusted at run time), proves the certificate again from the table's own numbers in exact rational
+trusted at run time), re-checks the predictor observer (0 < l tau < pi/2 from the published gain
+and delay, the rightmost root of s + l e^(-s tau) = 0, and that both are the specification's; see
+check_predictor), proves the certificate again from the table's own numbers in exact rational
 arithmetic (every LMI of Lemmas 1-3 with its margin), refuses an expired table, and only then
 evaluates the PDC law. With --require-covered it also refuses a table whose proof does not
 cover the requested initial error (see below). Only PyPI packages: requests and cryptography. POSIX only: the deadline
@@ -68,6 +70,7 @@ The memberships and the law are exactly those of core/src/controller.rs:
 import argparse
 import base64
 import calendar
+import cmath
 import datetime
 import json
 import math
@@ -184,6 +187,129 @@ def check_expiry(table, allow_expired, now=None):
         raise Rejected(f"expiry: not_after {not_after!r} is not RFC 3339 ({e})")
     if now > limit and not allow_expired:
         raise Rejected(f"expiry: expired at {not_after} (now {now.isoformat()})")
+
+
+# --- the predictor observer's delay condition ------------------------------------------------
+#
+# Each axis' estimation error obeys phi' = -l phi(t - tau), which decays exactly when
+# 0 < l tau < pi/2 (with no delay: when l > 0), decided on the published f64 l and tau. The
+# analysis the table publishes must be that of its gain and delay, and its rightmost root must
+# solve s + l e^(-s tau) = 0, relative to its terms' size within ROOT_RESIDUAL (the service solves
+# it to ~1e-15 relative and publishes it round-trip, so the residual is rounding; at the double
+# root of the default gain, l tau = 1/e, the root is only accurate to ~1e-8, but the residual is
+# quadratic in that error), lie on the principal branch (|Im s tau| < pi, Re s tau >= -1: the
+# rightmost of all roots; BRANCH_SLACK below -1 at that double root, where two branches meet) and
+# have Re s < 0. The gain and delay run must be the specification's: delay.predictor_gain, else
+# 1/(e tau), none at tau = 0 (as core/src/offline_verify.rs's `predictor` check does it).
+
+ROOT_RESIDUAL = 1e-9
+BRANCH_SLACK = 1e-6
+
+
+def real_or_none(v, what):
+    """A JSON number as a float, or None for null; anything else is refused."""
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise Rejected(f"predictor: {what} = {v!r} is not a finite number or null")
+    return float(v)
+
+
+def shown(v):
+    return "null" if v is None else repr(v)
+
+
+def check_predictor(table):
+    p = table["predictor"]
+    a = p.get("analysis") if isinstance(p, dict) else None
+    if not isinstance(a, dict):
+        raise Rejected("predictor: the table's predictor and its analysis must be JSON objects")
+    tau = real_or_none(p["tau"], "predictor.tau")
+    l = real_or_none(p["gain"], "predictor.gain")
+    failed = []
+    if tau is None or tau < 0:
+        failed.append(f"tau = {shown(tau)} s is not a finite delay >= 0")
+        tau = math.nan
+    stable_now = None
+    product = real_or_none(a.get("gain_delay_product"), "gain_delay_product")
+    tolerated = real_or_none(a.get("largest_tolerated_delay"), "largest_tolerated_delay")
+    decay = real_or_none(a.get("decay_rate"), "decay_rate")
+    root = a.get("rightmost_root")
+    if root is not None:
+        parts = [real_or_none(root.get(k), f"rightmost_root.{k}") for k in ("re", "im")] \
+            if isinstance(root, dict) else [None]
+        if None in parts:
+            raise Rejected(f"predictor: rightmost_root = {json.dumps(root)} is not {{\"re\", \"im\"}} numbers")
+        root = complex(*parts)
+    if l is None and tau > 0:
+        failed.append(f"no gain for the delay tau = {tau!r} s > 0: no predictor would compensate the "
+                      f"delayed measurements")
+    elif l is None:
+        stable_now = True
+        if any(v is not None for v in (product, tolerated, decay, root)):
+            failed.append("no gain, yet an analysis of one (l tau, root, decay, tolerated delay) is published")
+    else:
+        lt = l * tau
+        stable = (0 < lt < math.pi / 2) if tau > 0 else (tau == 0 and l > 0)
+        stable_now = stable
+        if tau == 0 and not stable:
+            failed.append(f"l = {l!r} is not above 0: with no delay phi' = -l phi does not decay")
+        elif tau >= 0 and not lt < math.pi / 2:
+            failed.append(f"l tau = {lt!r} >= pi/2 (l = {l!r} 1/s, tau = {tau!r} s): the delayed loop "
+                          f"phi' = -l phi(t - tau) is unstable (stable gains are below pi/(2 tau) = "
+                          f"{math.pi / 2 / tau!r})")
+        elif tau >= 0 and not stable:
+            failed.append(f"l tau = {lt!r} is not above 0 (l = {l!r} 1/s, tau = {tau!r} s): the loop "
+                          f"phi' = -l phi(t - tau) does not decay")
+        if product != lt:
+            failed.append(f"gain_delay_product {shown(product)} is not l tau = {lt!r}")
+        expected = math.pi / 2 / l if l > 0 else None
+        if tolerated != expected:
+            failed.append(f"largest_tolerated_delay {shown(tolerated)} is not pi/(2 l) = {shown(expected)}")
+        if root is None:
+            failed.append(f"no rightmost root is published for the gain l = {l!r}")
+        else:
+            delayed = l * cmath.exp(-root * tau) if math.isfinite(tau) else complex(math.nan)
+            residual, size = abs(root + delayed), abs(root) + abs(delayed)
+            if not residual <= ROOT_RESIDUAL * size:
+                failed.append(f"the rightmost root {root.real!r} {root.imag:+}i does not solve "
+                              f"s + l e^(-s tau) = 0: residual {residual / size:.2e} of its terms' size, "
+                              f"above {ROOT_RESIDUAL:g}")
+            w = root * tau
+            if not (abs(w.imag) < math.pi and w.real >= -1 - BRANCH_SLACK):
+                failed.append(f"the published root is not the rightmost: s tau = {w.real!r} {w.imag:+}i is off "
+                              f"the principal branch (|Im| < pi, Re >= -1)")
+            if not root.real < 0:
+                failed.append(f"the rightmost root has Re(s) = {root.real!r} >= 0: the estimation error does "
+                              f"not decay")
+            if decay != -root.real:
+                failed.append(f"decay_rate {shown(decay)} is not -Re(rightmost root) = {-root.real!r}")
+    if stable_now is not None and a.get("stable") is not stable_now:
+        failed.append(f"the table says stable = {json.dumps(a.get('stable'))}, the published l and tau give "
+                      f"{json.dumps(stable_now)}")
+    a_tau = real_or_none(a.get("tau"), "analysis.tau")
+    a_gain = real_or_none(a.get("gain"), "analysis.gain")
+    if a_tau != p["tau"] or a_gain != l:
+        failed.append(f"the analysis is of tau = {shown(a_tau)} s and gain {shown(a_gain)}, the predictor "
+                      f"runs tau = {shown(p['tau'])} s and gain {shown(l)}")
+    delay = table["specification"]["delay"]
+    spec_tau = real_or_none(delay["tau"], "specification.delay.tau")
+    given = real_or_none(delay.get("predictor_gain"), "specification.delay.predictor_gain")
+    if given is not None:
+        gain, source = given, "given"
+    elif spec_tau is not None and spec_tau > 0:
+        gain, source = 1 / (math.e * spec_tau), "fastest_decay"
+    else:
+        gain, source = None, "no_delay"
+    if p["tau"] != spec_tau or l != gain:
+        failed.append(f"the predictor runs tau = {shown(p['tau'])} s and gain {shown(l)}, the specification "
+                      f"prescribes tau = {shown(spec_tau)} s and gain {shown(gain)} (delay.predictor_gain, "
+                      f"else 1/(e tau), none at tau = 0)")
+    if a.get("gain_source") != source:
+        failed.append(f"gain_source {json.dumps(a.get('gain_source'))} is not the specification's "
+                      f"{json.dumps(source)}")
+    if failed:
+        raise Rejected("predictor: " + "; ".join(failed))
 
 
 # --- the certificate, proven again in exact arithmetic --------------------------------------
@@ -408,6 +534,7 @@ def verified_table(token, keys, allow_expired, require_covered=False):
     if not isinstance(table, dict) or not isinstance(table.get("id"), str):
         raise Rejected("payload: not a gain table (a JSON object with a string id)")
     try:
+        check_predictor(table)
         check_certificate(table)
         if require_covered:
             check_coverage(table)
