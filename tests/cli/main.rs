@@ -11,6 +11,7 @@ mod guarantee;
 mod independent_certificate;
 mod lmi_only;
 mod paper_case;
+mod predictor_check;
 mod readme;
 mod refutation;
 mod request;
