@@ -99,6 +99,11 @@ pub(crate) fn lambert_w0(z: Complex<f64>) -> Complex<f64> {
         return z;
     }
     let branch = z * E + 1.0;
+    if branch == Complex::new(0.0, 0.0) {
+        // The branch point itself, W(-1/e) = -1, where Halley's step divides by W + 1 = 0: the
+        // default gain l = 1/(e tau) lands exactly here for tau = 0.03, 0.05, 0.1, 0.2, ...
+        return Complex::new(-1.0, 0.0);
+    }
     let mut w = if branch.norm() < 0.5 {
         let p = (branch * 2.0).sqrt();
         p - 1.0 - p * p / 3.0 + p * p * p * (11.0 / 72.0)
@@ -156,6 +161,19 @@ mod tests {
                     assert!(s.re <= best.re + 1e-9, "found {s} right of {best}");
                 }
             }
+        }
+    }
+
+    /// The default gain puts -l tau at -1/e, where W has its branch point: for delays whose
+    /// product with 1/(e tau) rounds to exactly that, the root must still be the double root
+    /// -1/tau, not NaN.
+    #[test]
+    fn the_default_gain_finds_its_double_root_for_every_delay() {
+        for tau in [0.03, 0.05, 0.1, 0.132, 0.2, 0.5, 1.0, 2.0] {
+            let a = analyze(tau, None);
+            let root = a.rightmost_root.unwrap();
+            assert!(root.re.is_finite() && root.im.is_finite(), "tau {tau}: {root:?}");
+            assert!((root.re * tau + 1.0).abs() < 1e-6 && root.im.abs() < 1e-6, "tau {tau}: {root:?}");
         }
     }
 
