@@ -69,7 +69,9 @@ pub use synthesis::{
 };
 pub use table::frontier_request::FrontierRequest;
 pub use table::gain_table::{is_table_id, table_id, GainTable, Provenance, SolverInfo};
-pub use table::pipeline::{make_table, simulate, Effort, FailedVerification, Refusal, VerifiedTable};
+pub use table::pipeline::{
+    make_table, report_of, simulate, Effort, FailedVerification, Refusal, VerifiedTable,
+};
 #[cfg(feature = "openapi")]
 pub use table::specification::TableSpecificationDoc;
 pub use table::specification::{TableSpecification, UnplannedSpecification};

@@ -9,7 +9,7 @@ use super::reports::{self, Coding, Known};
 use super::single_flight::{Lead, Role};
 use super::solver_threads::{admit, Admission, SOLVER_THREADS};
 use super::ApiContext;
-use crate::store::{StoredTable, Svg, Written};
+use crate::store::{StoredTable, Written};
 use axum::extract::State;
 use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -86,13 +86,12 @@ pub(super) async fn load(ctx: &ApiContext, id: &str) -> Result<Arc<CachedTable>,
 }
 
 /// Signs and stores a certified table; an identical concurrent request may have won the race.
-/// The report is compressed here, on the blocking pool, before the write lock is taken.
+/// No report is stored with it: `report.svg` is derived from the table (see [`super::reports`]).
 async fn store_table(
     ctx: &ApiContext,
     writer: &Writer,
     table: GainTable,
     hash: String,
-    report_svg: Option<String>,
 ) -> Result<(Written, StoredTable), ApiError> {
     let table_json = serde_json::to_string(&table).expect("a table serializes");
     let stored = StoredTable {
@@ -105,8 +104,7 @@ async fn store_table(
     let writer = writer.clone();
     let (written, stored) = ctx
         .with_store(move |s| {
-            let report = report_svg.as_deref().map(Svg::compress);
-            let written = s.insert_table(&stored, &hash, report.as_ref(), writer.name())?;
+            let written = s.insert_table(&stored, &hash, None, writer.name())?;
             match written {
                 Written::Created => Ok((written, Some(stored))),
                 Written::Existed => Ok((written, s.table(&stored.id)?)),
@@ -272,9 +270,9 @@ async fn plan_synthesize_and_store(
     // Validation too runs on the solver thread: it plans the verification trajectory (the
     // paper's when none is given: ~6 ms) unless `planned` holds it already.
     let effort = Effort { threads: SOLVER_THREADS };
-    // The report is drawn on the solver thread too, and only for a verified table.
-    let made = move || pdc_core::make_table(request, planned, effort).map(|v| (v.draw_report(), v));
-    let (report_svg, verified) = match admission.run(made).await? {
+    // The report is not drawn here: it is derived from the stored table on demand.
+    let made = move || pdc_core::make_table(request, planned, effort);
+    let verified = match admission.run(made).await? {
         Ok(verified) => verified,
         Err(refusal) => {
             let answer = refused(refusal);
@@ -286,12 +284,6 @@ async fn plan_synthesize_and_store(
             return Err(answer);
         }
     };
-    if report_svg.is_none() {
-        tracing::warn!(
-            limit = pdc_core::plot::MAX_REPORT_BYTES,
-            "no report.svg kept: it could not be drawn within the size limit"
-        );
-    }
     let provenance = Provenance {
         service_version: env!("CARGO_PKG_VERSION").into(),
         solver: SolverInfo::clarabel(),
@@ -301,7 +293,7 @@ async fn plan_synthesize_and_store(
     };
     let table = verified.into_table(provenance);
     let id = table.id.clone();
-    let (written, stored) = store_table(ctx, writer, table, hash, report_svg).await?;
+    let (written, stored) = store_table(ctx, writer, table, hash).await?;
     let cached = ctx.keep_table(&stored)?;
     tracing::info!(%id, created = written == Written::Created, by = writer.name(), "gain table stored");
     Ok(MadeTable { id, table: cached, written })
@@ -504,7 +496,7 @@ pub(super) async fn get_report(
                 response
             }
             // Its length is not known without encoding it: none is sent (RFC 9110, 8.6).
-            Known::Stored => axum::body::Body::new(UnknownLength).into_response(),
+            Known::NotDrawn => axum::body::Body::new(UnknownLength).into_response(),
         }
     } else {
         ctx.reports().get(&ctx, &id, coding).await?.into_response()

@@ -1,40 +1,52 @@
-//! `report.svg` as served: each table's report in each content coding is encoded once and kept
-//! in a bounded cache, so that a client fetching a report costs the service a copy, not an
-//! encoding. Before, every request (a 304 or a HEAD too) decompressed the stored report and
-//! gzipped it again at normal priority: 11-13 ms of CPU each, and 128 anonymous clients slowed a
-//! robot's profile fetch from 1.4 ms to 505 ms and `/readyz` to 1.1 s (issue 22).
+//! `report.svg` as served: derived, not stored. A table's report is drawn from the table alone
+//! ([`pdc_core::report_of`]: its verification run again, deterministic, the same bytes as the
+//! figure drawn when the table was made), on demand, and each coding of it is kept in a bounded
+//! cache, so that a client fetching a report costs the service a copy, not a render. The
+//! database keeps the table only (a paper-case table was 115.6 KiB with its report, issue 26).
 //!
-//! The work for a report not in the cache is bounded and kept below the robots' priority:
-//! - the stored report is read with one store query (on the blocking pool, like a table read);
-//! - the recoding it needs (gzip, or none) runs on a thread of its own at the solver priority
-//!   (`--solver-priority`), [`ENCODERS`] at a time with up to [`QUEUE`] more waiting: a queue,
-//!   but a bounded one; a report that finds no place is refused at once with 503 and
-//!   `Retry-After` rather than piling up;
+//! The validator is known before any work: it follows from the table id, the core's
+//! [`pdc_core::SOURCE_ID`] (a core that could draw another figure gives another tag) and the
+//! coding, so a revalidation is answered 304 without reading or drawing anything.
+//!
+//! The work for a report not in the cache is bounded like any other work:
+//! - [`RENDERS`] report jobs at once (running or waiting); a report that finds no place is
+//!   refused at once with 503 and `Retry-After` rather than piling up;
+//! - each is admitted into the service's solver pool (`--synthesis-workers`,
+//!   `--synthesis-queue`, `--solver-priority`) like a synthesis, and refused with 503 when the
+//!   pool is full;
 //! - identical requests meanwhile wait for that one result (a flood of one report costs one
-//!   encoding), and take no place in the queue.
+//!   render), and take no place in the queue.
 //!
-//! Issue 26 will render reports on demand instead of storing them: the render then takes the
-//! place of the store read and recoding in [`Reports::encode`], behind the same admission.
+//! Tables stored with a report by an older version keep it in the database; it is served when
+//! the report can no longer be derived (a table without a guarantee, or a specification an
+//! older core accepted).
 
 use super::error::ApiError;
-use super::solver_threads::lower_priority;
+use super::solver_threads::run_blocking;
 use super::ApiContext;
 use crate::store::Svg;
 use axum::http::{header, HeaderMap};
 use bytes::Bytes;
+use pdc_core::{Effort, GainTable};
 use std::sync::Arc;
 use tokio::sync::Semaphore;
 
-/// Bytes of encoded reports kept (64 MiB): a paper-case report is about 40 KB in zstd, 86 KB
-/// gzipped and 422 KB plain, so that holds some 600 tables' gzipped reports, or 130 in all three
-/// codings. An encoding evicted is made again on demand.
+/// Bytes of encoded reports kept (64 MiB): a paper-case report is about 60 KB in zstd, 86 KB
+/// gzipped and 436 KB plain, so that holds some 600 tables' gzipped reports, or 110 in all three
+/// codings. An encoding evicted is drawn again on demand.
 pub(super) const CACHE_BYTES: u64 = 64 * 1024 * 1024;
 
-/// Recodings at once: one, so that on two cores one is always left to the robots.
-const ENCODERS: usize = 1;
+/// Report jobs admitted at once, running or waiting for the solver pool (each takes ~0.1 s of
+/// CPU): they never take more than that many of the pool's places.
+const RENDERS: usize = 4;
 
-/// Recodings that may wait for an encoder (each takes ~15 ms of CPU, so the last waits ~0.1 s).
-const QUEUE: usize = 8;
+/// Threads a render runs the verification's scenarios on: two, so that a paper-case report is
+/// drawn in ~0.1 s (on one, 0.17 s). Its solver thread plus one short-lived helper.
+const RENDER_THREADS: usize = 2;
+
+/// The zstd level a report is served at: fast (~3 ms for a paper-case report), since the
+/// encoding is made on demand and kept only in memory.
+const SERVED_ZSTD_LEVEL: i32 = 3;
 
 /// What a refused client is told to wait: the queue drains in a fraction of that.
 const RETRY_AFTER_SECS: u64 = 1;
@@ -70,8 +82,15 @@ impl Coding {
         }
     }
 
-    /// The report in this coding (the recoding, if any, done here: call it on an encoder).
+    /// The report in this coding (the recoding, if any, done here: call it on a solver thread).
     fn encode(self, svg: &Svg) -> std::io::Result<Vec<u8>> {
+        match (self, svg) {
+            (Self::Zstd, Svg::Plain(plain)) => zstd::bulk::compress(plain, SERVED_ZSTD_LEVEL),
+            _ => self.encode_stored(svg),
+        }
+    }
+
+    fn encode_stored(self, svg: &Svg) -> std::io::Result<Vec<u8>> {
         match self {
             Self::Zstd => svg.zstd(),
             Self::Gzip => svg.gzip(),
@@ -80,10 +99,15 @@ impl Coding {
     }
 }
 
-/// One strong validator per representation (RFC 9110, section 8.8.3), from the table id and the
-/// coding alone: a table's report never changes.
+/// One strong validator per representation (RFC 9110, section 8.8.3), from the table id, the
+/// core that draws the report and the coding alone: a table's report never changes while the
+/// core does not.
 pub(super) fn etag(id: &str, coding: Coding) -> String {
-    format!("\"{id}{}\"", coding.content_encoding().map(|e| format!("-{e}")).unwrap_or_default())
+    etag_of(id, pdc_core::SOURCE_ID, coding)
+}
+
+fn etag_of(id: &str, core: &str, coding: Coding) -> String {
+    format!("\"{id}.{core}{}\"", coding.content_encoding().map(|e| format!("-{e}")).unwrap_or_default())
 }
 
 /// Whether `Accept-Encoding` lists `coding` (or `*`) with a non-zero quality (RFC 9110, 12.5.3).
@@ -119,36 +143,35 @@ impl quick_cache::Weighter<(String, Coding), Bytes> for ByBytes {
     }
 }
 
-/// The encoded reports and the admission of their encoding.
+/// The encoded reports and the admission of their rendering.
 pub(crate) struct Reports {
     encoded: quick_cache::sync::Cache<(String, Coding), Bytes, ByBytes>,
-    /// Encoders plus queue places; none left means 503.
+    /// Report jobs at once; none left means 503.
     admission: Arc<Semaphore>,
-    encoders: Arc<Semaphore>,
 }
 
 impl Default for Reports {
     fn default() -> Self {
         Self {
             encoded: quick_cache::sync::Cache::with_weighter(1024, CACHE_BYTES, ByBytes),
-            admission: Arc::new(Semaphore::new(ENCODERS + QUEUE)),
-            encoders: Arc::new(Semaphore::new(ENCODERS)),
+            admission: Arc::new(Semaphore::new(RENDERS)),
         }
     }
 }
 
-/// What is known of a report without encoding it (for HEAD).
+/// What is known of a report without drawing it (for HEAD).
 pub(crate) enum Known {
     /// In the cache: its length.
     Cached(usize),
-    /// Stored, not encoded in this coding yet.
-    Stored,
+    /// The table exists; its report is not drawn in this coding yet.
+    NotDrawn,
 }
 
 impl Reports {
-    /// The report of table `id` in `coding`: from the cache, else read, recoded on an encoder
-    /// and cached. 404 when there is no such table or it has no report; 503 when the encoders
-    /// and their queue are full.
+    /// The report of table `id` in `coding`: from the cache, else drawn (or recoded from the
+    /// plain form when that is cached) on a solver thread, and cached. 404 when there is no such
+    /// table or no report can be drawn for it; 503 when the report jobs or the solver pool are
+    /// full.
     pub(crate) async fn get(&self, ctx: &ApiContext, id: &str, coding: Coding) -> Result<Bytes, ApiError> {
         let key = (id.to_string(), coding);
         let guard = match self.encoded.get_value_or_guard_async(&key).await {
@@ -161,73 +184,95 @@ impl Reports {
         Ok(bytes)
     }
 
-    /// For HEAD: whether the report exists, without recoding it. The stored form, zstd, is
-    /// cached as it is on the way (no work).
+    /// For HEAD: whether the report's table exists (404 if not), without drawing anything.
     pub(crate) async fn known(&self, ctx: &ApiContext, id: &str, coding: Coding) -> Result<Known, ApiError> {
         if let Some(bytes) = self.encoded.get(&(id.to_string(), coding)) {
             return Ok(Known::Cached(bytes.len()));
         }
-        if self.encoded.contains_key(&(id.to_string(), Coding::Zstd)) {
-            return Ok(Known::Stored);
-        }
-        let _admitted = self.admit()?;
-        let svg = stored(ctx, id).await?;
-        if let Svg::Zstd(bytes) = svg {
-            let bytes = Bytes::from(bytes);
-            let length = bytes.len();
-            self.encoded.insert((id.to_string(), Coding::Zstd), bytes);
-            if coding == Coding::Zstd {
-                return Ok(Known::Cached(length));
-            }
-        }
-        Ok(Known::Stored)
+        ctx.table(id).await?.ok_or_else(|| ApiError::NotFound(format!("no gain table {id}")))?;
+        Ok(Known::NotDrawn)
     }
 
-    /// A place among the report reads and recodings (encoders plus queue), or 503 at once.
-    /// Every store read of a report takes one, so that report clients never hold more than
-    /// that many blocking threads.
+    /// A place among the report jobs, or 503 at once.
     fn admit(&self) -> Result<tokio::sync::OwnedSemaphorePermit, ApiError> {
         Arc::clone(&self.admission)
             .try_acquire_owned()
             .map_err(|_| ApiError::ReportsBusy { retry_after_secs: RETRY_AFTER_SECS })
     }
 
-    /// Reads the stored report and recodes it on an encoder thread at the solver priority,
-    /// admitted first (503 when the queue is full).
+    /// Draws the report (or takes its plain form from the cache) and encodes it, on a solver
+    /// thread of the service's pool; the plain form is cached on the way, so that another
+    /// coding costs an encoding, not a render.
     async fn encode(&self, ctx: &ApiContext, id: &str, coding: Coding) -> Result<Bytes, ApiError> {
         let _admitted = self.admit()?;
-        let svg = stored(ctx, id).await?;
-        if let (Coding::Zstd, Svg::Zstd(bytes)) = (coding, &svg) {
-            return Ok(Bytes::from(bytes.clone()));
+        let plain_key = (id.to_string(), Coding::Identity);
+        if let Some(plain) = self.encoded.get(&plain_key) {
+            let svg = Svg::Plain(plain.to_vec());
+            return recode(ctx, id, coding, svg).await;
         }
-        let encoder = Arc::clone(&self.encoders)
-            .acquire_owned()
-            .await
-            .map_err(|e| ApiError::Internal(e.to_string()))?;
-        let priority = ctx.solvers().priority();
-        let (tx, rx) = tokio::sync::oneshot::channel();
-        std::thread::Builder::new()
-            .name("report".into())
-            .spawn(move || {
-                let _encoder = encoder;
-                lower_priority(priority);
-                let _ = tx.send(coding.encode(&svg));
-            })
-            .map_err(|e| ApiError::Internal(format!("cannot start a report thread: {e}")))?;
-        let encoded = rx.await.map_err(|_| ApiError::Internal("a report encoding panicked".into()))?;
-        encoded
-            .map(Bytes::from)
-            .map_err(|e| ApiError::Internal(format!("the stored report of {id} does not decompress: {e}")))
+        let cached = ctx.table(id).await?.ok_or_else(|| ApiError::NotFound(format!("no gain table {id}")))?;
+        let document = cached.document.clone();
+        let drawn = run_blocking(ctx, move || -> Result<Option<(Bytes, Vec<u8>)>, String> {
+            let table = table_of(&document)?;
+            let Some(svg) =
+                pdc_core::report_of(&table, Effort { threads: RENDER_THREADS }).map_err(|e| e.to_string())?
+            else {
+                return Ok(None);
+            };
+            let plain = Bytes::from(svg.into_bytes());
+            let encoded = coding.encode(&Svg::Plain(plain.to_vec())).map_err(|e| e.to_string())?;
+            Ok(Some((plain, encoded)))
+        })
+        .await?;
+        match drawn {
+            Ok(Some((plain, encoded))) => {
+                self.encoded.insert(plain_key, plain);
+                Ok(Bytes::from(encoded))
+            }
+            Ok(None) => Err(ApiError::NotFound(format!(
+                "no report for gain table {id}: it cannot be drawn within {} bytes",
+                pdc_core::plot::MAX_REPORT_BYTES
+            ))),
+            Err(reason) => {
+                // An older version's table: its stored report, when it has one.
+                let svg = stored(ctx, id).await.map_err(|_| {
+                    ApiError::NotFound(format!(
+                        "no report for gain table {id}: it cannot be derived ({reason})"
+                    ))
+                })?;
+                recode(ctx, id, coding, svg).await
+            }
+        }
     }
 }
 
-/// The stored report of table `id`; 404 when there is no such table or it has none.
+/// The table in a served document (`{"id", "table", "jws"}`).
+fn table_of(document: &[u8]) -> Result<GainTable, String> {
+    #[derive(serde::Deserialize)]
+    struct Document {
+        table: GainTable,
+    }
+    serde_json::from_slice::<Document>(document)
+        .map(|d| d.table)
+        .map_err(|e| format!("the stored table does not parse: {e}"))
+}
+
+/// A report in `coding`, recoded on a solver thread.
+async fn recode(ctx: &ApiContext, id: &str, coding: Coding, svg: Svg) -> Result<Bytes, ApiError> {
+    run_blocking(ctx, move || coding.encode(&svg))
+        .await?
+        .map(Bytes::from)
+        .map_err(|e| ApiError::Internal(format!("the report of {id} cannot be encoded: {e}")))
+}
+
+/// The stored report of table `id` (an older version's); 404 when there is no such table or
+/// it has none.
 async fn stored(ctx: &ApiContext, id: &str) -> Result<Svg, ApiError> {
     let key = id.to_string();
     ctx.with_store(move |s| s.report(&key))
         .await?
         .ok_or_else(|| ApiError::NotFound(format!("no gain table {id}")))?
-        .ok_or_else(|| ApiError::NotFound(format!("no report yet for gain table {id}")))
+        .ok_or_else(|| ApiError::NotFound(format!("no report for gain table {id}")))
 }
 
 #[cfg(test)]
@@ -262,8 +307,9 @@ mod tests {
         assert_eq!(Coding::negotiate(&with("gzip, zstd")), Coding::Zstd);
         assert_eq!(Coding::negotiate(&with("gzip, deflate")), Coding::Gzip);
         assert_eq!(Coding::negotiate(&HeaderMap::new()), Coding::Identity);
-        assert_eq!(etag("ab", Coding::Gzip), "\"ab-gzip\"");
-        assert_eq!(etag("ab", Coding::Identity), "\"ab\"");
+        assert_eq!(etag_of("ab", "c0", Coding::Gzip), "\"ab.c0-gzip\"");
+        assert_eq!(etag_of("ab", "c0", Coding::Identity), "\"ab.c0\"");
+        assert_eq!(etag("ab", Coding::Zstd), format!("\"ab.{}-zstd\"", pdc_core::SOURCE_ID));
     }
 
     #[test]

@@ -31,11 +31,6 @@ impl SolverPool {
         }
     }
 
-    /// The scheduling of the solver threads (report encoders run at it too).
-    pub(super) fn priority(&self) -> SolverPriority {
-        self.priority
-    }
-
     /// Admits a job, or refuses it with 503 and `Retry-After`.
     fn admit(&self, metrics: &Arc<Metrics>) -> Result<Admission, ApiError> {
         let Ok(permit) = Arc::clone(&self.admission).try_acquire_owned() else {

@@ -199,6 +199,35 @@ impl Svg {
     }
 }
 
+/// The JWS as a store keeps it: with its payload detached (RFC 7515, appendix F) when the
+/// payload is the table's JSON, which the row holds already (a paper-case table is ~37 KB of
+/// JSON, and its JWS repeated it in base64: 86 KiB of database per table, issue 26). Any other
+/// JWS is kept whole.
+pub(crate) fn detach_jws(jws: &str, table_json: &str) -> String {
+    use base64::Engine;
+    match jws.split('.').collect::<Vec<_>>()[..] {
+        [header, payload, signature]
+            if payload == base64::engine::general_purpose::URL_SAFE_NO_PAD.encode(table_json) =>
+        {
+            format!("{header}..{signature}")
+        }
+        _ => jws.to_string(),
+    }
+}
+
+/// The whole JWS of a stored one: a detached payload ([`detach_jws`]) put back from the
+/// table's JSON; a whole one (as older versions stored it) as it is.
+pub(crate) fn attach_jws(stored: &str, table_json: &str) -> String {
+    use base64::Engine;
+    match stored.split('.').collect::<Vec<_>>()[..] {
+        [header, "", signature] => format!(
+            "{header}.{}.{signature}",
+            base64::engine::general_purpose::URL_SAFE_NO_PAD.encode(table_json)
+        ),
+        _ => stored.to_string(),
+    }
+}
+
 /// A page of table summaries.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Summary {
@@ -270,4 +299,22 @@ pub(crate) fn cursor(after: Option<i64>) -> i64 {
 pub enum Written {
     Created,
     Existed,
+}
+
+#[cfg(test)]
+mod jws_tests {
+    use super::{attach_jws, detach_jws};
+    use base64::Engine;
+
+    #[test]
+    fn a_jws_of_the_table_is_stored_detached_and_read_whole() {
+        let json = r#"{"id":"a"}"#;
+        let payload = base64::engine::general_purpose::URL_SAFE_NO_PAD.encode(json);
+        let jws = format!("h.{payload}.s");
+        assert_eq!(detach_jws(&jws, json), "h..s");
+        assert_eq!(attach_jws("h..s", json), jws);
+        // Another payload, or an older row's whole JWS, is kept as it is.
+        assert_eq!(detach_jws("h.other.s", json), "h.other.s");
+        assert_eq!(attach_jws(&jws, json), jws);
+    }
 }

@@ -387,6 +387,7 @@ impl Store for PostgresStore {
                 Svg::Plain(_) => unreachable!("compress gives zstd"),
             },
         });
+        let jws = super::detach_jws(&t.jws, &t.table_json);
         self.run(async {
             let mut client = self.client().await?;
             let classify = |e: tokio_postgres::Error| self.classify(e);
@@ -395,7 +396,7 @@ impl Store for PostgresStore {
                 .execute(
                     "INSERT INTO gain_tables (id, specification_hash, table_json, jws, key_id, created_at, report_svg)
                      VALUES ($1, $2, $3, $4, $5, $6, $7) ON CONFLICT (id) DO NOTHING",
-                    &[&t.id, &hash, &t.table_json, &t.jws, &t.key_id, &t.created_at, &report],
+                    &[&t.id, &hash, &t.table_json, &jws, &t.key_id, &t.created_at, &report],
                 )
                 .await
                 .map_err(classify)?;
@@ -418,12 +419,15 @@ impl Store for PostgresStore {
                 )
                 .await
                 .map_err(|e| self.classify(e))?;
-            Ok(row.map(|r| StoredTable {
-                id: r.get(0),
-                table_json: r.get(1),
-                jws: r.get(2),
-                key_id: r.get(3),
-                created_at: r.get(4),
+            Ok(row.map(|r| {
+                let (table_json, jws): (String, String) = (r.get(1), r.get(2));
+                StoredTable {
+                    id: r.get(0),
+                    jws: super::attach_jws(&jws, &table_json),
+                    table_json,
+                    key_id: r.get(3),
+                    created_at: r.get(4),
+                }
             }))
         })
     }

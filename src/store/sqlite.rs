@@ -391,11 +391,12 @@ impl Store for SqliteStore {
         actor: &str,
     ) -> Result<Written, StoreError> {
         let report = report.map(svg_value);
+        let jws = super::detach_jws(&t.jws, &t.table_json);
         self.write(|tx| {
             let n = tx.execute(
                 "INSERT OR IGNORE INTO gain_tables (id, specification_hash, table_json, jws, key_id, created_at, report_svg)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-                params![t.id, specification_hash, t.table_json, t.jws, t.key_id, t.created_at, report],
+                params![t.id, specification_hash, t.table_json, jws, t.key_id, t.created_at, report],
             )?;
             if n == 0 {
                 return Ok(Written::Existed);
@@ -410,10 +411,11 @@ impl Store for SqliteStore {
         self.read(|c| {
             c.prepare_cached("SELECT id, table_json, jws, key_id, created_at FROM gain_tables WHERE id = ?1")?
                 .query_row([id], |r| {
+                    let (table_json, jws): (String, String) = (r.get(1)?, r.get(2)?);
                     Ok(StoredTable {
                         id: r.get(0)?,
-                        table_json: r.get(1)?,
-                        jws: r.get(2)?,
+                        jws: super::attach_jws(&jws, &table_json),
+                        table_json,
                         key_id: r.get(3)?,
                         created_at: r.get(4)?,
                     })

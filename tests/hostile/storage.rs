@@ -1,6 +1,6 @@
 //! Storage faults (issue 10, parts 2, 6, 7, 8): a database deleted, read-only, corrupt or on a
 //! full disk never turns into an acknowledged write that is lost, a 500 or a false `/readyz`;
-//! reports are stored compressed and served in both encodings; concurrent profile PUTs keep the
+//! reports are derived from the tables (not stored) and served in every encoding; concurrent profile PUTs keep the
 //! later one; slow report readers hold nothing.
 //!
 //! The server runs as `nobody` when the tests run as root (else a read-only mode would not stop
@@ -421,8 +421,14 @@ fn header<'a>(response: &'a Response, name: &str) -> &'a str {
 }
 
 /// zstd or gzip when accepted, plain otherwise, the same bytes; immutable caching headers; 304.
+/// The first request draws the report (it is derived from the table, not stored): within 150 ms.
 fn check_report_encodings(service: &Service, id: &str) {
+    let started = Instant::now();
     let zstd = report(service, id, Some("gzip, zstd"));
+    let first = started.elapsed();
+    eprintln!("first report.svg (drawn from the table, zstd): {first:?}");
+    assert_eq!(zstd.status().as_u16(), 200);
+    assert!(first <= Duration::from_millis(150), "the first report took {first:?}");
     assert_eq!(header(&zstd, "content-encoding"), "zstd");
     let unzstd = zstd::stream::decode_all(&zstd.bytes().unwrap()[..]).unwrap();
     let gzip = report(service, id, Some("gzip, deflate"));
@@ -461,6 +467,23 @@ fn check_report_encodings(service: &Service, id: &str) {
         .unwrap();
     assert_eq!(revalidated.status().as_u16(), 304);
     eprintln!("report.svg: {} bytes plain, {} gzip", plain.len(), compressed.len());
+}
+
+/// A revalidation of a report never drawn is answered 304 from its tag alone (no render: well
+/// under the ~0.1 s a render takes).
+fn check_revalidation_without_work(service: &Service, drawn: &str, never_drawn: &str) {
+    let tag = header(&report(service, drawn, None), "etag").replace(drawn, never_drawn);
+    let started = Instant::now();
+    let revalidated = service
+        .client
+        .get(service.url(&format!("/v1/gain-tables/{never_drawn}/report.svg")))
+        .header("if-none-match", &tag)
+        .send()
+        .unwrap();
+    let took = started.elapsed();
+    assert_eq!(revalidated.status().as_u16(), 304, "{tag}");
+    eprintln!("304 of a report never drawn: {took:?}");
+    assert!(took < Duration::from_millis(50), "{took:?}");
 }
 
 /// `/readyz` and a table GET stay prompt while report GETs sit unread.
@@ -518,7 +541,7 @@ fn check_profile_races(service: &Service, a: &str, b: &str) {
 }
 
 #[test]
-fn paper_tables_take_at_most_128_kib_each_and_serve_their_reports_without_holding_reads() {
+fn paper_tables_take_at_most_50_kib_each_and_serve_their_reports_without_holding_reads() {
     let _alone = crate::LOADED.blocking_lock();
     let dir = data_dir();
     let service = Service::start(dir.path());
@@ -526,6 +549,7 @@ fn paper_tables_take_at_most_128_kib_each_and_serve_their_reports_without_holdin
     let ids: Vec<String> = (0..10).map(|n| service.create(n)).collect();
     eprintln!("10 paper-case tables created in {:?}", started.elapsed());
     check_report_encodings(&service, &ids[0]);
+    check_revalidation_without_work(&service, &ids[0], &ids[2]);
     check_readiness_beside_stalled_readers(&service, &ids[0]);
     check_profile_races(&service, &ids[0], &ids[1]);
     assert!(service.stop().success());
@@ -537,6 +561,6 @@ fn paper_tables_take_at_most_128_kib_each_and_serve_their_reports_without_holdin
         .sum();
     let per_table = size / ids.len() as u64;
     eprintln!("database: {size} bytes for {} tables, {per_table} bytes per table", ids.len());
-    // The table (with its 16 scenarios) and its report.svg (with their envelope), zstd-19.
-    assert!(per_table <= 128 * 1024, "{per_table} bytes per table");
+    // The table (with its 16 scenarios) alone: its report.svg is derived, not stored.
+    assert!(per_table <= 50 * 1024, "{per_table} bytes per table");
 }

@@ -69,6 +69,32 @@ impl VerifiedTable {
     }
 }
 
+/// A table's `report.svg`, derived from the table alone: its verification run again (the same
+/// scenarios from the same seed, on the same gains: a run is deterministic whatever `effort`)
+/// and drawn as [`VerifiedTable::draw_report`] draws it, byte for byte. The figure is not
+/// stored with the table; the service renders it on demand. `Ok(None)` when it cannot be drawn
+/// within [`crate::table::plot::MAX_REPORT_BYTES`]; an error when the table's specification no
+/// longer validates or the table has no guarantee (one made before guarantees existed).
+pub fn report_of(table: &GainTable, effort: Effort) -> Result<Option<String>, InputError> {
+    let valid = table.specification.clone().validate_planned(None)?;
+    let guarantee = table.guarantee.as_ref().ok_or_else(|| {
+        InputError::new(
+            "guarantee",
+            "the table has none (made by an older version): no report can be derived",
+        )
+    })?;
+    let certified = crate::verification::Certified {
+        controller: &table.controller,
+        observer: &table.observer,
+        guarantee,
+    };
+    let verification = crate::verification::run_scenarios_of(&valid, certified, effort.threads)?;
+    Ok(crate::table::plot::verification_report(
+        &verification,
+        crate::verification::prescribed_case(&valid.spec),
+    ))
+}
+
 /// Why no table is made. Each is an answer to the caller, not a failure of the pipeline.
 #[derive(Clone, Debug)]
 pub enum Refusal {
@@ -180,6 +206,37 @@ mod tests {
         assert!(synthesis.guarantee.initial_error_covered, "{}", synthesis.guarantee.claim);
         doctor(&mut synthesis);
         verify(request, &valid, synthesis, Effort { threads: 2 })
+    }
+
+    /// The report derived from the stored table is the one drawn when the table was made.
+    #[test]
+    fn a_report_derived_from_the_table_is_the_one_drawn_when_it_was_made() {
+        let request =
+            TableSpecification::from_json(include_str!("../../../fixtures/paper-feasible/request.json"))
+                .unwrap();
+        let made = make_table(request, None, Effort { threads: 2 }).expect("a table");
+        let drawn = made.draw_report().expect("a report");
+        let provenance = Provenance {
+            service_version: "test".into(),
+            solver: crate::table::gain_table::SolverInfo::clarabel(),
+            specification_hash: made.specification().hash(),
+            created_at: "2026-01-01T00:00:00Z".into(),
+            key_id: "k".into(),
+        };
+        let table = made.into_table(provenance);
+        // Through JSON, as the service stores and reads it.
+        let table: GainTable = serde_json::from_str(&serde_json::to_string(&table).unwrap()).unwrap();
+        for threads in [1, 3] {
+            let start = std::time::Instant::now();
+            let derived = report_of(&table, Effort { threads }).unwrap().expect("a report");
+            eprintln!("derived on {threads} thread(s) in {:?}, {} bytes", start.elapsed(), derived.len());
+            assert!(
+                derived == drawn,
+                "the derived report differs ({} vs {} bytes)",
+                derived.len(),
+                drawn.len()
+            );
+        }
     }
 
     fn refused_for(result: Result<VerifiedTable, Refusal>) -> FailureKind {

@@ -4,7 +4,9 @@
 //! where the certificate promises convergence, under the conditions a robot meets: a camera's
 //! noise, a delay that is not exactly tau, a start anywhere in the certified region.
 
+use crate::certificate::guarantee::Guarantee;
 use crate::control::controller::{Pose, OUTSIDE_PREMISE_BOUNDS};
+use crate::model::gains::{ControllerGains, ObserverGains};
 use crate::model::matrix::from_rows;
 use crate::simulation::cases::{Case, Noise};
 use crate::simulation::metrics::Metrics;
@@ -250,7 +252,15 @@ fn draw(
 /// gain beyond it is blamed on the rate that asked for it: `observer.decay_rate` for the
 /// observer's, `decay_rate` for the controller's.
 pub(crate) fn synthesized_gains(synthesis: &Synthesis) -> Result<crate::model::gains::GainSet, InputError> {
-    let (controller, observer) = (&synthesis.controller.gains, &synthesis.observer.gains);
+    certified_gains(&synthesis.controller, &synthesis.observer)
+}
+
+/// [`synthesized_gains`] of the gains alone (as a table holds them).
+fn certified_gains(
+    controller: &ControllerGains,
+    observer: &ObserverGains,
+) -> Result<crate::model::gains::GainSet, InputError> {
+    let (controller, observer) = (&controller.gains, &observer.gains);
     crate::model::gains::gains_from_rows(controller, Some(observer)).map_err(|e| {
         let (field, gains) = if e.field.starts_with("observer_gains") {
             ("observer.decay_rate", "observer")
@@ -277,16 +287,40 @@ pub fn run_scenarios(
     synthesis: &Synthesis,
     threads: usize,
 ) -> Result<Verification, InputError> {
-    let (f, k) = synthesized_gains(synthesis)?;
+    let certified = Certified {
+        controller: &synthesis.controller,
+        observer: &synthesis.observer,
+        guarantee: &synthesis.guarantee,
+    };
+    run_scenarios_of(request, certified, threads)
+}
+
+/// What a verification needs of certified gains: the gains, X and the guarantee. A synthesis
+/// holds them, and so does the table made from it (so a table's verification can be run again,
+/// the same, from the table alone).
+#[derive(Clone, Copy)]
+pub(crate) struct Certified<'a> {
+    pub(crate) controller: &'a ControllerGains,
+    pub(crate) observer: &'a ObserverGains,
+    pub(crate) guarantee: &'a Guarantee,
+}
+
+/// [`run_scenarios`] of certified gains, wherever they are held.
+pub(crate) fn run_scenarios_of(
+    request: &ValidTableSpecification,
+    certified: Certified<'_>,
+    threads: usize,
+) -> Result<Verification, InputError> {
+    let Certified { controller, observer, guarantee } = certified;
+    let (f, k) = certified_gains(controller, observer)?;
     let settings = &request.simulation;
     let start = request.trajectory.sample(0.0);
     let start = Pose::new(start.x, start.y, start.theta);
     let e0 = Vector3::from(request.spec.input_limit.initial_error);
     let simulation = settings.simulation(pose_at_error(&start, &e0));
     let cases = simulation.cases.clone();
-    let x: Matrix3<f64> = from_rows("controller.lyapunov_x", &synthesis.controller.lyapunov_x)?;
+    let x: Matrix3<f64> = from_rows("controller.lyapunov_x", &controller.lyapunov_x)?;
     let p = x.try_inverse().ok_or_else(|| InputError::new("controller.lyapunov_x", "is singular"))?;
-    let guarantee = &synthesis.guarantee;
     let plan = Plan::for_gains(&request.spec, f, k, request.trajectory.clone(), simulation)?
         .with_lyapunov(p, guarantee.decay_rate);
     let drawn = draw(&request.spec, &x, guarantee.covered_level, settings, request.seed);
