@@ -28,17 +28,10 @@ pub fn temp_json(value: &Value) -> (tempfile::TempDir, PathBuf) {
 pub fn read_fixture(rel: &str) -> Value {
     serde_json::from_str(&std::fs::read_to_string(fixture(rel)).unwrap()).unwrap()
 }
-/// Whether python3 runs. A missing one fails under CI (the Python re-checks are a second
-/// implementation, not an option) and is a named skip elsewhere.
+/// Whether python3 runs (the Python re-checks are a second implementation, not an option): the
+/// one tool policy of `tools`.
 pub fn python() -> bool {
-    let ok = Command::new("python3").arg("--version").output().is_ok_and(|o| o.status.success());
-    if !ok {
-        assert!(std::env::var_os("CI").is_none(), "python3 is needed for the Python client's checks (CI)");
-        eprintln!(
-            "\n*** SKIPPED the Python client's checks: python3 is not installed (under CI this fails) ***\n"
-        );
-    }
-    ok
+    tools::python3("the Python client's checks")
 }
 
 /// Runs `examples/client.py ARGS`: (exit code, stdout parsed as JSON or Null, stderr).
@@ -54,3 +47,4 @@ pub fn python_client(args: &[&str]) -> (i32, Value, String) {
 }
 
 pub mod server;
+pub mod tools;
