@@ -183,11 +183,14 @@ impl SimulationReport {
     }
 }
 
+/// A trace per case, for the plots.
+pub(crate) type Traces = Vec<(Case, Vec<TracePoint>)>;
+
 /// A finished simulation: the report and, for the plots, a trace per case.
 #[derive(Clone, Debug)]
 pub struct Simulation {
     pub report: SimulationReport,
-    pub traces: Vec<(Case, Vec<TracePoint>)>,
+    pub traces: Traces,
 }
 
 /// A validated simulation, ready to run.
@@ -478,7 +481,9 @@ impl Plan {
     /// tau) whatever delay the measurements really have.
     pub(crate) fn run_all(&self, runs: &[RunConditions], threads: usize) -> Vec<Simulation> {
         let loops: Vec<Loop> = runs.iter().map(|r| self.loop_for(r)).collect();
-        let mut results = run_cases(&loops, &self.settings.cases, threads).into_iter();
+        let jobs: Vec<(usize, Case)> =
+            (0..loops.len()).flat_map(|l| self.settings.cases.iter().map(move |&c| (l, c))).collect();
+        let mut results = run_cases(&loops, &jobs, threads).into_iter();
         runs.iter()
             .map(|run| {
                 let mut metrics = CaseMetrics::default();
@@ -490,6 +495,26 @@ impl Plan {
                 Simulation { report: self.report(run, metrics), traces }
             })
             .collect()
+    }
+
+    /// The traces alone of each run's `cases` that the settings ask for (in the settings'
+    /// order), on `threads` threads: what a figure draws, at the cost of the loops it draws
+    /// only. Each case's loop is independent of the others, so a trace is the one
+    /// [`Self::run_all`] gives for the same conditions, bit for bit.
+    pub(crate) fn traces_of(&self, runs: &[(RunConditions, &[Case])], threads: usize) -> Vec<Traces> {
+        let loops: Vec<Loop> = runs.iter().map(|(r, _)| self.loop_for(r)).collect();
+        let jobs: Vec<(usize, Case)> = runs
+            .iter()
+            .enumerate()
+            .flat_map(|(l, (_, wanted))| {
+                self.settings.cases.iter().filter(|c| wanted.contains(c)).map(move |&c| (l, c))
+            })
+            .collect();
+        let mut traces = vec![Vec::new(); runs.len()];
+        for ((l, _), (case, (_, trace))) in jobs.iter().zip(run_cases(&loops, &jobs, threads)) {
+            traces[*l].push((case, trace));
+        }
+        traces
     }
 
     fn loop_for(&self, run: &RunConditions) -> Loop<'_> {
@@ -551,19 +576,20 @@ pub(crate) struct RunConditions {
 /// each taking the next (loop, case) from a queue ordered by expected cost (observer cases
 /// first), so that the threads finish close together. Results come loop by loop, each in the
 /// order of `cases`.
-fn run_cases(loops: &[Loop], cases: &[Case], threads: usize) -> Vec<(Case, (Metrics, Vec<TracePoint>))> {
+/// Runs each job (a loop by index, a case) on `threads` threads; the results in the jobs' order.
+fn run_cases(
+    loops: &[Loop],
+    jobs: &[(usize, Case)],
+    threads: usize,
+) -> Vec<(Case, (Metrics, Vec<TracePoint>))> {
     let cost = |c: &Case| match c {
         Case::TsObserver => 0,
         Case::Predictor => 1,
         Case::Ideal => 2,
         Case::RawDelayed => 3,
     };
-    let mut queue: Vec<(usize, &Loop, Case)> = loops
-        .iter()
-        .flat_map(|lp| cases.iter().map(move |&case| (lp, case)))
-        .enumerate()
-        .map(|(order, (lp, case))| (order, lp, case))
-        .collect();
+    let mut queue: Vec<(usize, &Loop, Case)> =
+        jobs.iter().enumerate().map(|(order, &(l, case))| (order, &loops[l], case)).collect();
     queue.sort_by_key(|(order, _, c)| (cost(c), *order));
     let next = std::sync::atomic::AtomicUsize::new(0);
     let work = || {

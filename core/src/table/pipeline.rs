@@ -69,9 +69,10 @@ impl VerifiedTable {
     }
 }
 
-/// A table's `report.svg`, derived from the table alone: its verification run again (the same
-/// scenarios from the same seed, on the same gains: a run is deterministic whatever `effort`)
-/// and drawn as [`VerifiedTable::draw_report`] draws it, byte for byte. The figure is not
+/// A table's `report.svg`, derived from the table alone: the loops its figure draws run again
+/// (the same scenarios from the same seed, on the same gains: a run is deterministic whatever
+/// `effort`; the cases the figure does not draw are left out, about half of the work) and drawn
+/// as [`VerifiedTable::draw_report`] draws it, byte for byte. The figure is not
 /// stored with the table; the service renders it on demand. `Ok(None)` when it cannot be drawn
 /// within [`crate::table::plot::MAX_REPORT_BYTES`]; an error when the table's specification no
 /// longer validates or the table has no guarantee (one made before guarantees existed).
@@ -88,11 +89,8 @@ pub fn report_of(table: &GainTable, effort: Effort) -> Result<Option<String>, In
         observer: &table.observer,
         guarantee,
     };
-    let verification = crate::verification::run_scenarios_of(&valid, certified, effort.threads)?;
-    Ok(crate::table::plot::verification_report(
-        &verification,
-        crate::verification::prescribed_case(&valid.spec),
-    ))
+    let traces = crate::verification::figure_traces(&valid, certified, effort.threads)?;
+    Ok(crate::table::plot::report_of_traces(&traces))
 }
 
 /// Why no table is made. Each is an answer to the caller, not a failure of the pipeline.

@@ -4,7 +4,7 @@
 //! Pure: the figures are returned as text; the CLI writes them and the service serves them.
 
 use crate::simulation::cases::{Case, TracePoint};
-use crate::simulation::Simulation;
+use crate::simulation::{Simulation, Traces};
 use crate::verification::Verification;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -153,18 +153,28 @@ pub const MAX_REPORT_BYTES: usize = 4 * 1024 * 1024;
 /// All panels in one figure: a row per case, columns path, velocities, errors; `None` when it
 /// cannot be drawn or would exceed [`MAX_REPORT_BYTES`].
 pub fn report(sim: &Simulation) -> Option<String> {
-    figure(sim, &[])
+    figure(&sim.traces, &[])
 }
 
 /// A table's `report.svg`: [`report`] of the nominal scenario, then a row with the envelope of
-/// every scenario (each run light, the nominal dark) for the prescribed case and the TS
-/// observer.
+/// every scenario (each run light, the nominal dark) for the envelope cases
+/// ([`crate::verification::envelope_cases`]: the prescribed case and the TS observer).
 pub(crate) fn verification_report(v: &Verification, prescribed: Case) -> Option<String> {
-    let mut cases = vec![prescribed];
-    if prescribed != Case::TsObserver {
-        cases.push(Case::TsObserver);
-    }
-    figure(&v.nominal, &cases.iter().map(|&c| (c, envelope_runs(v, c))).collect::<Vec<_>>())
+    let envelopes: Vec<(Case, Vec<&[TracePoint]>)> = crate::verification::envelope_cases(prescribed)
+        .into_iter()
+        .map(|case| (case, envelope_runs(v, case)))
+        .collect();
+    figure(&v.nominal.traces, &envelopes)
+}
+
+/// [`verification_report`] of the traces it draws alone (a table's report derived again).
+pub(crate) fn report_of_traces(traces: &crate::verification::FigureTraces) -> Option<String> {
+    let envelopes: Vec<(Case, Vec<&[TracePoint]>)> = traces
+        .envelopes
+        .iter()
+        .map(|(case, runs)| (*case, runs.iter().map(Vec::as_slice).collect()))
+        .collect();
+    figure(&traces.nominal, &envelopes)
 }
 
 /// The traces of `case` in every scenario, the nominal first.
@@ -176,13 +186,13 @@ fn envelope_runs(v: &Verification, case: Case) -> Vec<&[TracePoint]> {
 }
 
 /// The case rows of [`report`], then one row of envelopes (when any are given).
-fn figure(sim: &Simulation, envelopes: &[(Case, Vec<&[TracePoint]>)]) -> Option<String> {
-    let case_rows = sim.traces.len().max(1);
+fn figure(traces: &Traces, envelopes: &[(Case, Vec<&[TracePoint]>)]) -> Option<String> {
+    let case_rows = traces.len().max(1);
     let rows = case_rows + usize::from(!envelopes.is_empty());
     render(1500, 380 * rows as u32, |area| {
         let (top, bottom) = area.split_vertically(380 * case_rows as u32);
         let cells = top.split_evenly((case_rows, PANELS.len()));
-        for (r, (case, trace)) in sim.traces.iter().enumerate() {
+        for (r, (case, trace)) in traces.iter().enumerate() {
             for (c, (_, panel)) in PANELS.iter().enumerate() {
                 panel(&cells[r * PANELS.len() + c], *case, trace)?;
             }

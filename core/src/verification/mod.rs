@@ -305,12 +305,20 @@ pub(crate) struct Certified<'a> {
     pub(crate) guarantee: &'a Guarantee,
 }
 
-/// [`run_scenarios`] of certified gains, wherever they are held.
-pub(crate) fn run_scenarios_of(
+/// The closed loops of certified gains and the conditions of every scenario (drawn from the
+/// seed): all that [`run_scenarios_of`] and [`figure_traces`] run.
+struct ScenarioRuns {
+    plan: Plan,
+    /// X^-1, the Lyapunov matrix the scenarios' levels are measured in.
+    p: Matrix3<f64>,
+    drawn: Vec<Drawn>,
+    runs: Vec<RunConditions>,
+}
+
+fn scenario_runs(
     request: &ValidTableSpecification,
     certified: Certified<'_>,
-    threads: usize,
-) -> Result<Verification, InputError> {
+) -> Result<ScenarioRuns, InputError> {
     let Certified { controller, observer, guarantee } = certified;
     let (f, k) = certified_gains(controller, observer)?;
     let settings = &request.simulation;
@@ -318,7 +326,6 @@ pub(crate) fn run_scenarios_of(
     let start = Pose::new(start.x, start.y, start.theta);
     let e0 = Vector3::from(request.spec.input_limit.initial_error);
     let simulation = settings.simulation(pose_at_error(&start, &e0));
-    let cases = simulation.cases.clone();
     let x: Matrix3<f64> = from_rows("controller.lyapunov_x", &controller.lyapunov_x)?;
     let p = x.try_inverse().ok_or_else(|| InputError::new("controller.lyapunov_x", "is singular"))?;
     let plan = Plan::for_gains(&request.spec, f, k, request.trajectory.clone(), simulation)?
@@ -337,6 +344,66 @@ pub(crate) fn run_scenarios_of(
             trace_points: if index == 0 { MAX_TRACE_POINTS } else { SCENARIO_TRACE_POINTS },
         })
         .collect();
+    Ok(ScenarioRuns { plan, p, drawn, runs })
+}
+
+/// The cases a table's report draws the envelope of every scenario for: the prescribed one,
+/// and the TS observer (what the predictor is compared with).
+pub(crate) fn envelope_cases(prescribed: Case) -> Vec<Case> {
+    let mut cases = vec![prescribed];
+    if prescribed != Case::TsObserver {
+        cases.push(Case::TsObserver);
+    }
+    cases
+}
+
+/// What a table's report draws: every case of the nominal scenario, and the envelope cases
+/// ([`envelope_cases`]) of every scenario, the nominal first.
+pub(crate) struct FigureTraces {
+    pub(crate) nominal: crate::simulation::Traces,
+    pub(crate) envelopes: Vec<(Case, Vec<Vec<crate::simulation::cases::TracePoint>>)>,
+}
+
+/// [`FigureTraces`] of certified gains, simulating only the loops the figure draws (about half
+/// of a verification's): the same traces as [`run_scenarios_of`], bit for bit, since each
+/// case's loop is independent of the others.
+pub(crate) fn figure_traces(
+    request: &ValidTableSpecification,
+    certified: Certified<'_>,
+    threads: usize,
+) -> Result<FigureTraces, InputError> {
+    let ScenarioRuns { plan, runs, .. } = scenario_runs(request, certified)?;
+    let envelope = envelope_cases(prescribed_case(&request.spec));
+    let all = request.simulation.cases.clone();
+    let wanted: Vec<(RunConditions, &[Case])> = runs
+        .into_iter()
+        .enumerate()
+        .map(|(i, run)| (run, if i == 0 { all.as_slice() } else { envelope.as_slice() }))
+        .collect();
+    let traces = plan.traces_of(&wanted, threads);
+    let envelopes = envelope
+        .iter()
+        .map(|&case| {
+            let runs =
+                traces.iter().filter_map(|t| t.iter().find(|(c, _)| *c == case).map(|(_, t)| t.clone()));
+            (case, runs.collect())
+        })
+        .collect();
+    let nominal = traces.into_iter().next().unwrap_or_default();
+    Ok(FigureTraces { nominal, envelopes })
+}
+
+/// [`run_scenarios`] of certified gains, wherever they are held.
+pub(crate) fn run_scenarios_of(
+    request: &ValidTableSpecification,
+    certified: Certified<'_>,
+    threads: usize,
+) -> Result<Verification, InputError> {
+    let guarantee = certified.guarantee;
+    let ScenarioRuns { plan, p, drawn, runs } = scenario_runs(request, certified)?;
+    let settings = &request.simulation;
+    let cases = settings.cases.clone();
+    let dt = plan.step();
     let mut simulations = plan.run_all(&runs, threads);
     let prescribed = prescribed_case(&request.spec);
     // The drawn errors are covered by construction (the claim under test); the nominal one
