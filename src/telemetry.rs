@@ -51,6 +51,9 @@ pub(crate) struct Metrics {
     syntheses_in_flight: AtomicI64,
     syntheses_total: AtomicU64,
     syntheses_rejected: AtomicU64,
+    /// Reports drawn from their tables (`http::reports`): a cached or revalidated report draws
+    /// none, which is how a test tells a 304 "without work" from a fast render.
+    reports_drawn: AtomicU64,
     connections: Connections,
     client_errors: ClientErrors,
 }
@@ -114,6 +117,10 @@ impl Metrics {
         self.syntheses_in_flight.fetch_add(1, Ordering::Relaxed);
         self.syntheses_total.fetch_add(1, Ordering::Relaxed);
         InFlight(Arc::clone(self))
+    }
+
+    pub(crate) fn report_drawn(&self) {
+        self.reports_drawn.fetch_add(1, Ordering::Relaxed);
     }
 
     pub(crate) fn synthesis_rejected(&self) {
@@ -188,6 +195,13 @@ impl Metrics {
             "counter",
             "Syntheses refused with 503.",
             load(&self.syntheses_rejected),
+        );
+        gauge(
+            &mut out,
+            "pdc_reports_drawn_total",
+            "counter",
+            "Reports drawn from their tables (cached and revalidated ones draw none).",
+            load(&self.reports_drawn),
         );
         self.render_connections(&mut out);
         out

@@ -507,6 +507,11 @@ pub(super) async fn get_report(
     Ok(report_headers(response, &etag, Some(coding)))
 }
 
+/// How caches keep a report: stored, but revalidated at each use. A report is derived, and a
+/// newer core may draw it otherwise (its `ETag` names the core), so it is not `immutable` as the
+/// table is; a revalidation is a 304 that costs the service no work.
+const REPORT_CACHE_CONTROL: &str = "public, no-cache";
+
 /// The headers of a report answer: its validator and caching (a 304 has no body, so no type or
 /// coding).
 fn report_headers(mut response: Response, etag: &str, coding: Option<Coding>) -> Response {
@@ -519,7 +524,7 @@ fn report_headers(mut response: Response, etag: &str, coding: Option<Coding>) ->
     }
     h.insert(header::ETAG, HeaderValue::from_str(etag).expect("ids are ASCII"));
     h.insert(header::VARY, HeaderValue::from_static("Accept-Encoding"));
-    h.insert(header::CACHE_CONTROL, HeaderValue::from_static("public, max-age=31536000, immutable"));
+    h.insert(header::CACHE_CONTROL, HeaderValue::from_static(REPORT_CACHE_CONTROL));
     response
 }
 

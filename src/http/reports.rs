@@ -1,6 +1,7 @@
 //! `report.svg` as served: derived, not stored. A table's report is drawn from the table alone
-//! ([`pdc_core::report_of`]: its verification run again, deterministic, the same bytes as the
-//! figure drawn when the table was made), on demand, and each coding of it is kept in a bounded
+//! ([`pdc_core::report_of`]: the loops its figure draws run again, deterministic, the same bytes
+//! as the figure drawn when the table was made), on demand, on one solver thread (as a
+//! synthesis: `--synthesis-workers` counts cores), and each coding of it is kept in a bounded
 //! cache, so that a client fetching a report costs the service a copy, not a render. The
 //! database keeps the table only (a paper-case table was 115.6 KiB with its report, issue 26).
 //!
@@ -22,7 +23,7 @@
 //! older core accepted).
 
 use super::error::ApiError;
-use super::solver_threads::run_blocking;
+use super::solver_threads::{run_blocking, SOLVER_THREADS};
 use super::ApiContext;
 use crate::store::Svg;
 use axum::http::{header, HeaderMap};
@@ -39,10 +40,6 @@ pub(super) const CACHE_BYTES: u64 = 64 * 1024 * 1024;
 /// Report jobs admitted at once, running or waiting for the solver pool (each takes ~0.1 s of
 /// CPU): they never take more than that many of the pool's places.
 const RENDERS: usize = 4;
-
-/// Threads a render runs the verification's scenarios on: two, so that a paper-case report is
-/// drawn in ~0.1 s (on one, 0.17 s). Its solver thread plus one short-lived helper.
-const RENDER_THREADS: usize = 2;
 
 /// The zstd level a report is served at: fast (~3 ms for a paper-case report), since the
 /// encoding is made on demand and kept only in memory.
@@ -215,7 +212,7 @@ impl Reports {
         let drawn = run_blocking(ctx, move || -> Result<Option<(Bytes, Vec<u8>)>, String> {
             let table = table_of(&document)?;
             let Some(svg) =
-                pdc_core::report_of(&table, Effort { threads: RENDER_THREADS }).map_err(|e| e.to_string())?
+                pdc_core::report_of(&table, Effort { threads: SOLVER_THREADS }).map_err(|e| e.to_string())?
             else {
                 return Ok(None);
             };
@@ -226,6 +223,7 @@ impl Reports {
         .await?;
         match drawn {
             Ok(Some((plain, encoded))) => {
+                ctx.metrics().report_drawn();
                 self.encoded.insert(plain_key, plain);
                 Ok(Bytes::from(encoded))
             }

@@ -257,6 +257,7 @@ fn report_revalidations_and_heads_do_no_work() {
             got.headers()["etag"].to_str().unwrap().to_string()
         })
         .collect();
+    assert_eq!(reports_drawn(&server), 1, "HEADs draw nothing, and the other codings are recoded");
     let tally = robots_stay_prompt_beside(&server, "revalidating and HEADing report.svg", 20, |n| {
         let coding = codings[n % 3];
         if n % 2 == 0 {
@@ -268,6 +269,13 @@ fn report_revalidations_and_heads_do_no_work() {
     });
     assert!(tally.not_modified.load(Ordering::Relaxed) >= (CROWD / 2) as u64);
     assert_eq!(tally.busy.load(Ordering::Relaxed), 0, "nothing to refuse: no work was asked for");
+    assert_eq!(reports_drawn(&server), 1, "the crowd drew nothing");
+}
+
+/// `pdc_reports_drawn_total`: reports drawn from their tables since the start.
+fn reports_drawn(server: &Server) -> u64 {
+    let metrics = server.get("/metrics").text().unwrap();
+    metrics.lines().find_map(|l| l.strip_prefix("pdc_reports_drawn_total ")).unwrap().trim().parse().unwrap()
 }
 
 /// A HEAD answers the GET's headers without a body; its length, when sent, is the GET's.
@@ -348,19 +356,20 @@ fn reads_that_need_a_token_are_kept_out_of_shared_caches() {
     }
     // The report keeps its lifetime and its coding variants, privately.
     let (_, cache_control, vary) = cache_headers(&server, &report, None);
-    assert_eq!(cache_control, "private, max-age=31536000, immutable");
+    assert_eq!(cache_control, "private, no-cache");
     assert_eq!(vary, "Accept-Encoding, Authorization");
     // A table's two representations are told apart too.
     let (_, _, vary) = cache_headers(&server, &format!("/v1/gain-tables/{id}"), None);
     assert_eq!(vary, "Accept, Authorization");
 }
 
-/// With reads open, the report stays publicly cacheable for good (anyone may read it).
+/// With reads open, the report stays publicly cacheable (anyone may read it), revalidated at
+/// each use: it is derived, and a newer core may draw it otherwise.
 #[test]
 fn open_reports_stay_publicly_cacheable() {
     let (_dir, server, id) = service_with_profile(&[]);
     let response = server.get(&format!("/v1/gain-tables/{id}/report.svg"));
-    assert_eq!(response.headers()["cache-control"], "public, max-age=31536000, immutable");
+    assert_eq!(response.headers()["cache-control"], "public, no-cache");
     assert_eq!(response.headers()["vary"], "Accept-Encoding");
     let table = server.get(&format!("/v1/gain-tables/{id}"));
     assert_eq!(table.headers()["vary"], "Accept");

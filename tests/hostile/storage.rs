@@ -360,8 +360,18 @@ fn fill(path: &Path) {
 
 /// `pdc_syntheses_total` from `/metrics`: syntheses admitted since the start.
 fn syntheses(service: &Service) -> u64 {
+    counter(service, "pdc_syntheses_total")
+}
+
+/// `pdc_reports_drawn_total` from `/metrics`: reports drawn from their tables since the start.
+fn reports_drawn(service: &Service) -> u64 {
+    counter(service, "pdc_reports_drawn_total")
+}
+
+fn counter(service: &Service, name: &str) -> u64 {
     let metrics = service.get("/metrics").text().unwrap();
-    metrics.lines().find_map(|l| l.strip_prefix("pdc_syntheses_total ")).unwrap().trim().parse().unwrap()
+    let prefix = format!("{name} ");
+    metrics.lines().find_map(|l| l.strip_prefix(&prefix)).unwrap().trim().parse().unwrap()
 }
 
 /// The 507 comes before any synthesis (issue 22: on a 3 MiB tmpfs each refused POST first
@@ -420,15 +430,14 @@ fn header<'a>(response: &'a Response, name: &str) -> &'a str {
     response.headers().get(name).map_or("", |v| v.to_str().unwrap())
 }
 
-/// zstd or gzip when accepted, plain otherwise, the same bytes; immutable caching headers; 304.
-/// The first request draws the report (it is derived from the table, not stored): within 150 ms.
+/// zstd or gzip when accepted, plain otherwise, the same bytes; caching headers; 304. The
+/// first request draws the report (it is derived from the table, not stored), once: the other
+/// codings are recoded from it. (Its time is measured by scripts/bench-reports, not here.)
 fn check_report_encodings(service: &Service, id: &str) {
-    let started = Instant::now();
+    let drawn = reports_drawn(service);
     let zstd = report(service, id, Some("gzip, zstd"));
-    let first = started.elapsed();
-    eprintln!("first report.svg (drawn from the table, zstd): {first:?}");
     assert_eq!(zstd.status().as_u16(), 200);
-    assert!(first <= Duration::from_millis(150), "the first report took {first:?}");
+    assert_eq!(reports_drawn(service), drawn + 1, "the first request draws the report");
     assert_eq!(header(&zstd, "content-encoding"), "zstd");
     let unzstd = zstd::stream::decode_all(&zstd.bytes().unwrap()[..]).unwrap();
     let gzip = report(service, id, Some("gzip, deflate"));
@@ -436,7 +445,7 @@ fn check_report_encodings(service: &Service, id: &str) {
     assert_eq!(header(&gzip, "content-encoding"), "gzip");
     assert_eq!(header(&gzip, "content-type"), "image/svg+xml");
     assert_eq!(header(&gzip, "vary"), "Accept-Encoding");
-    assert_eq!(header(&gzip, "cache-control"), "public, max-age=31536000, immutable");
+    assert_eq!(header(&gzip, "cache-control"), "public, no-cache");
     let gzip_tag = header(&gzip, "etag").to_string();
     let compressed = gzip.bytes().unwrap();
     let mut unzipped = Vec::new();
@@ -466,24 +475,25 @@ fn check_report_encodings(service: &Service, id: &str) {
         .send()
         .unwrap();
     assert_eq!(revalidated.status().as_u16(), 304);
+    assert_eq!(reports_drawn(service), drawn + 1, "other codings and the 304 draw nothing");
     eprintln!("report.svg: {} bytes plain, {} gzip", plain.len(), compressed.len());
 }
 
-/// A revalidation of a report never drawn is answered 304 from its tag alone (no render: well
-/// under the ~0.1 s a render takes).
+/// A revalidation of a report never drawn is answered 304 from its tag alone, drawing nothing;
+/// the same request without the tag draws it (so the count would have shown a render).
 fn check_revalidation_without_work(service: &Service, drawn: &str, never_drawn: &str) {
     let tag = header(&report(service, drawn, None), "etag").replace(drawn, never_drawn);
-    let started = Instant::now();
+    let before = reports_drawn(service);
     let revalidated = service
         .client
         .get(service.url(&format!("/v1/gain-tables/{never_drawn}/report.svg")))
         .header("if-none-match", &tag)
         .send()
         .unwrap();
-    let took = started.elapsed();
     assert_eq!(revalidated.status().as_u16(), 304, "{tag}");
-    eprintln!("304 of a report never drawn: {took:?}");
-    assert!(took < Duration::from_millis(50), "{took:?}");
+    assert_eq!(reports_drawn(service), before, "a 304 from the tag alone draws nothing");
+    assert_eq!(report(service, never_drawn, None).status().as_u16(), 200);
+    assert_eq!(reports_drawn(service), before + 1, "without the tag, the report is drawn");
 }
 
 /// `/readyz` and a table GET stay prompt while report GETs sit unread.
