@@ -1,5 +1,5 @@
 /* pdc_check.c: runs the C runtime on cases read from stdin, for the comparison with the Rust
- * runtime (core/tests/c_runtime.rs). Compile with the table's header under its served name:
+ * runtime (core/tests/integration/c_runtime.rs). Compile with the table's header under its served name:
  *     cc -std=c99 -Wall -Wextra -Werror -DPDC_TABLE_HEADER='"pdc_gains_<id>.h"' -I DIR \
  *         pdc_check.c pdc_controller.c -lm
  * Each input line: v_r w_r e[3] e_hat[3] q_hat[3] measured[3] delayed_estimate[3] u[2] dt

@@ -2,7 +2,7 @@
  *
  * What it computes is what the Rust runtime computes (core/src/control/runtime.rs and
  * core/src/control/controller.rs), and the tests hold it to that within 1e-12 over whole closed loops
- * (core/tests/c_runtime.rs). The numbers come from a gain table's C header, served as
+ * (core/tests/integration/c_runtime.rs). The numbers come from a gain table's C header, served as
  * `pdc_gains_<id>.h` (`GET /v1/gain-tables/{id}?format=c-header`, or `pdc-gains export TABLE
  * --format c-header`); verify the table's JWS before trusting them.
  *

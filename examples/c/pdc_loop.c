@@ -1,5 +1,5 @@
 /* pdc_loop.c: the C runtime (pdc_runtime_*) driven line by line, for the closed-loop comparison
- * with the Rust runtime (core/tests/c_runtime.rs), whose plant answers each command with the
+ * with the Rust runtime (core/tests/integration/c_runtime.rs), whose plant answers each command with the
  * next measurement. Compile with the table's header under its served name:
  *     cc -std=c99 -DPDC_TABLE_HEADER='"pdc_gains_<id>.h"' -I DIR pdc_loop.c pdc_controller.c -lm
  * Input lines, answered one output line each:

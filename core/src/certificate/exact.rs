@@ -1234,7 +1234,7 @@ mod tests {
         assert!(e.failed.contains(&"X symmetric".to_string()), "{:?}", e.failed);
     }
 
-    /// A valid specification drawn as core/tests/properties.rs draws them.
+    /// A valid specification drawn as core/tests/integration/properties.rs draws them.
     fn random_spec(rng: &mut rand::rngs::StdRng) -> ValidSpec {
         use crate::spec::specification::{DelaySpec, ErrorBox, InputLimit, ObserverSpec, VelocityBounds};
         use rand::Rng;

@@ -1,7 +1,8 @@
 //! The certificate: every LMI re-checked from the returned matrices, independently of the solver.
 //!
-//! Nothing here touches the LMI layer or Clarabel: each condition is formed again from the vertex
-//! matrices and the gains with fixed-size f64 arithmetic and judged by its symmetric eigenvalues.
+//! Nothing here touches the LMI layer or Clarabel (only the refutation's tests solve, to have
+//! dual points to check): each condition is formed again from the vertex matrices and the gains
+//! with fixed-size f64 arithmetic and judged by its symmetric eigenvalues.
 //! A family holds when its worst margin is at least [`CERTIFIED_MARGIN`]; margins are signed so
 //! that positive is good (`-lambda_max` for a `< 0` condition, `lambda_min` for a `> 0` one).
 

@@ -2,7 +2,7 @@
 //! numbers. A robot calls [`Runtime::new`] once, then [`Runtime::step`] every control period; the
 //! verification runs this very code (`simulation::cases`), and the C99 runtime
 //! (`examples/c/pdc_controller.{h,c}`, `pdc_runtime_*`) follows it operation for operation, held
-//! to it within 1e-12 over whole closed loops (`core/tests/c_runtime.rs`).
+//! to it within 1e-12 over whole closed loops (`core/tests/integration/c_runtime.rs`).
 //!
 //! Every choice a robot integrator used to make alone is made here, once:
 //!

@@ -9,7 +9,7 @@ use serde_json::{json, Value};
 use std::collections::HashSet;
 
 fn feasible() -> Value {
-    serde_json::from_str(include_str!("../../fixtures/paper-feasible/request.json")).unwrap()
+    serde_json::from_str(include_str!("../../../fixtures/paper-feasible/request.json")).unwrap()
 }
 
 fn made(request: &Value) -> Result<VerifiedTable, Refusal> {
@@ -135,7 +135,7 @@ fn bounds_the_paper_reference_cannot_meet_get_a_reference_that_fits() {
 fn a_given_trajectory_outside_the_polytope_is_refused_unless_a_slow_down_fits_it() {
     let mut request = feasible();
     request["trajectory"] =
-        serde_json::from_str(include_str!("../../fixtures/trajectory/paper-1.73m.json")).unwrap();
+        serde_json::from_str(include_str!("../../../fixtures/trajectory/paper-1.73m.json")).unwrap();
     let refused = |request: &Value| {
         let e = TableSpecification::from_json(&request.to_string()).unwrap().validate().unwrap_err();
         (e.field, e.reason)

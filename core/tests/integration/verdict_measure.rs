@@ -82,7 +82,7 @@ fn random_request(seed: u64) -> Value {
 #[ignore]
 fn covered_scenarios_behave_as_proven_on_random_specifications() {
     let paper: Value =
-        serde_json::from_str(include_str!("../../fixtures/paper-feasible/request.json")).unwrap();
+        serde_json::from_str(include_str!("../../../fixtures/paper-feasible/request.json")).unwrap();
     summarise("paper", &report(&paper));
     let mut small = paper.clone();
     for k in 0..3 {

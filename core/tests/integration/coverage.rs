@@ -6,7 +6,7 @@ use nalgebra::{Matrix3, Vector3};
 use pdc_core::{from_json, synthesize, CoverableFraction, Coverage, Outcome, Specification, Synthesis};
 
 fn feasible() -> Specification {
-    from_json(include_str!("../../fixtures/paper-feasible/request.json")).unwrap()
+    from_json(include_str!("../../../fixtures/paper-feasible/request.json")).unwrap()
 }
 
 /// The synthesis of the paper-feasible request with e(0) = `initial_error`, the proof required to

@@ -27,7 +27,7 @@ fn paper_feasible_table() -> GainTable {
 
 /// The paper-feasible request with `changes` (top-level keys, e.g. `delay`, `simulation`).
 fn table_with(changes: &[(&str, Value)]) -> GainTable {
-    let text = include_str!("../../fixtures/paper-feasible/request.json");
+    let text = include_str!("../../../fixtures/paper-feasible/request.json");
     let mut json: Value = serde_json::from_str(text).unwrap();
     for (key, value) in changes {
         json[*key] = value.clone();
@@ -67,9 +67,7 @@ fn rust_runtime(table: &Value) -> (PdcController, f64) {
 /// `cc` with the C runtime and `driver` (`pdc_check.c` or `pdc_loop.c`), the table's header
 /// under its served name in `dir`; `None` (a named skip, a failure under CI) without `cc`.
 fn compile(dir: &Path, table: &GainTable, driver: &str) -> Option<PathBuf> {
-    if Command::new("cc").arg("--version").output().is_err() {
-        assert!(std::env::var_os("CI").is_none(), "no cc on a CI machine");
-        eprintln!("SKIPPED: no C compiler (cc), the C runtime was not compared");
+    if !crate::tools::cc("comparing the C runtime with the Rust one") {
         return None;
     }
     let name = pdc_core::export::c_header_file_name(&table.id);
@@ -290,7 +288,7 @@ fn closed_loop(
 
 /// The paper's reference (planned from its fixture) sampled every `period`.
 fn paper_references(period: f64) -> Vec<Reference> {
-    let text = include_str!("../../fixtures/trajectory/paper-1.73m.json");
+    let text = include_str!("../../../fixtures/trajectory/paper-1.73m.json");
     let request: pdc_core::TrajectoryRequest = pdc_core::from_json(text).unwrap();
     let trajectory = request.plan().unwrap();
     trajectory
@@ -370,7 +368,7 @@ fn the_c_runtime_equals_the_rust_runtime_over_closed_loops() {
 /// rounding over 1,170 steps.
 #[test]
 fn a_c_robot_runs_a_tau_0_table_as_its_verification_did() {
-    let text = include_str!("../../fixtures/paper-feasible/request.json");
+    let text = include_str!("../../../fixtures/paper-feasible/request.json");
     let mut json: Value = serde_json::from_str(text).unwrap();
     json["delay"] = serde_json::json!({"tau": 0.0});
     json["simulation"] = serde_json::json!({"step": 0.01, "noise": null});

@@ -121,7 +121,7 @@ fn break_field(spec: &mut Specification, which: usize, bad: f64) -> Option<&'sta
 proptest! {
     #[test]
     fn invalid_specs_name_the_field((which, bad) in invalid()) {
-        let mut spec: Specification = from_json(include_str!("../../fixtures/paper/request.json")).unwrap();
+        let mut spec: Specification = from_json(include_str!("../../../fixtures/paper/request.json")).unwrap();
         if let Some(field) = break_field(&mut spec, which, bad) {
             let err = spec.validate().unwrap_err();
             prop_assert_eq!(err.field, field);

@@ -12,7 +12,7 @@ use pdc_core::{
 use serde_json::{json, Value};
 
 fn paper_feasible() -> Value {
-    serde_json::from_str(include_str!("../../fixtures/paper-feasible/request.json")).unwrap()
+    serde_json::from_str(include_str!("../../../fixtures/paper-feasible/request.json")).unwrap()
 }
 
 /// The paper-feasible specification at another decay rate and sigma^2.
@@ -61,7 +61,8 @@ fn full_optimum_at_certified_margin(spec: &ValidSpec) -> f64 {
 /// CLI and the service, on different thread counts, disagreed in the 6th digit).
 #[test]
 fn the_frontier_is_the_same_on_one_two_and_four_threads() {
-    let spec: Specification = from_json(include_str!("../../fixtures/paper-feasible/request.json")).unwrap();
+    let spec: Specification =
+        from_json(include_str!("../../../fixtures/paper-feasible/request.json")).unwrap();
     let spec = spec.validate().unwrap();
     let grid = Grid::new(4).unwrap();
     let one = frontier(&spec, grid, 1);

@@ -6,7 +6,7 @@ use pdc_core::VelocityBounds;
 use pdc_core::{fit, TrajectoryRequest};
 
 fn paper() -> TrajectoryRequest {
-    from_json(include_str!("../../fixtures/trajectory/paper.json")).unwrap()
+    from_json(include_str!("../../../fixtures/trajectory/paper.json")).unwrap()
 }
 
 fn angle_diff(a: f64, b: f64) -> f64 {
