@@ -397,3 +397,53 @@ fn accept_is_negotiated_case_insensitively_and_by_weight() {
     assert_eq!(content_type("application/jose"), "application/jose");
     assert_eq!(content_type("*/*"), "application/json");
 }
+
+/// A table stored by an older version (no guarantee, so no report can be derived from it; its
+/// report and its whole JWS in the row) is served its stored report, in every coding, and its
+/// JWS as stored; a table of this version stores neither (its row has no report).
+#[test]
+fn a_table_of_an_older_version_serves_the_report_stored_with_it() {
+    use pdc_gains::store::{SqliteStore, Store, StoredTable, Svg};
+    let (dir, server, id) = service_with_profile(&[]);
+    let served: serde_json::Value = server.get(&format!("/v1/gain-tables/{id}")).json().unwrap();
+    assert!(server.stop().success());
+    let store = SqliteStore::open(&dir.path().join("gain-tables.sqlite")).unwrap();
+    assert_eq!(store.report(&id).unwrap(), Some(None), "a table of this version stores no report");
+    let mut old_table = served["table"].clone();
+    old_table.as_object_mut().unwrap().remove("guarantee");
+    let old = "0123456789abcdef0123456789abcdef";
+    old_table["id"] = old.into();
+    let jws = served["jws"].as_str().unwrap().to_string();
+    let row = StoredTable {
+        id: old.into(),
+        table_json: old_table.to_string(),
+        jws: jws.clone(),
+        // A key the service holds: it refuses to start on a table whose key it lacks.
+        key_id: store.table(&id).unwrap().unwrap().key_id,
+        created_at: "2026-01-01T00:00:00Z".into(),
+    };
+    let stored_svg = "<svg xmlns=\"http://www.w3.org/2000/svg\"><!-- an older version's report --></svg>";
+    store.insert_table(&row, "older", Some(&Svg::compress(stored_svg)), "test").unwrap();
+    drop(store);
+
+    let server = Server::start(dir.path(), &[]);
+    let url = server.url(&format!("/v1/gain-tables/{old}/report.svg"));
+    for coding in ["zstd", "gzip", "identity"] {
+        let got = server.client.get(&url).header("accept-encoding", coding).send().unwrap();
+        assert_eq!(got.status(), 200, "{coding}");
+        let bytes = got.bytes().unwrap();
+        let plain = match coding {
+            "zstd" => zstd::stream::decode_all(&bytes[..]).unwrap(),
+            "gzip" => {
+                let mut out = Vec::new();
+                std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(&bytes[..]), &mut out).unwrap();
+                out
+            }
+            _ => bytes.to_vec(),
+        };
+        assert_eq!(String::from_utf8(plain).unwrap(), stored_svg, "{coding}");
+    }
+    assert_eq!(reports_drawn(&server), 0, "an older table's report is read, not drawn");
+    let document: serde_json::Value = server.get(&format!("/v1/gain-tables/{old}")).json().unwrap();
+    assert_eq!(document["jws"], jws.as_str(), "a whole JWS is served as stored");
+}
