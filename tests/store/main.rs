@@ -114,6 +114,7 @@ suite!(
     concurrent_moves_of_one_profile_keep_an_unbroken_history,
     a_reader_following_the_trail_misses_no_concurrent_commit;
     raw: the_audit_trail_is_append_only,
+    a_jws_of_its_table_is_kept_detached_and_comes_back_whole,
 );
 
 fn table(id: &str) -> StoredTable {
@@ -568,4 +569,26 @@ fn postgres_migration_backfills_what_existed_unrecorded() {
     );
     drop(store);
     assert_eq!(open().audit(None, 10).unwrap(), events, "backfilled once");
+}
+
+/// A JWS whose payload is the row's table JSON is kept without it (RFC 7515, appendix F: the
+/// row holds the JSON already) and read back whole; any other JWS is kept as it is.
+fn a_jws_of_its_table_is_kept_detached_and_comes_back_whole(open: Open, raw: Raw) {
+    use base64::Engine;
+    let store = open();
+    let mut signed = table("s");
+    let payload = base64::engine::general_purpose::URL_SAFE_NO_PAD.encode(&signed.table_json);
+    signed.jws = format!("eyJhbGciOiJFZERTQSJ9.{payload}.c2lnbmF0dXJl");
+    store.insert_table(&signed, "h", None, "test").unwrap();
+    store.insert_table(&table("o"), "h", None, "test").unwrap();
+    assert_eq!(store.table("s").unwrap().unwrap().jws, signed.jws, "whole again");
+    assert_eq!(store.table("o").unwrap().unwrap().jws, "a.b.c", "another payload as it was");
+    // The column itself: the CHECK fails (an error) unless the stored JWS has no payload.
+    raw("CREATE TABLE probe (detached BOOLEAN CHECK (detached))").unwrap();
+    raw(
+        "INSERT INTO probe SELECT jws = 'eyJhbGciOiJFZERTQSJ9..c2lnbmF0dXJl' FROM gain_tables WHERE id = 's'",
+    )
+    .unwrap();
+    let whole = raw("INSERT INTO probe SELECT jws = 'a..c' FROM gain_tables WHERE id = 'o'");
+    assert!(whole.is_err(), "the other JWS is kept whole");
 }
