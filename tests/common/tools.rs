@@ -42,13 +42,31 @@ pub fn cc(needed_for: &str) -> bool {
 
 /// Reports `tool` missing: panics under CI, else writes the named skip past libtest's capture.
 pub fn missing(tool: &str, needed_for: &str) {
-    let thread = std::thread::current();
-    let test = thread.name().unwrap_or("a test");
+    unavailable(tool, needed_for, "is not here");
+}
+
+/// [`missing`] with the reason the tool cannot be used (`why`, e.g. "could not be installed: ...").
+pub fn unavailable(tool: &str, needed_for: &str, why: &str) {
+    let test = test_name();
     if std::env::var_os("CI").is_some() {
-        panic!("{test}: {tool} is needed for {needed_for}, and under CI a missing tool fails (scripts/setup installs it)");
+        panic!("{test}: {tool} is needed for {needed_for} and {why}; under CI a missing tool fails (scripts/setup installs it)");
     }
-    let _ = writeln!(
-        std::io::stderr(),
-        "\n*** SKIPPED {test}: {tool} is needed for {needed_for} and is not here (under CI this fails) ***\n"
-    );
+    say_skipped(&format!("{test}: {tool} is needed for {needed_for} and {why} (under CI this fails)"));
+}
+
+/// A named skip for what no setup can provide (a privilege the machine does not grant, not a
+/// tool): skipped under CI too, but said past libtest's capture as every skip is.
+pub fn skip(what: &str, why: &str) {
+    say_skipped(&format!(
+        "{}: {what}: {why} (not a tool scripts/setup installs: skipped under CI too)",
+        test_name()
+    ));
+}
+
+fn test_name() -> String {
+    std::thread::current().name().unwrap_or("a test").to_string()
+}
+
+fn say_skipped(text: &str) {
+    let _ = writeln!(std::io::stderr(), "\n*** SKIPPED {text} ***\n");
 }
