@@ -5,10 +5,9 @@
 //! keeps answering new clients meanwhile, and exits on time.
 
 use crate::common::fixture;
-use std::io::{BufRead, BufReader};
-use std::os::unix::process::CommandExt;
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::{mpsc, Arc, Mutex};
+use crate::common::server::Server;
+use std::process::Command;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
@@ -17,94 +16,16 @@ use tokio::time::{sleep, timeout};
 /// Generous bound on anything that should be prompt: the suite shares 2 cores with other tests.
 const PROMPT: Duration = Duration::from_secs(1);
 
-/// The real binary, started with these flags (and optionally this file descriptor limit).
-struct Service {
-    child: Child,
-    addr: String,
-    data_dir: tempfile::TempDir,
-    log: Arc<Mutex<Vec<String>>>,
-}
-
-impl Service {
-    fn start(flags: &[&str]) -> Service {
-        Self::start_with_fd_limit(flags, None)
+/// The real binary on a data directory of its own, with these flags (and optionally this file
+/// descriptor limit); the directory lives as long as the returned guard.
+fn start(flags: &[&str], fd_limit: Option<u64>) -> (tempfile::TempDir, Server) {
+    let data_dir = tempfile::tempdir().unwrap();
+    let mut builder = Server::builder(data_dir.path()).args(flags);
+    if let Some(limit) = fd_limit {
+        builder = builder.fd_limit(limit);
     }
-
-    /// `fd_limit` sets both the soft and the hard `RLIMIT_NOFILE` of the child, as
-    /// `ulimit -n` would.
-    fn start_with_fd_limit(flags: &[&str], fd_limit: Option<u64>) -> Service {
-        let data_dir = tempfile::tempdir().unwrap();
-        let mut command = Command::new(env!("CARGO_BIN_EXE_pdc-gains"));
-        command
-            .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
-            .arg(data_dir.path())
-            .args(flags)
-            .env("NO_COLOR", "1")
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
-        if let Some(limit) = fd_limit {
-            // SAFETY: setrlimit is async-signal-safe, and the closure touches nothing else.
-            unsafe {
-                command.pre_exec(move || {
-                    let rl = libc::rlimit { rlim_cur: limit, rlim_max: limit };
-                    if libc::setrlimit(libc::RLIMIT_NOFILE, &rl) == 0 {
-                        Ok(())
-                    } else {
-                        Err(std::io::Error::last_os_error())
-                    }
-                });
-            }
-        }
-        let mut child = command.spawn().expect("the binary starts");
-        let log = Arc::new(Mutex::new(Vec::new()));
-        let (tx, rx) = mpsc::channel();
-        let stderr = child.stderr.take().unwrap();
-        let lines = Arc::clone(&log);
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                if let Some(addr) = crate::common::server::listening_address(&line) {
-                    let _ = tx.send(addr);
-                }
-                lines.lock().unwrap().push(line);
-            }
-        });
-        let addr = rx.recv_timeout(Duration::from_secs(30)).expect("the server logs its address");
-        Service { child, addr, data_dir, log }
-    }
-
-    fn token(&self) -> String {
-        std::fs::read_to_string(self.data_dir.path().join("api-token")).unwrap().trim().to_string()
-    }
-
-    fn logged(&self, needle: &str) -> Option<String> {
-        self.log.lock().unwrap().iter().find(|l| l.contains(needle)).cloned()
-    }
-
-    fn terminate(&self) {
-        let pid = libc::pid_t::try_from(self.child.id()).unwrap();
-        // SAFETY: kill has no memory-safety preconditions.
-        assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
-    }
-
-    /// Waits at most `limit` for the process to exit.
-    async fn exited_within(&mut self, limit: Duration) -> Option<ExitStatus> {
-        let started = Instant::now();
-        while started.elapsed() < limit {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                return Some(status);
-            }
-            sleep(Duration::from_millis(20)).await;
-        }
-        None
-    }
-}
-
-impl Drop for Service {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+    let server = builder.start();
+    (data_dir, server)
 }
 
 /// This test process opens more than a thousand sockets: raise its own soft limit.
@@ -280,8 +201,8 @@ async fn unfinished_heads_and_idle_keep_alives_close_by_the_default_idle_timeout
 ) {
     let _alone = crate::LOADED.lock().await;
     raise_own_fd_limit();
-    let service = Service::start(&[]);
-    let addr = service.addr.clone();
+    let (_dir, service) = start(&[], None);
+    let addr = service.addr().to_string();
     let mut heads = Vec::new();
     let mut idle = Vec::new();
     for _ in 0..300 {
@@ -302,8 +223,8 @@ async fn unfinished_heads_and_idle_keep_alives_close_by_the_default_idle_timeout
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_head_sent_one_byte_a_second_is_closed_by_the_default_header_read_timeout() {
-    let service = Service::start(&[]);
-    let mut s = TcpStream::connect(&service.addr).await.unwrap();
+    let (_dir, service) = start(&[], None);
+    let mut s = TcpStream::connect(service.addr()).await.unwrap();
     let started = Instant::now();
     s.write_all(b"GET /healthz HTTP/1.1\r\nHost: t\r\nX-Slow: ").await.unwrap();
     // Each byte comes well within the idle timeout (5 s): only the header timeout can end it.
@@ -324,12 +245,12 @@ async fn a_head_sent_one_byte_a_second_is_closed_by_the_default_header_read_time
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_body_that_never_ends_gets_408_within_the_body_read_timeout() {
-    let service = Service::start(&["--body-read-timeout", "2s"]);
+    let (_dir, service) = start(&["--body-read-timeout", "2s"], None);
     let token = service.token();
     // Announced length, a few bytes, then nothing.
-    let mut silent = endless_body(&service.addr, &token).await;
+    let mut silent = endless_body(service.addr(), &token).await;
     // Chunked, a byte every 300 ms: a per-read timeout would never fire.
-    let mut trickle = TcpStream::connect(&service.addr).await.unwrap();
+    let mut trickle = TcpStream::connect(service.addr()).await.unwrap();
     let head = format!(
         "POST /v1/gain-tables HTTP/1.1\r\nHost: t\r\nAuthorization: Bearer {token}\r\n\
          Content-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n"
@@ -373,8 +294,8 @@ async fn a_body_that_never_ends_gets_408_within_the_body_read_timeout() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_closes_idle_connections_at_once_lets_an_in_flight_synthesis_finish_and_exits() {
     raise_own_fd_limit();
-    let mut service = Service::start(&[]);
-    let addr = service.addr.clone();
+    let (_dir, mut service) = start(&[], None);
+    let addr = service.addr().to_string();
     let mut hostile = Vec::new();
     for _ in 0..100 {
         hostile.push(half_head(&addr).await);
@@ -408,8 +329,8 @@ async fn sigterm_closes_idle_connections_at_once_lets_an_in_flight_synthesis_fin
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_shutdown_timeout_ends_the_process_whatever_clients_do() {
-    let mut service = Service::start(&["--shutdown-timeout", "3s"]);
-    let addr = service.addr.clone();
+    let (_dir, mut service) = start(&["--shutdown-timeout", "3s"], None);
+    let addr = service.addr().to_string();
     let token = service.token();
     // Held in flight by a body that never ends (the body timeout, 30 s, is longer).
     let _endless = endless_body(&addr, &token).await;
@@ -435,10 +356,10 @@ async fn with_1024_descriptors_1100_idle_connections_do_not_stop_a_new_client() 
     raise_own_fd_limit();
     // Long timeouts: only the connection cap may close them.
     let flags = ["--idle-timeout", "120s", "--header-read-timeout", "120s"];
-    let service = Service::start_with_fd_limit(&flags, Some(1024));
+    let (_dir, service) = start(&flags, Some(1024));
     let limit = service.logged("file descriptor limit").expect("the limit is logged");
     assert!(limit.contains("soft=1024"), "{limit}");
-    let addr = service.addr.clone();
+    let addr = service.addr().to_string();
     let mut sockets = Vec::new();
     for i in 0..1100 {
         let mut s = TcpStream::connect(&addr).await.unwrap();
@@ -468,8 +389,8 @@ fn metric(text: &str, name: &str) -> f64 {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn at_the_cap_idle_connections_make_room_and_busy_ones_get_an_immediate_503() {
     let flags = ["--max-connections", "8", "--idle-timeout", "60s", "--header-read-timeout", "60s"];
-    let service = Service::start(&flags);
-    let addr = service.addr.clone();
+    let (_dir, service) = start(&flags, None);
+    let addr = service.addr().to_string();
     let mut idle = Vec::new();
     for _ in 0..8 {
         idle.push(idle_keep_alive(&addr).await);
@@ -506,14 +427,14 @@ async fn at_the_cap_idle_connections_make_room_and_busy_ones_get_an_immediate_50
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_oversized_head_is_431_and_keep_alive_still_serves_several_requests() {
-    let service = Service::start(&[]);
-    let mut s = TcpStream::connect(&service.addr).await.unwrap();
+    let (_dir, service) = start(&[], None);
+    let mut s = TcpStream::connect(service.addr()).await.unwrap();
     let big = format!("GET /healthz HTTP/1.1\r\nHost: t\r\nX-Big: {}\r\n\r\n", "a".repeat(20 * 1024));
     let _ = s.write_all(big.as_bytes()).await;
     let reply = timeout(Duration::from_secs(5), read_reply(&mut s)).await.unwrap().unwrap();
     assert_eq!(reply.status, 431);
     // One connection, three requests, each answered.
-    let mut s = TcpStream::connect(&service.addr).await.unwrap();
+    let mut s = TcpStream::connect(service.addr()).await.unwrap();
     for path in ["/healthz", "/readyz", "/healthz"] {
         s.write_all(format!("GET {path} HTTP/1.1\r\nHost: t\r\n\r\n").as_bytes()).await.unwrap();
         let reply = timeout(Duration::from_secs(5), read_reply(&mut s)).await.unwrap().unwrap();
@@ -548,9 +469,9 @@ fn the_connection_flags_show_their_defaults() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_request_still_in_flight_at_the_shutdown_timeout_gets_a_503_not_a_torn_connection() {
-    let mut service = Service::start(&["--shutdown-timeout", "2s"]);
+    let (_dir, mut service) = start(&["--shutdown-timeout", "2s"], None);
     // In flight until the deadline: a body that never ends (the body timeout, 30 s, is longer).
-    let mut endless = endless_body(&service.addr, &service.token()).await;
+    let mut endless = endless_body(service.addr(), &service.token()).await;
     sleep(Duration::from_millis(200)).await;
     let signalled = Instant::now();
     service.terminate();
@@ -588,13 +509,13 @@ async fn a_silent_tls_connection_closes_at_the_idle_timeout_like_a_plain_one() {
     let (flags, _) = tls_pair(files.path());
     let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
     // The defaults: idle timeout 5 s, header read timeout 10 s.
-    let service = Service::start(&flags);
+    let (_dir, service) = start(&flags, None);
     let mut silent = Vec::new();
     for _ in 0..3 {
-        silent.push((TcpStream::connect(&service.addr).await.unwrap(), Instant::now()));
+        silent.push((TcpStream::connect(service.addr()).await.unwrap(), Instant::now()));
     }
     // And one that sent half a ClientHello's record header, then nothing.
-    let mut half = TcpStream::connect(&service.addr).await.unwrap();
+    let mut half = TcpStream::connect(service.addr()).await.unwrap();
     half.write_all(&[0x16, 0x03, 0x01]).await.unwrap();
     silent.push((half, Instant::now()));
     let times = close_times(watch_all(silent, Duration::from_secs(15))).await;
@@ -608,8 +529,8 @@ async fn a_tls_handshake_counts_toward_the_head_budget_from_the_accept() {
     let mut flags: Vec<&str> = flags.iter().map(String::as_str).collect();
     // A long idle timeout: only the head budget (4 s) may close it.
     flags.extend(["--header-read-timeout", "4s", "--idle-timeout", "60s"]);
-    let service = Service::start(&flags);
-    let tcp = TcpStream::connect(&service.addr).await.unwrap();
+    let (_dir, service) = start(&flags, None);
+    let tcp = TcpStream::connect(service.addr()).await.unwrap();
     let accepted = Instant::now();
     sleep(Duration::from_secs(3)).await;
     let name = rustls::pki_types::ServerName::IpAddress(std::net::Ipv4Addr::LOCALHOST.into());

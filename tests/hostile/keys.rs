@@ -6,19 +6,18 @@
 //! One data directory holding one stored table is made once (one synthesis) and copied per test.
 
 use crate::common::fixture;
-use crate::common::server::Server;
+use crate::common::server::{Builder, Exited, Server};
 use serde_json::Value;
-use std::io::{BufRead, BufReader};
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::{mpsc, OnceLock};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::sync::OnceLock;
+use std::time::Duration;
 
-/// A refused start must end well within this (it needs no synthesis, only a few file reads).
+/// A refused start must end well within this (it needs no synthesis, only a few file reads). Any
+/// start is bounded by the harness (`server::START_BOUND`, 30 s), so a regression that hangs fails
+/// instead of blocking the suite.
 const REFUSAL_BOUND: Duration = Duration::from_secs(10);
-/// Bound on any start, so a regression that hangs fails instead of blocking the suite.
-const START_BOUND: Duration = Duration::from_secs(30);
 
 /// A data directory whose store holds one table signed by `keys/key-0001.pem`.
 struct Template {
@@ -81,89 +80,28 @@ fn key_files(data_dir: &Path) -> Vec<PathBuf> {
     names
 }
 
-/// How one `pdc-gains serve` start went.
-enum Start {
-    /// It logged `listening on`; the child is killed when this is dropped. `later` has the
-    /// lines logged after that.
-    Listening { child: Child, log: String, base: String, later: mpsc::Receiver<String> },
-    /// It exited by itself before listening.
-    Exited { status: ExitStatus, log: String, after: Duration },
+/// `serve` on 127.0.0.1:0 with these flags, the operator's switch for loose modes not inherited.
+fn service(data_dir: &Path, extra: &[&str]) -> Builder {
+    Server::builder(data_dir).args(extra).without_env("PDC_GAINS_ALLOW_INSECURE_PERMISSIONS")
 }
 
-impl Drop for Start {
-    fn drop(&mut self) {
-        if let Start::Listening { child, .. } = self {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
-    }
-}
-
-/// Starts `serve` on 127.0.0.1:0 and waits (bounded) for it to listen or to exit, keeping stderr.
-fn start(data_dir: &Path, extra: &[&str]) -> Start {
-    let began = Instant::now();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
-        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
-        .arg(data_dir)
-        .args(extra)
-        .env("NO_COLOR", "1")
-        .env("RUST_LOG", "info")
-        .env_remove("PDC_GAINS_ALLOW_INSECURE_PERMISSIONS")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (tx, rx) = mpsc::channel();
-    let stderr = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
-    let mut log = String::new();
-    loop {
-        match rx.recv_timeout(Duration::from_millis(50)) {
-            Ok(line) => {
-                log.push_str(&line);
-                log.push('\n');
-                if let Some(addr) = crate::common::server::listening_address(&line) {
-                    return Start::Listening { child, log, base: format!("http://{addr}"), later: rx };
-                }
-            }
-            // The pipe closed: the process is exiting.
-            Err(mpsc::RecvTimeoutError::Disconnected) => {
-                let status = child.wait().unwrap();
-                return Start::Exited { status, log, after: began.elapsed() };
-            }
-            Err(mpsc::RecvTimeoutError::Timeout) => {}
-        }
-        if began.elapsed() > START_BOUND {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("the service neither listened nor exited within {START_BOUND:?}:\n{log}");
-        }
-    }
+/// Starts `serve` and waits (bounded) for it to listen or to exit, keeping its log.
+fn start(data_dir: &Path, extra: &[&str]) -> Result<Server, Exited> {
+    service(data_dir, extra).try_start()
 }
 
 /// Asserts the start is refused promptly with a failure status; returns its log.
 fn refused(data_dir: &Path, extra: &[&str]) -> String {
-    match &start(data_dir, extra) {
-        Start::Exited { status, log, after } => {
-            assert!(!status.success(), "a refused start exits non-zero:\n{log}");
-            assert!(*after < REFUSAL_BOUND, "refused after {after:?}, bound {REFUSAL_BOUND:?}");
-            log.clone()
-        }
-        Start::Listening { log, .. } => panic!("the start should have been refused:\n{log}"),
-    }
+    let Exited { status, log, after } = service(data_dir, extra).start_expecting_failure();
+    assert!(!status.success(), "a refused start exits non-zero:\n{log}");
+    assert!(after < REFUSAL_BOUND, "refused after {after:?}, bound {REFUSAL_BOUND:?}");
+    log
 }
 
 /// Asserts the service starts and serves the template's table; returns its log.
 fn serves_the_table(data_dir: &Path, extra: &[&str]) -> String {
-    let started = start(data_dir, extra);
-    let (log, base) = match &started {
-        Start::Listening { log, base, .. } => (log, base),
-        Start::Exited { log, .. } => panic!("the service should have started:\n{log}"),
-    };
+    let server = service(data_dir, extra).start();
+    let base = &server.base;
     let client = reqwest::blocking::Client::builder().timeout(Duration::from_secs(10)).build().unwrap();
     let response = client.get(format!("{base}/v1/gain-tables/{}", template().id)).send().unwrap();
     assert_eq!(response.status().as_u16(), 200);
@@ -172,7 +110,7 @@ fn serves_the_table(data_dir: &Path, extra: &[&str]) -> String {
         jwks["keys"].as_array().unwrap().iter().any(|k| k["kid"] == template().kid.as_str()),
         "the table's key is served: {jwks}"
     );
-    log.clone()
+    server.startup_log()
 }
 
 /// `pdc-gains keys ARGS --data-dir DIR`: (success, stdout, stderr).
@@ -272,7 +210,7 @@ fn a_token_group_may_read_refuses_the_start_unless_allowed() {
     let log = refused(&data_dir, &flag);
     assert!(log.contains(&format!("{} has mode 0644", file.display())), "{log}");
     chmod(&file, 0o400);
-    assert!(matches!(start(&data_dir, &flag), Start::Listening { .. }));
+    assert!(start(&data_dir, &flag).is_ok());
 }
 
 #[test]
@@ -302,10 +240,7 @@ fn key_and_token_lines(log: &str) -> Vec<&str> {
 fn start_up_says_whether_it_generated_or_loaded_the_key_and_the_token() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    let said = |extra: &[&str]| match &start(&data, extra) {
-        Start::Listening { log, .. } => log.clone(),
-        Start::Exited { log, .. } => panic!("the service should have started:\n{log}"),
-    };
+    let said = |extra: &[&str]| service(&data, extra).start().startup_log();
     let first = said(&[]);
     let lines = key_and_token_lines(&first);
     assert!(lines.iter().any(|l| l.contains("signing key generated kid=")), "first start:\n{first}");
@@ -372,9 +307,8 @@ fn a_token_file_saved_with_a_byte_order_mark_authenticates_its_token() {
     let dir = tempfile::tempdir().unwrap();
     let flags = token_file(&dir.path().join("token"), &format!("\u{feff}{TOKEN}\r\n"));
     let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
-    let started = start(&dir.path().join("data"), &flags);
-    let Start::Listening { base, .. } = &started else { panic!("the start is not refused") };
-    assert_eq!(write_status(base, TOKEN), 422, "the token after the BOM authenticates");
+    let server = service(&dir.path().join("data"), &flags).start();
+    assert_eq!(write_status(&server.base, TOKEN), 422, "the token after the BOM authenticates");
 }
 
 #[test]
@@ -401,22 +335,15 @@ fn sighup_keeps_the_tokens_in_force_when_the_new_file_has_a_token_that_cannot_au
     let path = dir.path().join("token");
     let flags = token_file(&path, &format!("alice {TOKEN}\n"));
     let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
-    let started = start(&dir.path().join("data"), &flags);
-    let Start::Listening { child, base, later, .. } = &started else { panic!("the start is not refused") };
-    assert_eq!(write_status(base, TOKEN), 422);
+    let server = service(&dir.path().join("data"), &flags).start();
+    assert_eq!(write_status(&server.base, TOKEN), 422);
     let new = "abcdefabcdefabcdef\u{e9}";
     token_file(&path, &format!("# rotated\nalice {TOKEN}\nbob {new}\n"));
-    assert!(Command::new("kill").arg("-HUP").arg(child.id().to_string()).status().unwrap().success());
-    let deadline = Instant::now() + Duration::from_secs(10);
-    let line = loop {
-        let line = later.recv_timeout(deadline.saturating_duration_since(Instant::now()));
-        let line = line.expect("the reload is logged within 10 s");
-        if line.contains("SIGHUP") {
-            break line;
-        }
-    };
+    server.hangup();
+    let line =
+        server.wait_for_log("SIGHUP", Duration::from_secs(10)).expect("the reload is logged within 10 s");
     assert!(line.contains("ERROR") && line.contains("not reloaded") && line.contains("line 3"), "{line}");
-    assert_eq!(write_status(base, TOKEN), 422, "the tokens in force stay");
+    assert_eq!(write_status(&server.base, TOKEN), 422, "the tokens in force stay");
 }
 
 #[test]
@@ -430,12 +357,13 @@ fn two_first_starts_at_once_on_one_data_dir_share_one_key() {
                 std::thread::spawn(move || start(&data, &[]))
             })
             .collect();
-        let starts: Vec<Start> = starts.into_iter().map(|s| s.join().unwrap()).collect();
+        let starts: Vec<Result<Server, Exited>> = starts.into_iter().map(|s| s.join().unwrap()).collect();
         let mut kids = Vec::new();
         let mut generated = 0;
         for started in &starts {
             match started {
-                Start::Listening { log, .. } => {
+                Ok(server) => {
+                    let log = server.startup_log();
                     let said = log.lines().find(|l| l.contains("signing key ") && l.contains("kid="));
                     generated += said.is_some_and(|l| l.contains("signing key generated")) as usize;
                     let kid = said.map(|l| {
@@ -449,7 +377,7 @@ fn two_first_starts_at_once_on_one_data_dir_share_one_key() {
                     });
                     kids.push(kid.unwrap_or_else(|| panic!("round {round}: the kid is logged:\n{log}")));
                 }
-                Start::Exited { log, .. } => {
+                Err(Exited { log, .. }) => {
                     assert!(!log.contains("No such file or directory"), "round {round}: misleading:\n{log}");
                     assert!(log.contains("in use by another process"), "round {round}: says why:\n{log}");
                 }
@@ -485,8 +413,11 @@ fn rotations_and_a_first_start_at_once_take_turns() {
             assert!(rotated, "round {round}: every rotation succeeds:\n{stderr}");
         }
         match &starting.join().unwrap() {
-            Start::Listening { log, .. } => assert!(!log.contains("No such file"), "round {round}:\n{log}"),
-            Start::Exited { log, .. } => panic!("round {round}: the start exited:\n{log}"),
+            Ok(server) => {
+                let log = server.startup_log();
+                assert!(!log.contains("No such file"), "round {round}:\n{log}");
+            }
+            Err(Exited { log, .. }) => panic!("round {round}: the start exited:\n{log}"),
         }
         // Four rotations, and the start's own key when it went first: numbered from 1 without
         // a gap, each private.

@@ -4,78 +4,20 @@
 //! settings (no `RUST_LOG`, no `NO_COLOR`), its stdout and stderr pipes (not terminals), and every
 //! byte it writes to them is counted.
 
+use crate::common::server::Server;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
-use std::process::{Child, Command, Stdio};
-use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// The binary as an operator starts it: default log level and format, output to pipes.
-struct Logged {
-    child: Child,
-    addr: String,
-    /// Every byte written to stdout and stderr so far.
-    output: Arc<Mutex<Vec<u8>>>,
-}
-
-impl Logged {
-    fn start(data_dir: &std::path::Path) -> Logged {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
-            .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
-            .arg(data_dir)
-            .env_remove("RUST_LOG")
-            .env_remove("NO_COLOR")
-            .env_remove("PDC_GAINS_LOG_FORMAT")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("the binary starts");
-        let output = Arc::new(Mutex::new(Vec::new()));
-        let (tx, rx) = mpsc::channel();
-        let stdout = child.stdout.take().unwrap();
-        let collected = Arc::clone(&output);
-        std::thread::spawn(move || collect(stdout, &collected));
-        let stderr = child.stderr.take().unwrap();
-        let collected = Arc::clone(&output);
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).split(b'\n').map_while(Result::ok) {
-                if let Some(addr) = crate::common::server::listening_address(&String::from_utf8_lossy(&line))
-                {
-                    let _ = tx.send(addr);
-                }
-                let mut all = collected.lock().unwrap();
-                all.extend_from_slice(&line);
-                all.push(b'\n');
-            }
-        });
-        let addr = rx.recv_timeout(Duration::from_secs(30)).expect("the server logs its address");
-        Logged { child, addr, output }
-    }
-
-    fn bytes(&self) -> usize {
-        self.output.lock().unwrap().len()
-    }
-
-    fn text(&self) -> String {
-        String::from_utf8_lossy(&self.output.lock().unwrap()).into_owned()
-    }
-}
-
-impl Drop for Logged {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn collect(mut from: impl Read, into: &Mutex<Vec<u8>>) {
-    let mut chunk = [0u8; 4096];
-    while let Ok(n) = from.read(&mut chunk) {
-        if n == 0 {
-            break;
-        }
-        into.lock().unwrap().extend_from_slice(&chunk[..n]);
-    }
+/// The binary as an operator starts it: default log level and format, output to pipes, every
+/// byte written to stdout and stderr kept.
+fn start(data_dir: &std::path::Path) -> Server {
+    Server::builder(data_dir)
+        .without_env("RUST_LOG")
+        .without_env("NO_COLOR")
+        .without_env("PDC_GAINS_LOG_FORMAT")
+        .log_stdout()
+        .start()
 }
 
 /// Sends `request` `count` times on one keep-alive connection, reading each reply; the statuses.
@@ -124,11 +66,11 @@ fn refused_in_summaries(log: &str) -> u64 {
 #[test]
 fn ten_thousand_404s_write_at_most_100_kb_of_log_and_are_counted_in_summary_lines() {
     let data = tempfile::tempdir().unwrap();
-    let service = Logged::start(data.path());
+    let service = start(data.path());
     let started = Instant::now();
     let flood: Vec<_> = (0..4)
         .map(|_| {
-            let addr = service.addr.clone();
+            let addr = service.addr().to_string();
             std::thread::spawn(move || {
                 send_many(&addr, b"GET /no-such-page HTTP/1.1\r\nHost: t\r\n\r\n", 2500)
             })
@@ -142,14 +84,14 @@ fn ten_thousand_404s_write_at_most_100_kb_of_log_and_are_counted_in_summary_line
     // 401s: someone trying tokens, which the operator is shown (at warn).
     let post = b"POST /v1/gain-tables HTTP/1.1\r\nHost: t\r\nAuthorization: Bearer guessguessguessguess\r\n\
                  Content-Type: application/json\r\nContent-Length: 2\r\n\r\n{}";
-    assert!(send_many(&service.addr, post, 20).iter().all(|s| *s == 401));
+    assert!(send_many(service.addr(), post, 20).iter().all(|s| *s == 401));
     // Every refused request is counted in a summary line within two periods (10 s each).
     let deadline = Instant::now() + Duration::from_secs(25);
-    while refused_in_summaries(&service.text()) < 10_020 && Instant::now() < deadline {
+    while refused_in_summaries(&service.log()) < 10_020 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(200));
     }
-    let log = service.text();
-    let written = service.bytes();
+    let log = service.log();
+    let written = service.log_bytes();
     eprintln!("10,000 404s and 20 401s in {flood_took:?}: {written} bytes of log");
     assert!(
         written <= 100_000,
@@ -166,10 +108,10 @@ fn ten_thousand_404s_write_at_most_100_kb_of_log_and_are_counted_in_summary_line
 #[test]
 fn a_log_written_to_a_pipe_carries_no_colour_codes_without_no_color() {
     let data = tempfile::tempdir().unwrap();
-    let service = Logged::start(data.path());
+    let service = start(data.path());
     // The start-up lines are logged at info (coloured on a terminal: levels, field names).
-    assert_eq!(send_many(&service.addr, b"GET /nothing HTTP/1.1\r\nHost: t\r\n\r\n", 1), [404]);
-    let log = service.text();
+    assert_eq!(send_many(service.addr(), b"GET /nothing HTTP/1.1\r\nHost: t\r\n\r\n", 1), [404]);
+    let log = service.log();
     assert!(log.contains("listening on"), "{log}");
     assert!(!log.as_bytes().contains(&0x1b), "no ESC byte in:\n{log:?}");
 }

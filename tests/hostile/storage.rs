@@ -9,14 +9,14 @@
 //! mounting is not permitted.
 
 use crate::common::fixture;
-use reqwest::blocking::{Client, Response};
+use crate::common::server::{Builder, Server};
+use reqwest::blocking::Response;
 use serde_json::Value;
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::os::unix::fs::PermissionsExt;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::{mpsc, Arc, Barrier, Mutex, Weak};
+use std::process::{Command, ExitStatus, Stdio};
+use std::sync::{Arc, Barrier, Mutex, Weak};
 use std::time::{Duration, Instant};
 
 const DB: &str = "gain-tables.sqlite";
@@ -97,81 +97,39 @@ impl ServerBinary {
     }
 }
 
-/// `pdc-gains serve` on 127.0.0.1:0, as `nobody` under root. Its log is kept for assertions.
+/// `pdc-gains serve` on 127.0.0.1:0, as `nobody` under root, from a binary `nobody` can reach.
+/// Its log is kept for assertions.
 struct Service {
-    child: Child,
+    server: Server,
     _binary: Arc<ServerBinary>,
-    base: String,
-    dir: PathBuf,
-    client: Client,
-    log: std::sync::Mutex<mpsc::Receiver<String>>,
 }
 
-fn command(binary: &ServerBinary, dir: &Path) -> Command {
-    let mut c = Command::new(&binary.path);
-    c.args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
-        .arg(dir)
-        .env("NO_COLOR", "1")
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    if is_root() {
-        c.uid(NOBODY).gid(NOBODY);
-        // A working directory `nobody` can enter (the test's may be in the private checkout).
-        c.current_dir("/");
+impl std::ops::Deref for Service {
+    type Target = Server;
+    fn deref(&self) -> &Server {
+        &self.server
     }
-    c
+}
+
+/// The start of the service on `dir` (bounded to 60 s), as `nobody` under root.
+fn builder(binary: &ServerBinary, dir: &Path) -> Builder {
+    let builder = Server::builder(dir).program(&binary.path).within(Duration::from_secs(60));
+    if is_root() {
+        // A working directory `nobody` can enter (the test's may be in the private checkout).
+        builder.run_as(NOBODY, NOBODY).current_dir(Path::new("/"))
+    } else {
+        builder
+    }
 }
 
 impl Service {
     fn start(dir: &Path) -> Service {
         let binary = ServerBinary::get();
-        let mut child = command(&binary, dir).spawn().expect("the binary starts");
-        let (tx, log) = mpsc::channel();
-        let stderr = child.stderr.take().unwrap();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                let _ = tx.send(line);
-            }
-        });
-        let deadline = Instant::now() + Duration::from_secs(60);
-        let addr = loop {
-            let line = log.recv_timeout(deadline - Instant::now()).expect("the server logs its address");
-            if let Some(addr) = crate::common::server::listening_address(&line) {
-                break addr;
-            }
-        };
-        let client = Client::builder().timeout(Duration::from_secs(120)).build().unwrap();
-        Service {
-            child,
-            _binary: binary,
-            base: format!("http://{addr}"),
-            dir: dir.to_path_buf(),
-            client,
-            log: log.into(),
-        }
-    }
-
-    fn url(&self, path: &str) -> String {
-        format!("{}{path}", self.base)
-    }
-
-    fn token(&self) -> String {
-        std::fs::read_to_string(self.dir.join("api-token")).unwrap().trim().to_string()
-    }
-
-    fn get(&self, path: &str) -> Response {
-        self.client.get(self.url(path)).send().unwrap()
+        Service { server: builder(&binary, dir).start(), _binary: binary }
     }
 
     fn send(&self, method: reqwest::Method, path: &str, body: String) -> Response {
-        self.client
-            .request(method, self.url(path))
-            .bearer_auth(self.token())
-            .header("content-type", "application/json")
-            .body(body)
-            .send()
-            .unwrap()
+        self.server.send_json(method, path, &body)
     }
 
     fn post_table(&self, n: u32) -> Response {
@@ -194,44 +152,16 @@ impl Service {
         page["items"].as_array().unwrap().iter().map(|s| s["id"].as_str().unwrap().to_string()).collect()
     }
 
-    /// Log lines so far.
-    fn log_lines(&self) -> Vec<String> {
-        self.log.lock().unwrap().try_iter().collect()
-    }
-
     /// SIGTERM, and the exit.
-    fn stop(mut self) -> ExitStatus {
-        // SAFETY: kill on our own child's pid.
-        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
-        self.child.wait().unwrap()
-    }
-}
-
-impl Drop for Service {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+    fn stop(self) -> ExitStatus {
+        self.server.stop()
     }
 }
 
 /// A start that must fail: its exit status and log, within 60 s.
 fn refused_start(dir: &Path) -> (ExitStatus, String) {
-    let binary = ServerBinary::get();
-    let mut child = command(&binary, dir).spawn().unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let status = loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            break status;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("the start did not end within 60 s");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let mut log = String::new();
-    child.stderr.take().unwrap().read_to_string(&mut log).unwrap();
-    (status, log)
+    let exited = builder(&ServerBinary::get(), dir).start_expecting_failure();
+    (exited.status, exited.log)
 }
 
 /// Asserts a problem+json with this status and kind.
@@ -272,7 +202,7 @@ fn a_deleted_database_acknowledges_no_write_and_a_restart_has_every_acknowledged
     let refused = service.post_table(1);
     problem(refused, 503, "store-unavailable");
     readyz_becomes(&service, 503, Duration::ZERO);
-    assert!(service.log_lines().iter().any(|l| l.contains("written back")), "the rescue is logged");
+    assert!(service.logged("written back").is_some(), "the rescue is logged");
     assert!(service.stop().success());
 
     let service = Service::start(dir.path());
@@ -369,7 +299,10 @@ fn syntheses(service: &Service) -> u64 {
 #[test]
 fn a_full_disk_answers_507_and_stores_nothing_of_the_refused_write() {
     let Some(tmpfs) = Tmpfs::mount("8m") else {
-        eprintln!("SKIPPED: cannot mount a tmpfs here (needs root with CAP_SYS_ADMIN)");
+        crate::common::tools::skip(
+            "a tmpfs to fill",
+            "cannot mount one here (needs root with CAP_SYS_ADMIN)",
+        );
         return;
     };
     let dir = tmpfs.0.path().join("data");
