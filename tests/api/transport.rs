@@ -67,8 +67,7 @@ fn install(dir: &Path, (cert, key): &(String, String)) -> Vec<String> {
 }
 
 fn start_tls(data: &Path, flags: &[String]) -> Server {
-    let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
-    let server = Server::start(data, &flags);
+    let server = Server::builder(data).args(flags).start();
     assert!(server.base.starts_with("https://"), "{}", server.base);
     server
 }
@@ -128,7 +127,7 @@ fn a_client_that_trusts_another_certificate_is_refused() {
     assert!(failed >= 2, "both refused handshakes are counted: {failed}");
 
     // The image's health check speaks TLS with the service's certificate, and only with it.
-    let addr = server.base.trim_start_matches("https://");
+    let addr = server.addr();
     let healthcheck = |extra: &[&str]| {
         let (code, _, stderr) = crate::common::run_cli(&[&["healthcheck", "--addr", addr], extra].concat());
         (code, stderr)
@@ -176,33 +175,27 @@ fn a_start_without_a_usable_tls_pair_fails_and_says_why() {
     let ca = Authority::new("CA");
     let flags = install(dir.path(), &ca.server_pair());
     let data = dir.path().join("data");
-    let serve = |extra: &[&str]| {
-        // Bounded: a start that wrongly went on serving is killed after 30 s.
-        let out = std::process::Command::new("timeout")
-            .args(["30", env!("CARGO_BIN_EXE_pdc-gains"), "serve"])
-            .arg("--data-dir")
-            .arg(&data)
-            .args(extra)
-            .output()
-            .unwrap();
-        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    // Bounded (30 s): a start that wrongly goes on serving fails the test.
+    let serve = |listen: &str, extra: &[&str]| {
+        let refused = Server::builder(&data).listen(listen).args(extra).start_expecting_failure();
+        (refused.status.code(), refused.log)
     };
     let cert = flags[1].as_str();
     let key = flags[3].as_str();
 
     // A key others may read is refused, as for the signing keys.
     std::fs::set_permissions(key, std::os::unix::fs::PermissionsExt::from_mode(0o644)).unwrap();
-    let (code, stderr) = serve(&["--listen", "127.0.0.1:0", "--tls-cert", cert, "--tls-key", key]);
+    let (code, stderr) = serve("127.0.0.1:0", &["--tls-cert", cert, "--tls-key", key]);
     assert_ne!(code, Some(0));
     assert!(stderr.contains("tls.key") && stderr.contains("chmod"), "{stderr}");
 
     // A certificate without its key is a usage error.
-    let (code, stderr) = serve(&["--listen", "127.0.0.1:0", "--tls-cert", cert]);
+    let (code, stderr) = serve("127.0.0.1:0", &["--tls-cert", cert]);
     assert_eq!(code, Some(2), "{stderr}");
     assert!(stderr.contains("--tls-key"), "{stderr}");
 
     // Plain HTTP off loopback would send tokens in clear: refused before anything binds.
-    let (code, stderr) = serve(&["--listen", "0.0.0.0:0"]);
+    let (code, stderr) = serve("0.0.0.0:0", &[]);
     assert_ne!(code, Some(0));
     assert!(stderr.contains("--allow-plain-http") && stderr.contains("--tls-cert"), "{stderr}");
 }
@@ -211,10 +204,7 @@ fn a_start_without_a_usable_tls_pair_fails_and_says_why() {
 /// table; trusting another CA it refuses the service (and has no cache to fall back on).
 #[test]
 fn the_reference_client_fetches_over_tls_only_from_a_service_it_trusts() {
-    let python_ok =
-        std::process::Command::new("python3").args(["-c", "import requests, cryptography"]).output();
-    if !python_ok.is_ok_and(|o| o.status.success()) {
-        eprintln!("SKIPPED: python3 with requests and cryptography is not installed");
+    if !crate::common::python() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -238,32 +228,17 @@ fn the_reference_client_fetches_over_tls_only_from_a_service_it_trusts() {
     std::fs::write(&ca_file, &ca.pem).unwrap();
     std::fs::write(&other_file, &Authority::new("other CA").pem).unwrap();
     let run = |ca: &Path| {
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/client.py");
-        let out = std::process::Command::new("python3")
-            .arg(script)
-            .args(["--base", &server.base, "--profile", "robot-1", "--jwks", jwks_file.to_str().unwrap()])
-            .args([
-                "--ca-file",
-                ca.to_str().unwrap(),
-                "--v-r",
-                "0.3",
-                "--w-r",
-                "0.1",
-                "--e",
-                "0.01",
-                "0",
-                "0.2",
-            ])
-            .output()
-            .unwrap();
-        let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_default();
-        (out.status.code(), json, String::from_utf8_lossy(&out.stderr).into_owned())
+        let (jwks, ca) = (jwks_file.to_str().unwrap(), ca.to_str().unwrap());
+        let profile = ["--base", &server.base, "--profile", "robot-1", "--jwks", jwks, "--ca-file", ca];
+        crate::common::python_client(
+            &[&profile[..], &["--v-r", "0.3", "--w-r", "0.1", "--e", "0.01", "0", "0.2"]].concat(),
+        )
     };
     let (code, out, stderr) = run(&ca_file);
-    assert_eq!(code, Some(0), "{out} {stderr}");
+    assert_eq!(code, 0, "{out} {stderr}");
     assert_eq!((&out["table_id"], out["source"].as_str()), (&table["id"], Some("service")));
     let (code, out, stderr) = run(&other_file);
-    assert_eq!(code, Some(1), "{out} {stderr}");
+    assert_eq!(code, 1, "{out} {stderr}");
     let reason = out["reason"].as_str().unwrap_or_default();
     assert!(reason.contains("SSL") || reason.contains("certificate"), "{out}");
 }
@@ -278,7 +253,7 @@ fn a_silent_tls_client_is_closed_within_the_header_read_timeout() {
     let mut flags = install(dir.path(), &ca.server_pair());
     flags.extend(["--header-read-timeout".into(), "1s".into(), "--idle-timeout".into(), "30s".into()]);
     let server = start_tls(&dir.path().join("data"), &flags);
-    let addr = server.base.trim_start_matches("https://").to_string();
+    let addr = server.addr().to_string();
     let mut silent = std::net::TcpStream::connect(&addr).unwrap();
     // A partial ClientHello record header, then nothing.
     std::io::Write::write_all(&mut silent, &[0x16, 0x03, 0x01]).unwrap();

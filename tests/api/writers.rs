@@ -71,16 +71,11 @@ fn a_token_not_in_the_file_gets_401_and_a_reload_adds_and_revokes_writers() {
 fn a_token_file_others_can_read_or_with_a_bad_line_stops_the_start() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("tokens");
+    // Bounded (30 s): a start that wrongly goes on serving fails the test.
     let serve = || {
-        let out = std::process::Command::new("timeout")
-            .args(["30", env!("CARGO_BIN_EXE_pdc-gains"), "serve", "--listen", "127.0.0.1:0"])
-            .arg("--data-dir")
-            .arg(dir.path().join("data"))
-            .arg("--api-token-file")
-            .arg(&file)
-            .output()
-            .unwrap();
-        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+        let data = dir.path().join("data");
+        let refused = Server::builder(&data).arg("--api-token-file").arg(&file).start_expecting_failure();
+        (refused.status.code(), refused.log)
     };
     write_token_file(&file, &format!("alice {ALICE}\n"));
     std::fs::set_permissions(&file, std::fs::Permissions::from_mode(0o644)).unwrap();

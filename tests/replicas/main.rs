@@ -158,14 +158,10 @@ fn a_table_and_a_profile_written_on_a_are_served_by_b() {
 fn a_replica_on_postgresql_refuses_to_start_without_the_shared_key() {
     let Some(cluster) = Cluster::new() else { return };
     let empty = tempfile::tempdir().unwrap();
-    let child = Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
-        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
-        .arg(empty.path())
-        .args(["--database-url", &cluster.url])
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (ok, stderr) = exits_within(child, Duration::from_secs(30));
+    // Bounded (30 s); a start that listens fails the test.
+    let refused =
+        Server::builder(empty.path()).args(["--database-url", &cluster.url]).start_expecting_failure();
+    let (ok, stderr) = (refused.status.success(), refused.log);
     assert!(!ok, "started without a key: {stderr}");
     assert!(stderr.contains("holds no signing key") && stderr.contains("keys rotate"), "{stderr}");
     assert!(!empty.path().join("keys").exists(), "no key was generated");
@@ -237,7 +233,7 @@ fn kill_9_of_a_while_it_writes_loses_no_acknowledged_table() {
         assert!(Instant::now() < deadline, "no two tables were acknowledged in time");
         std::thread::sleep(Duration::from_millis(20));
     }
-    Command::new("kill").args(["-9", &a.pid().to_string()]).status().unwrap();
+    a.signal(libc::SIGKILL);
     for w in writers {
         w.join().unwrap();
     }
@@ -354,24 +350,6 @@ fn with_postgresql_hung_requests_get_503_within_the_timeouts_and_the_replica_rec
     assert_eq!(put().status().as_u16(), 201);
 }
 
-/// Waits (bounded) for a process to exit, returning whether it succeeded and its stderr.
-fn exits_within(mut child: std::process::Child, within: Duration) -> (bool, String) {
-    let deadline = Instant::now() + within;
-    let status = loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            break status;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("the process did not exit within {within:?}");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let mut stderr = String::new();
-    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
-    (status.success(), stderr)
-}
-
 #[test]
 fn a_replica_does_not_start_while_postgresql_is_unreachable() {
     let dir = tempfile::tempdir().unwrap();
@@ -384,14 +362,10 @@ fn a_replica_does_not_start_while_postgresql_is_unreachable() {
     // A port nothing listens on (bound, then released).
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let started = Instant::now();
-    let child = Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
-        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
-        .arg(dir.path())
-        .args(["--database-url", &format!("postgres://postgres:secret-password@127.0.0.1:{port}/db")])
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (ok, stderr) = exits_within(child, Duration::from_secs(30));
+    let url = format!("postgres://postgres:secret-password@127.0.0.1:{port}/db");
+    // Bounded (30 s); a start that listens fails the test.
+    let refused = Server::builder(dir.path()).args(["--database-url", &url]).start_expecting_failure();
+    let (ok, stderr) = (refused.status.success(), refused.log);
     assert!(!ok, "started without its database: {stderr}");
     assert!(stderr.contains(&format!("127.0.0.1:{port}/db")) && stderr.contains("unavailable"), "{stderr}");
     assert!(!stderr.contains("secret-password"), "the password is never logged: {stderr}");
