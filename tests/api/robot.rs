@@ -3,7 +3,10 @@
 //! (`examples/client.py`) compared with the Rust runtime.
 
 use crate::common::server::{problem, Server};
-use crate::common::{fixture, python, python_client as client, run_cli};
+use crate::common::{
+    fixture, python, python_client as client, python_client_at_point as client_at_point, run_cli, tools,
+    CLIENT_POINT,
+};
 use base64::engine::general_purpose::URL_SAFE_NO_PAD;
 use base64::Engine;
 use nalgebra::{Matrix2x3, Vector3};
@@ -74,8 +77,8 @@ fn assert_rejected(result: (i32, Value, String), reason: &str) {
     assert!(stderr.contains("rejected"), "{stderr}");
 }
 
-fn assert_client_rejects(args: &[&str], reason: &str) {
-    let (code, out, stderr) = client(args);
+/// Asserts the client's answer (`client_at_point`'s) is a refusal for `reason`.
+fn assert_client_rejects((code, out, stderr): (i32, Value, String), reason: &str) {
     assert_eq!(code, 1, "{out} {stderr}");
     assert_eq!(out["accepted"], false);
     assert!(out["reason"].as_str().unwrap().contains(reason), "expected {reason:?} in {out}");
@@ -253,40 +256,14 @@ fn reference_client(
             assert!((got - expected[k]).abs() <= 1e-12, "u[{k}] = {got}, Rust {} at {e:?}", expected[k]);
         }
     }
-    let one = client(&[
-        "--table",
-        jws_file.to_str().unwrap(),
-        "--jwks",
-        jwks_file.to_str().unwrap(),
-        "--v-r",
-        "0.3",
-        "--w-r",
-        "0.1",
-        "--e",
-        "0.01",
-        "-0.02",
-        "0.3",
-    ]);
+    let one = client_at_point(jws_file, jwks_file, &[]);
     assert_eq!(one.0, 0, "{one:?}");
-    let point = ["--v-r", "0.3", "--w-r", "0.1", "--e", "0.01", "-0.02", "0.3"];
-    let with = |file: &Path, jwks: &Path, extra: &[&str]| -> Vec<String> {
-        let mut args: Vec<String> =
-            vec!["--table".into(), file.display().to_string(), "--jwks".into(), jwks.display().to_string()];
-        args.extend(point.iter().chain(extra).map(|s| s.to_string()));
-        args
-    };
-    let run = |args: Vec<String>, reason: &str| {
-        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-        assert_client_rejects(&refs, reason);
-    };
-    run(with(jws_file, wrong_jwks, &[]), "unknown key");
-    run(with(payload_file, jwks_file, &[]), "signature");
-    run(with(signature_file, jwks_file, &[]), "signature");
-    run(with(edited_file, jwks_file, &[]), "certificate: Lemma");
-    run(with(expired_file, jwks_file, &[]), "expired");
-    let args = with(expired_file, jwks_file, &["--allow-expired"]);
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let (code, out, stderr) = client(&refs);
+    assert_client_rejects(client_at_point(jws_file, wrong_jwks, &[]), "unknown key");
+    assert_client_rejects(client_at_point(payload_file, jwks_file, &[]), "signature");
+    assert_client_rejects(client_at_point(signature_file, jwks_file, &[]), "signature");
+    assert_client_rejects(client_at_point(edited_file, jwks_file, &[]), "certificate: Lemma");
+    assert_client_rejects(client_at_point(expired_file, jwks_file, &[]), "expired");
+    let (code, out, stderr) = client_at_point(expired_file, jwks_file, &["--allow-expired"]);
     assert_eq!(code, 0, "{out} {stderr}");
 }
 
@@ -364,7 +341,7 @@ fn exports(server: &Server, id: &str, table: &Value, w: &Path, jws_file: &Path) 
     assert_eq!(p["premise_lo"].as_array().unwrap().len(), 4);
     assert_eq!(p["predictor_tau"].as_f64(), Some(0.132));
     assert_eq!(p["predictor_gain"].as_f64(), table["predictor"]["gain"].as_f64());
-    if python() {
+    if tools::python_modules(&["yaml"], "PyYAML's reading of the ROS 2 parameter file") {
         // PyYAML (YAML 1.1) must read every number of a double array as a float.
         let check = "import sys, yaml; p = yaml.safe_load(open(sys.argv[1]))['my_robot']['ros__parameters']; \
                      assert all(isinstance(x, float) for k in ('controller_gains', 'observer_gains', 'lyapunov_x', \
@@ -393,9 +370,7 @@ int main(void) {
 }
 "#;
     let source = write(w, "main.c", program);
-    if Command::new("cc").arg("--version").output().is_err() {
-        eprintln!("SKIPPED compiling the C header: no cc");
-    } else {
+    if tools::cc("compiling the exported C header") {
         let exe = w.join("main");
         let out = Command::new("cc")
             .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-o"])
@@ -481,7 +456,7 @@ fn a_robot_starts_from_its_verified_cache_when_the_service_is_down() {
     let start = |base: &str, extra: &[&str]| {
         let mut args = vec!["--base", base, "--profile", "robot-1", "--jwks", &jwks, "--cache", &cache_arg];
         args.extend_from_slice(extra);
-        args.extend_from_slice(&["--v-r", "0.3", "--w-r", "0.1", "--e", "0.01", "-0.02", "0.3"]);
+        args.extend_from_slice(&CLIENT_POINT);
         client(&args)
     };
 
@@ -548,13 +523,13 @@ fn a_robot_starts_from_its_verified_cache_when_the_service_is_down() {
 /// `:60` anywhere else is refused by the service and the client alike.
 #[test]
 fn a_leap_second_not_after_is_read_alike_by_verify_and_the_client() {
+    let python = python();
     let dir = tempfile::tempdir().unwrap();
     let work = tempfile::tempdir().unwrap();
     let w = work.path();
     let server = Server::start(dir.path(), &[]);
     let jwks = write(w, "jwks.json", &server.get("/.well-known/jwks.json").text().unwrap());
     let pin = ["--jwks", jwks.to_str().unwrap()];
-    let point = ["--v-r", "0.3", "--w-r", "0.1", "--e", "0.01", "-0.02", "0.3"];
     for (not_after, valid) in [("2099-12-31T23:59:60Z", true), ("2016-12-31T23:59:60Z", false)] {
         let created = create(&server, &request(not_after));
         assert_eq!(created["table"]["not_after"], not_after, "stored as given");
@@ -565,14 +540,13 @@ fn a_leap_second_not_after_is_read_alike_by_verify_and_the_client() {
         } else {
             assert_rejected((code, report, stderr), "expired at 2016-12-31T23:59:60Z");
         }
-        if python() {
-            let mut args = vec!["--table", file.to_str().unwrap(), "--jwks", jwks.to_str().unwrap()];
-            args.extend_from_slice(&point);
+        if python {
             if valid {
-                let (code, out, stderr) = client(&args);
+                let (code, out, stderr) = client_at_point(&file, &jwks, &[]);
                 assert_eq!(code, 0, "{out} {stderr}");
             } else {
-                assert_client_rejects(&args, "expiry: expired at 2016-12-31T23:59:60Z");
+                let refused = client_at_point(&file, &jwks, &[]);
+                assert_client_rejects(refused, "expiry: expired at 2016-12-31T23:59:60Z");
             }
         }
     }
@@ -580,7 +554,7 @@ fn a_leap_second_not_after_is_read_alike_by_verify_and_the_client() {
         let bad = problem(server.post("/v1/gain-tables", &request(not_leap)), 422);
         assert_eq!(bad["field"], "not_after", "{not_leap}");
     }
-    if python() {
+    if python {
         let check = "import sys; sys.path.insert(0, sys.argv[1]); import client\n\
             for text in ('2016-12-31T23:59:60Z', '2017-01-01T00:59:60+01:00', '2016-12-31T23:59:60.5z'):\n    \
                 assert client.parse_rfc3339(text).isoformat() == '2016-12-31T23:59:59.999999+00:00', text\n\

@@ -1,7 +1,7 @@
 //! Black-box tests of `pdc-gains serve`: the real binary on an ephemeral port, over HTTP.
 
 use crate::common::server::{problem, Server};
-use crate::common::{fixture, read_fixture};
+use crate::common::{fixture, read_fixture, tools};
 use base64::engine::general_purpose::{STANDARD, URL_SAFE_NO_PAD};
 use base64::Engine;
 use ed25519_dalek::{Signature, Verifier, VerifyingKey};
@@ -52,12 +52,21 @@ fn raw_table(document: &str) -> &str {
     &document[start..document.rfind(",\"jws\":").unwrap()]
 }
 
-fn python_verify(server: &Server, id: &str) {
-    // No skip: the independent verifier is part of the acceptance, and `.ci/run` installs it.
-    assert!(
-        std::process::Command::new("python3").arg("--version").output().is_ok(),
-        "python3 is needed for the independent JWS verifier (scripts/setup installs its packages)"
-    );
+/// Whether the independent JWS verifier can run: python3 with PyJWT and cryptography. It is part
+/// of the acceptance: under CI a missing one fails (`.ci/run` installs them), elsewhere the
+/// Python part is a named skip.
+fn python_verifier() -> bool {
+    tools::python_modules(
+        &["jwt", "cryptography"],
+        "the independent JWS verifier (tests/python/verify_jws.py)",
+    )
+}
+
+/// Runs the independent JWS verifier on table `id` (when `python`, what [`python_verifier`] said).
+fn python_verify(python: bool, server: &Server, id: &str) {
+    if !python {
+        return;
+    }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/verify_jws.py");
     let out = std::process::Command::new("python3").arg(script).arg(&server.base).arg(id).output().unwrap();
     assert!(
@@ -75,6 +84,7 @@ fn list_ids(server: &Server) -> Vec<String> {
 
 #[test]
 fn a_table_is_created_signed_and_survives_kill_9_restart_and_key_rotation() {
+    let python = python_verifier();
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(dir.path(), &[]);
     let (id, created) = create(&server, &feasible());
@@ -132,7 +142,7 @@ fn a_table_is_created_signed_and_survives_kill_9_restart_and_key_rotation() {
     assert_eq!(report.status().as_u16(), 200);
     let unknown = problem(server.get("/v1/gain-tables/0123456789abcdef0123456789abcdef/report.svg"), 404);
     assert!(unknown["detail"].as_str().unwrap().contains("no gain table"));
-    python_verify(&server, &id);
+    python_verify(python, &server, &id);
     assert!(server.stop().success(), "graceful shutdown on SIGTERM");
 
     let rotated = std::process::Command::new(env!("CARGO_BIN_EXE_pdc-gains"))
@@ -146,7 +156,7 @@ fn a_table_is_created_signed_and_survives_kill_9_restart_and_key_rotation() {
     let jwks: Value = server.get("/.well-known/jwks.json").json().unwrap();
     assert_eq!(jwks["keys"].as_array().unwrap().len(), 2);
     assert_eq!(server.get(&format!("/v1/gain-tables/{id}")).text().unwrap(), created, "restart keeps tables");
-    python_verify(&server, &id);
+    python_verify(python, &server, &id);
     let other =
         with(read_fixture("paper-feasible/request.json"), |v| v["simulation"] = json!({"step": 0.002}));
     let (other_id, other_doc) = create(&server, &other);
@@ -155,7 +165,7 @@ fn a_table_is_created_signed_and_survives_kill_9_restart_and_key_rotation() {
     assert_eq!(other_doc["table"]["provenance"]["key_id"], new_kid.as_str());
     assert_eq!(other_doc["table"]["specification"]["simulation"]["step"], 0.002);
     assert_eq!(other_doc["table"]["verification"]["step"], 0.002);
-    python_verify(&server, &other_id);
+    python_verify(python, &server, &other_id);
 }
 
 #[test]

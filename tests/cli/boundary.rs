@@ -9,7 +9,7 @@
 //! refutation that re-checks in Rust and in Python (`examples/client.py`, fractions). Undecided
 //! answers are allowed, counted and printed.
 
-use crate::common::temp_json;
+use crate::common::{python, python_client, temp_json};
 use pdc_core::stages::{
     certify_controller, controller_problem, ControllerClaim, Encoding, MarginChoice, Polytope, SigmaSquared,
     SolverSettings, Verdict,
@@ -17,7 +17,6 @@ use pdc_core::stages::{
 use pdc_core::{
     synthesize, DelaySpec, ErrorBox, InputLimit, ObserverSpec, Outcome, Specification, VelocityBounds,
 };
-use std::process::Command;
 
 /// A small deterministic generator (SplitMix64): the specifications are the same on every run.
 struct Seeded(u64);
@@ -102,23 +101,19 @@ fn at(spec: &Specification, sigma_squared: f64) -> Specification {
     s
 }
 
-/// Re-checks a refutation with Python's fractions (a second implementation of the check).
+/// Re-checks a refutation with Python's fractions (a second implementation of the check): whether
+/// `examples/client.py --check-refutation` accepts it.
 fn python_rechecks(report: &pdc_core::Infeasibility) -> bool {
     let (_dir, file) =
         temp_json(&serde_json::json!({ "status": "infeasible", "refutation": report.refutation }));
-    // python3 is part of every machine the tests run on (scripts/setup installs it): a missing
-    // one fails here rather than skipping the second implementation.
-    let out = Command::new("python3")
-        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/client.py"))
-        .arg("--check-refutation")
-        .arg(&file)
-        .output()
-        .expect("python3 runs");
-    out.status.success()
+    python_client(&["--check-refutation", file.to_str().unwrap()]).0 == 0
 }
 
 #[test]
 fn no_false_refutation_near_the_smallest_sigma_squared() {
+    // The second implementation is not optional: under CI a missing python3 fails here (the tool
+    // policy); elsewhere the Python re-check is a named skip and the rest runs.
+    let python = python();
     let mut rng = Seeded(24);
     let (mut specs, mut undecided, mut refuted_below) = (0, Vec::new(), 0);
     while specs < 12 {
@@ -143,7 +138,12 @@ fn no_false_refutation_near_the_smallest_sigma_squared() {
                     );
                     let r = report.refutation.as_ref().expect("an infeasible answer carries its proof");
                     pdc_core::recheck_refutation(r).expect("the refutation re-checks");
-                    assert!(python_rechecks(&report), "spec {specs} {name}: Python refuses the refutation");
+                    if python {
+                        assert!(
+                            python_rechecks(&report),
+                            "spec {specs} {name}: Python refuses the refutation"
+                        );
+                    }
                     refuted_below += usize::from(name == "below");
                 }
                 Outcome::Undecided(u) => undecided.push(format!("spec {specs} {name}: {}", u.reason)),

@@ -6,14 +6,13 @@
 //! python3 with the client's packages (`pip install -r tests/python/requirements.txt`) is needed:
 //! without it this test says so and passes locally, and fails under CI (`CI` set).
 
-use crate::common::{fixture, python, python_client};
+use crate::common::{fixture, python, python_client_at_point};
 use base64::engine::general_purpose::URL_SAFE_NO_PAD;
 use base64::Engine;
 use ed25519_dalek::{Signer, SigningKey};
 use pdc_core::offline_verify::thumbprint;
 use pdc_core::stages::{nudge_below_margin, Polytope, PolytopeReport};
 use pdc_core::{make_table, Effort, GainTable, Provenance, SolverInfo, TableSpecification};
-use std::process::Command;
 
 /// A certified table of the paper's feasible case expiring at 2030-01-01.
 fn paper_table() -> GainTable {
@@ -44,32 +43,13 @@ fn signed(payload: &str, seed: u8) -> (String, serde_json::Value) {
     (format!("{input}.{sig}"), jwks)
 }
 
-/// Whether the client's packages import. Missing ones fail under CI and are a named skip
-/// elsewhere, as a missing python3 is.
-fn client_packages() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import requests, cryptography"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !ok {
-        assert!(std::env::var_os("CI").is_none(), "the Python client's packages are needed (CI)");
-        eprintln!(
-            "\n*** SKIPPED the Python client's checks: requests or cryptography is not installed (under CI this fails) ***\n"
-        );
-    }
-    ok
-}
-
 /// The client on `jws` with `jwks`: (exit code, its JSON answer).
 fn client_on(jws: &str, jwks: &serde_json::Value) -> (i32, serde_json::Value) {
     let dir = tempfile::tempdir().expect("temp dir");
     let (table, keys) = (dir.path().join("table.jws"), dir.path().join("jwks.json"));
     std::fs::write(&keys, jwks.to_string()).unwrap();
     std::fs::write(&table, jws).unwrap();
-    let (table, keys) = (table.to_str().unwrap(), keys.to_str().unwrap());
-    let args =
-        ["--table", table, "--jwks", keys, "--v-r", "0.3", "--w-r", "0.1", "--e", "0.01", "-0.02", "0.3"];
-    let (code, answer, _) = python_client(&args);
+    let (code, answer, _) = python_client_at_point(&table, &keys, &[]);
     (code, answer)
 }
 
@@ -78,7 +58,7 @@ fn client_on(jws: &str, jwks: &serde_json::Value) -> (i32, serde_json::Value) {
 /// verifier names; one ulp back it accepts it.
 #[test]
 fn the_python_client_draws_the_exact_line_where_the_verifier_does() {
-    if !python() || !client_packages() {
+    if !python() {
         return;
     }
     let table = paper_table();

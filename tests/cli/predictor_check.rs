@@ -5,7 +5,7 @@
 //! again with the pinned key, so its signature (and, in Rust, its identity and certificates) still
 //! hold: what refuses it is the `predictor` check itself, whose message names what it found.
 
-use crate::common::{fixture, python, python_client, run_cli};
+use crate::common::{fixture, python, python_client_at_point, run_cli};
 use nalgebra::Complex;
 use pdc_core::{make_table, Effort, Provenance, SolverInfo, TableSpecification};
 use serde_json::{json, Value};
@@ -70,20 +70,7 @@ fn check<'a>(report: &'a Value, name: &str) -> &'a Value {
 
 /// `examples/client.py --table FILE --jwks JWKS` at one point: (exit code, its JSON answer).
 fn client(file: &Path, jwks: &Path) -> (i32, Value) {
-    let (code, answer, stderr) = python_client(&[
-        "--table",
-        file.to_str().unwrap(),
-        "--jwks",
-        jwks.to_str().unwrap(),
-        "--v-r",
-        "0.3",
-        "--w-r",
-        "0.1",
-        "--e",
-        "0.01",
-        "-0.02",
-        "0.3",
-    ]);
+    let (code, answer, stderr) = python_client_at_point(file, jwks, &[]);
     assert!(code == 0 || stderr.contains("rejected: "), "{answer} {stderr}");
     (code, answer)
 }

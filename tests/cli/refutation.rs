@@ -7,7 +7,7 @@
 //! python3 (with the client's packages, `pip install -r tests/python/requirements.txt`) is needed:
 //! without it these tests say so and pass locally, and fail under CI (`CI` set).
 
-use crate::common::{fixture, run_cli, temp_json};
+use crate::common::{fixture, python, python_client as client, run_cli, temp_json};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -15,28 +15,8 @@ use std::process::Command;
 /// The independent solver's smallest sigma^2 of the paper's request at margin 1e-6 (issue 24).
 const INDEPENDENT_SMALLEST_SIGMA2: f64 = 11.543;
 
-fn python() -> bool {
-    let ok = Command::new("python3").arg("--version").output().is_ok_and(|o| o.status.success());
-    if !ok {
-        assert!(std::env::var_os("CI").is_none(), "python3 is needed for the second re-check (CI)");
-        eprintln!("\n*** SKIPPED the Python re-check: python3 is not installed (under CI this fails) ***\n");
-    }
-    ok
-}
-
 fn examples() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("examples")
-}
-
-/// `python3 examples/client.py ARGS`: (exit code, stdout as JSON or Null, stderr).
-fn client(args: &[&str]) -> (i32, Value, String) {
-    let out = Command::new("python3").arg(examples().join("client.py")).args(args).output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    (
-        out.status.code().unwrap_or(-1),
-        serde_json::from_str(stdout.trim()).unwrap_or(Value::Null),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
 }
 
 /// `pdc-gains synth` of the paper's request (sigma^2 = 5): infeasible, with a refutation.

@@ -28,10 +28,12 @@ pub fn temp_json(value: &Value) -> (tempfile::TempDir, PathBuf) {
 pub fn read_fixture(rel: &str) -> Value {
     serde_json::from_str(&std::fs::read_to_string(fixture(rel)).unwrap()).unwrap()
 }
-/// Whether python3 runs (the Python re-checks are a second implementation, not an option): the
-/// one tool policy of `tools`.
+/// Whether python3 runs with the packages `examples/client.py` imports (requests, cryptography):
+/// the one tool policy of `tools` (the Python re-checks are a second implementation, not an
+/// option: under CI a missing one fails). Call it before any use of python3 and return (or
+/// leave the Python part out) when it is false.
 pub fn python() -> bool {
-    tools::python3("the Python client's checks")
+    tools::python_modules(&["requests", "cryptography"], "the Python client's checks (examples/client.py)")
 }
 
 /// Runs `examples/client.py ARGS`: (exit code, stdout parsed as JSON or Null, stderr).
@@ -44,6 +46,17 @@ pub fn python_client(args: &[&str]) -> (i32, Value, String) {
         serde_json::from_str(stdout.trim()).unwrap_or(Value::Null),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
+}
+
+/// The point at which the client tests ask `examples/client.py` for u: v_r = 0.3, w_r = 0.1,
+/// e = (0.01, -0.02, 0.3).
+pub const CLIENT_POINT: [&str; 8] = ["--v-r", "0.3", "--w-r", "0.1", "--e", "0.01", "-0.02", "0.3"];
+
+/// `examples/client.py --table TABLE --jwks JWKS EXTRA...` at [`CLIENT_POINT`]: (exit code,
+/// stdout parsed as JSON or Null, stderr).
+pub fn python_client_at_point(table: &Path, jwks: &Path, extra: &[&str]) -> (i32, Value, String) {
+    let files = ["--table", table.to_str().unwrap(), "--jwks", jwks.to_str().unwrap()];
+    python_client(&[&files[..], extra, &CLIENT_POINT].concat())
 }
 
 pub mod server;

@@ -3,8 +3,8 @@
 //! (initdb refuses root), listening on 127.0.0.1 at a free port and a socket in that directory
 //! only, stopped on drop.
 //!
-//! When PostgreSQL cannot be installed or started, the tests fail under CI (`CI` set) and are
-//! skipped locally, with a loud message.
+//! When PostgreSQL cannot be installed or started, the tests fail under CI (`CI` set) and are a
+//! named skip elsewhere: the one tool policy of `tools.rs`.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -19,12 +19,15 @@ pub struct Postgres {
     as_postgres: bool,
 }
 
-/// Fails the test under CI, else says loudly why it is skipped.
+/// The tool policy of `tools.rs`, which this file includes itself: tests/store includes this
+/// file alone (tests/replicas has `common::tools` too: a second copy of a few functions).
+#[path = "tools.rs"]
+#[allow(clippy::duplicate_mod)]
+mod tools;
+
+/// Fails the test under CI, else says why it is skipped (the one tool policy, `tools.rs`).
 fn unavailable(reason: &str) -> Option<Postgres> {
-    if std::env::var_os("CI").is_some() {
-        panic!("PostgreSQL is needed by this test and {reason}");
-    }
-    eprintln!("\n*** SKIPPED: PostgreSQL is needed by this test and {reason} (under CI this fails) ***\n");
+    tools::unavailable("PostgreSQL", "this test", reason);
     None
 }
 

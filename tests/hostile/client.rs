@@ -6,6 +6,7 @@
 //! its peak RSS is measured (`ru_maxrss` of the waited child).
 
 use crate::common::server::Server;
+use crate::common::{python, CLIENT_POINT};
 use serde_json::{json, Value};
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
@@ -135,11 +136,7 @@ fn run_client(args: &[String]) -> Run {
         sys.stderr.write('\\npeak_rss_kib %d\\n' % resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)\n\
         sys.exit(code)\n";
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/client.py");
-    let mut full = vec!["--v-r", "0.3", "--w-r", "0.1", "--e", "0.01", "-0.02", "0.3"]
-        .into_iter()
-        .map(String::from)
-        .collect::<Vec<_>>();
-    full.splice(0..0, args.iter().cloned());
+    let full: Vec<String> = args.iter().cloned().chain(CLIENT_POINT.map(String::from)).collect();
     let started = Instant::now();
     let out = Command::new("python3").args(["-c", WRAPPER]).arg(script).args(&full).output().unwrap();
     let elapsed = started.elapsed();
@@ -152,18 +149,6 @@ fn run_client(args: &[String]) -> Run {
         elapsed,
         peak_rss_kib: peak.trim().parse().unwrap(),
     }
-}
-
-/// Whether python3 has what the client imports; the tests are skipped (and say so) otherwise.
-fn python() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import requests, cryptography"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !ok {
-        eprintln!("SKIPPED: python3 with requests and cryptography is not installed");
-    }
-    ok
 }
 
 /// What a stand-in does once it has read a request's head.
