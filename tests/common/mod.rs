@@ -32,8 +32,23 @@ pub fn read_fixture(rel: &str) -> Value {
 /// the one tool policy of `tools` (the Python re-checks are a second implementation, not an
 /// option: under CI a missing one fails). Call it before any use of python3 and return (or
 /// leave the Python part out) when it is false.
+///
+/// Asked once per test (libtest runs each test on a thread of its own): a test that asks again
+/// gets the same answer without a second probe or a second skip line.
 pub fn python() -> bool {
-    tools::python_modules(&["requests", "cryptography"], "the Python client's checks (examples/client.py)")
+    thread_local! {
+        static ANSWER: std::cell::Cell<Option<bool>> = const { std::cell::Cell::new(None) };
+    }
+    ANSWER.with(|answer| {
+        let ok = answer.get().unwrap_or_else(|| {
+            tools::python_modules(
+                &["requests", "cryptography"],
+                "the Python client's checks (examples/client.py)",
+            )
+        });
+        answer.set(Some(ok));
+        ok
+    })
 }
 
 /// Runs `examples/client.py ARGS`: (exit code, stdout parsed as JSON or Null, stderr).
