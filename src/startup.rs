@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use thiserror::Error;
+use tokio::signal::unix::{signal, Signal, SignalKind};
 
 #[derive(Debug, Error)]
 pub(crate) enum StartupError {
@@ -196,19 +197,38 @@ pub(crate) fn context(args: &ServeArgs) -> Result<ApiContext, StartupError> {
     Ok(ApiContext::new(store, keys, tokens, args.require_token_for_reads, solvers))
 }
 
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
+/// The signals the service answers, each registered when this is made: before the service
+/// says it listens, so that a signal sent the moment `listening on` is logged finds its handler
+/// (a SIGTERM would otherwise take its default action and kill the process, or be lost, and a
+/// SIGHUP be lost). `None` where one cannot be registered.
+struct Signals {
+    terminate: Option<Signal>,
+    interrupt: Option<Signal>,
+    hangup: Option<Signal>,
+}
+
+impl Signals {
+    fn register() -> Self {
+        let on = |kind| signal(kind).ok();
+        Self {
+            terminate: on(SignalKind::terminate()),
+            interrupt: on(SignalKind::interrupt()),
+            hangup: on(SignalKind::hangup()),
+        }
+    }
+}
+
+/// Resolves at the first SIGTERM or SIGINT.
+async fn shutdown_signal(terminate: Option<Signal>, interrupt: Option<Signal>) {
+    async fn first(s: Option<Signal>) {
+        match s {
+            Some(mut s) => {
                 s.recv().await;
             }
-            Err(_) => std::future::pending().await,
+            None => std::future::pending().await,
         }
-    };
-    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
+    }
+    tokio::select! { _ = first(terminate) => {}, _ = first(interrupt) => {} }
     tracing::info!("shutting down");
 }
 
@@ -225,9 +245,10 @@ pub(crate) async fn serve(args: ServeArgs) -> Result<(), StartupError> {
             .await
             .map_err(|e| StartupError::Task(e.to_string()))??
     };
+    let Signals { terminate, interrupt, hangup } = Signals::register();
     let metrics = Arc::clone(ctx.metrics());
     tokio::spawn(crate::telemetry::log_client_errors_periodically(Arc::clone(&metrics)));
-    tokio::spawn(reload_on_hangup(Arc::clone(ctx.token_file()), certificate.clone()));
+    tokio::spawn(reload_on_hangup(hangup, Arc::clone(ctx.token_file()), certificate.clone()));
     let app = app(ctx);
     let tls = match &certificate {
         Some(c) => Some(tokio_rustls::TlsAcceptor::from(c.server_config()?)),
@@ -239,7 +260,7 @@ pub(crate) async fn serve(args: ServeArgs) -> Result<(), StartupError> {
     let addr = listener.local_addr().map_err(StartupError::Serve)?;
     let limits = connection_limits(&args, fd_limit);
     tracing::info!("listening on {addr} ({})", if tls.is_some() { "https" } else { "http" });
-    connections::serve(listener, tls, app, limits, metrics, shutdown_signal()).await;
+    connections::serve(listener, tls, app, limits, metrics, shutdown_signal(terminate, interrupt)).await;
     tracing::info!("stopped");
     Ok(())
 }
@@ -266,9 +287,12 @@ fn certificate(args: &ServeArgs) -> Result<Option<Arc<Certificate>>, StartupErro
 
 /// On SIGHUP, reads the token file and the TLS pair again. What fails to load is logged and
 /// the one in use stays: a typo in a renewed file must not lock out every writer or robot.
-async fn reload_on_hangup(tokens: Arc<TokenFile>, certificate: Option<Arc<Certificate>>) {
-    use tokio::signal::unix::{signal, SignalKind};
-    let Ok(mut hangups) = signal(SignalKind::hangup()) else {
+async fn reload_on_hangup(
+    hangups: Option<Signal>,
+    tokens: Arc<TokenFile>,
+    certificate: Option<Arc<Certificate>>,
+) {
+    let Some(mut hangups) = hangups else {
         tracing::warn!("cannot listen for SIGHUP: reloading needs a restart");
         return;
     };

@@ -47,6 +47,7 @@ pub struct Builder {
     user: Option<(u32, u32)>,
     current_dir: Option<PathBuf>,
     bound: Duration,
+    signal_when_listening: Option<libc::c_int>,
 }
 
 /// A start that exited by itself before it listened.
@@ -139,6 +140,13 @@ impl Builder {
         self
     }
 
+    /// Sends `signal` the instant the `listening on` line is read, from the thread reading the
+    /// log, before the start returns: as a supervisor that stops a service the moment it is up.
+    pub fn signal_when_listening(mut self, signal: libc::c_int) -> Self {
+        self.signal_when_listening = Some(signal);
+        self
+    }
+
     fn command(&self) -> Command {
         let mut command = Command::new(&self.program);
         command
@@ -192,6 +200,7 @@ impl Builder {
         let (tx, listening) = mpsc::channel();
         let stderr = child.stderr.take().unwrap();
         let lines = Arc::clone(&log);
+        let (pid, signal_when_listening) = (child.id(), self.signal_when_listening);
         std::thread::spawn(move || {
             for line in BufReader::new(stderr).split(b'\n').map_while(Result::ok) {
                 let text = String::from_utf8_lossy(&line).into_owned();
@@ -201,6 +210,12 @@ impl Builder {
                 let at = all.len();
                 drop(all);
                 if let Some(addr) = listening_address(&text) {
+                    if let Some(signal) = signal_when_listening {
+                        let pid = libc::pid_t::try_from(pid).unwrap();
+                        // SAFETY: kill has no memory-safety preconditions; the pid is still the
+                        // child's: nothing reaps it before the start has this line's message.
+                        unsafe { libc::kill(pid, signal) };
+                    }
                     let scheme = if text.contains("(https)") { "https" } else { "http" };
                     let _ = tx.send((format!("{scheme}://{addr}"), at));
                 }
@@ -286,6 +301,7 @@ impl Server {
             user: None,
             current_dir: None,
             bound: START_BOUND,
+            signal_when_listening: None,
         }
     }
 
@@ -383,20 +399,9 @@ impl Server {
         self.child.wait().unwrap();
     }
 
-    /// Sends `signal` (`-TERM`, `-HUP`) by running `kill`, as these helpers always have: the few
-    /// milliseconds a process start takes matter. The service installs its SIGTERM and SIGHUP
-    /// handlers only after it logs `listening on`, so a signal sent the moment that line is read
-    /// ([`Self::signal`]) finds the default action (the process dies of it) or, rarely, is lost
-    /// (the process never stops): about 1 in 6 SIGTERMs at once (src/startup.rs, to be fixed
-    /// there).
-    fn kill(&self, signal: &str) {
-        let status = Command::new("kill").arg(signal).arg(self.child.id().to_string()).status().unwrap();
-        assert!(status.success(), "kill {signal} {}", self.child.id());
-    }
-
     /// SIGHUP: the service reads its token file and TLS pair again.
     pub fn hangup(&self) {
-        self.kill("-HUP");
+        self.signal(libc::SIGHUP);
     }
 
     /// SIGTERM, without waiting (see [`Self::wait_for_exit`], [`Self::exited_within`]).
@@ -406,7 +411,7 @@ impl Server {
 
     /// SIGTERM and wait (at most [`STOP_BOUND`]) for the graceful exit.
     pub fn stop(mut self) -> ExitStatus {
-        self.kill("-TERM");
+        self.signal(libc::SIGTERM);
         let exited = self.wait_for_exit(STOP_BOUND);
         exited.unwrap_or_else(|| panic!("no exit within {STOP_BOUND:?} of SIGTERM:\n{}", self.log()))
     }

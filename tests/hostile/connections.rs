@@ -562,3 +562,29 @@ async fn a_tls_handshake_counts_toward_the_head_budget_from_the_accept() {
          budget is 4 s from the accept, handshake included"
     );
 }
+
+/// A signal sent the moment `listening on` is logged finds its handler: the service registers
+/// SIGTERM, SIGINT and SIGHUP before it says it listens. Before, it registered them after, and
+/// a SIGTERM sent at once (by the thread that reads the line) killed the process by its default
+/// action at the first try.
+#[test]
+fn signals_sent_the_moment_the_service_listens_are_handled() {
+    const TRIES: usize = 12;
+    let bound = Duration::from_secs(10);
+    for signal in [libc::SIGTERM, libc::SIGINT] {
+        for _ in 0..TRIES {
+            let dir = tempfile::tempdir().unwrap();
+            let mut server = Server::builder(dir.path()).signal_when_listening(signal).start();
+            let status = server.wait_for_exit(bound).unwrap_or_else(|| panic!("no exit within {bound:?}"));
+            assert!(status.success(), "signal {signal} at once: {status:?}\n{}", server.log());
+            assert!(server.logged("shutting down").is_some(), "{}", server.log());
+        }
+    }
+    for _ in 0..TRIES {
+        let dir = tempfile::tempdir().unwrap();
+        let mut server = Server::builder(dir.path()).signal_when_listening(libc::SIGHUP).start();
+        assert!(server.wait_for_log("SIGHUP", bound).is_some(), "SIGHUP at once: {}", server.log());
+        assert!(server.wait_for_exit(Duration::ZERO).is_none(), "SIGHUP at once ended the process");
+        assert!(server.stop().success());
+    }
+}
