@@ -6,29 +6,17 @@
 //! python3 with the client's packages (`pip install -r tests/python/requirements.txt`) is needed:
 //! without it this test says so and passes locally, and fails under CI (`CI` set).
 
-use crate::common::{fixture, python, python_client_at_point};
+use crate::common::{python, python_client_at_point};
 use base64::engine::general_purpose::URL_SAFE_NO_PAD;
 use base64::Engine;
 use ed25519_dalek::{Signer, SigningKey};
 use pdc_core::offline_verify::thumbprint;
 use pdc_core::stages::{nudge_below_margin, Polytope, PolytopeReport};
-use pdc_core::{make_table, Effort, GainTable, Provenance, SolverInfo, TableSpecification};
+use pdc_core::GainTable;
 
 /// A certified table of the paper's feasible case expiring at 2030-01-01.
 fn paper_table() -> GainTable {
-    let text = std::fs::read_to_string(fixture("paper-feasible/request.json")).unwrap();
-    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
-    v["not_after"] = serde_json::json!("2030-01-01T00:00:00Z");
-    let request = TableSpecification::from_json(&v.to_string()).unwrap();
-    let provenance = Provenance {
-        service_version: "test".into(),
-        solver: SolverInfo::clarabel(),
-        specification_hash: request.hash(),
-        created_at: "2026-01-01T00:00:00Z".into(),
-        key_id: "k".into(),
-    };
-    let verified = make_table(request, None, Effort { threads: 2 });
-    verified.expect("the paper's feasible case is verified").into_table(provenance)
+    crate::common::tables::paper_feasible_table(&[("not_after", serde_json::json!("2030-01-01T00:00:00Z"))])
 }
 
 /// `payload` signed as a JWS (EdDSA) with the key of `seed`, and that key's JWKS.

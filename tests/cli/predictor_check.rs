@@ -5,9 +5,8 @@
 //! again with the pinned key, so its signature (and, in Rust, its identity and certificates) still
 //! hold: what refuses it is the `predictor` check itself, whose message names what it found.
 
-use crate::common::{fixture, python, python_client_at_point, run_cli};
+use crate::common::{python, python_client_at_point, run_cli};
 use nalgebra::Complex;
-use pdc_core::{make_table, Effort, Provenance, SolverInfo, TableSpecification};
 use serde_json::{json, Value};
 use std::f64::consts::FRAC_PI_2;
 use std::path::{Path, PathBuf};
@@ -17,21 +16,9 @@ use std::sync::OnceLock;
 fn table() -> &'static Value {
     static TABLE: OnceLock<Value> = OnceLock::new();
     TABLE.get_or_init(|| {
-        let mut request: Value =
-            serde_json::from_str(&std::fs::read_to_string(fixture("paper-feasible/request.json")).unwrap())
-                .unwrap();
-        request["not_after"] = json!("2100-01-01T00:00:00Z");
-        let request = TableSpecification::from_json(&request.to_string()).unwrap();
-        let provenance = Provenance {
-            service_version: "test".into(),
-            solver: SolverInfo::clarabel(),
-            specification_hash: request.hash(),
-            created_at: "2026-01-01T00:00:00Z".into(),
-            key_id: "test".into(),
-        };
-        let verified =
-            make_table(request, None, Effort { threads: 2 }).expect("the paper's case is verified");
-        serde_json::to_value(verified.into_table(provenance)).unwrap()
+        let table =
+            crate::common::tables::paper_feasible_table(&[("not_after", json!("2100-01-01T00:00:00Z"))]);
+        serde_json::to_value(table).unwrap()
     })
 }
 

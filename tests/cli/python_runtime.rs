@@ -15,12 +15,12 @@
 //! python3 with the client's packages (`pip install -r tests/python/requirements.txt`) is
 //! needed: without it these tests say so and pass locally, and fail under CI (`CI` set).
 
-use crate::common::{fixture, python, python_client};
+use crate::common::{python, python_client};
 use nalgebra::{Vector2, Vector3};
 use pdc_core::angle::wrap;
 use pdc_core::controller::{unicycle_step, Pose, Reference};
 use pdc_core::runtime::{Measurement, Runtime, RuntimeConfig, RuntimeError, HISTORY_CAPACITY};
-use pdc_core::{make_table, Effort, GainTable, Provenance, SolverInfo, TableSpecification};
+use pdc_core::GainTable;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -35,21 +35,7 @@ const TOLERANCE: f64 = 1e-12;
 
 /// The paper-feasible request with `changes` (top-level keys), made into a table.
 fn table_with(changes: &[(&str, Value)]) -> GainTable {
-    let mut json: Value =
-        serde_json::from_str(&std::fs::read_to_string(fixture("paper-feasible/request.json")).unwrap())
-            .unwrap();
-    for (key, value) in changes {
-        json[*key] = value.clone();
-    }
-    let request = TableSpecification::from_json(&json.to_string()).unwrap();
-    let provenance = Provenance {
-        service_version: "python-runtime-test".into(),
-        solver: SolverInfo::clarabel(),
-        specification_hash: request.hash(),
-        created_at: "2026-01-01T00:00:00Z".into(),
-        key_id: "test".into(),
-    };
-    make_table(request, None, Effort { threads: 2 }).expect("verified").into_table(provenance)
+    crate::common::tables::paper_feasible_table(changes)
 }
 
 /// tau = 0.132 s at 1 ms (the fixture's step), at 10 ms, and tau = 0 at 10 ms.

@@ -75,4 +75,5 @@ pub fn python_client_at_point(table: &Path, jwks: &Path, extra: &[&str]) -> (i32
 }
 
 pub mod server;
+pub mod tables;
 pub mod tools;

@@ -27,20 +27,7 @@ fn paper_feasible_table() -> GainTable {
 
 /// The paper-feasible request with `changes` (top-level keys, e.g. `delay`, `simulation`).
 fn table_with(changes: &[(&str, Value)]) -> GainTable {
-    let text = include_str!("../../../fixtures/paper-feasible/request.json");
-    let mut json: Value = serde_json::from_str(text).unwrap();
-    for (key, value) in changes {
-        json[*key] = value.clone();
-    }
-    let request = TableSpecification::from_json(&json.to_string()).unwrap();
-    let provenance = Provenance {
-        service_version: "c-runtime-test".into(),
-        solver: SolverInfo::clarabel(),
-        specification_hash: request.hash(),
-        created_at: "2026-12-17T00:00:00Z".into(),
-        key_id: "test".into(),
-    };
-    make_table(request, None, Effort { threads: 2 }).expect("verified").into_table(provenance)
+    crate::tables::paper_feasible_table(changes)
 }
 
 /// The table's numbers as the Rust runtime holds them, read from its JSON.

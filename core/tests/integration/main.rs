@@ -12,6 +12,10 @@ mod trajectory;
 mod verdict_measure;
 mod verification;
 
+/// Tables made by the pipeline alone, shared with the service's tests.
+#[path = "../../../tests/common/tables.rs"]
+mod tables;
+
 /// The one policy for a tool a test needs (fail under CI, a named skip elsewhere), shared with
 /// the service's tests.
 #[path = "../../../tests/common/tools.rs"]
