@@ -359,6 +359,12 @@ fn report(service: &Service, id: &str, accept_encoding: Option<&str>) -> Respons
     request.send().unwrap()
 }
 
+/// A GET of the report with `If-None-Match: tag`.
+fn revalidate(service: &Service, id: &str, tag: &str) -> Response {
+    let url = service.url(&format!("/v1/gain-tables/{id}/report.svg"));
+    service.client.get(url).header("if-none-match", tag).send().unwrap()
+}
+
 fn header<'a>(response: &'a Response, name: &str) -> &'a str {
     response.headers().get(name).map_or("", |v| v.to_str().unwrap())
 }
@@ -401,13 +407,7 @@ fn check_report_encodings(service: &Service, id: &str) {
     );
     assert_eq!(report(service, id, Some("gzip;q=0")).headers().get("content-encoding"), None);
 
-    let revalidated = service
-        .client
-        .get(service.url(&format!("/v1/gain-tables/{id}/report.svg")))
-        .header("if-none-match", &plain_tag)
-        .send()
-        .unwrap();
-    assert_eq!(revalidated.status().as_u16(), 304);
+    assert_eq!(revalidate(service, id, &plain_tag).status().as_u16(), 304);
     assert_eq!(reports_drawn(service), drawn + 1, "other codings and the 304 draw nothing");
     eprintln!("report.svg: {} bytes plain, {} gzip", plain.len(), compressed.len());
 }
@@ -417,13 +417,7 @@ fn check_report_encodings(service: &Service, id: &str) {
 fn check_revalidation_without_work(service: &Service, drawn: &str, never_drawn: &str) {
     let tag = header(&report(service, drawn, None), "etag").replace(drawn, never_drawn);
     let before = reports_drawn(service);
-    let revalidated = service
-        .client
-        .get(service.url(&format!("/v1/gain-tables/{never_drawn}/report.svg")))
-        .header("if-none-match", &tag)
-        .send()
-        .unwrap();
-    assert_eq!(revalidated.status().as_u16(), 304, "{tag}");
+    assert_eq!(revalidate(service, never_drawn, &tag).status().as_u16(), 304, "{tag}");
     assert_eq!(reports_drawn(service), before, "a 304 from the tag alone draws nothing");
     assert_eq!(report(service, never_drawn, None).status().as_u16(), 200);
     assert_eq!(reports_drawn(service), before + 1, "without the tag, the report is drawn");
