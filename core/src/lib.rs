@@ -2,8 +2,8 @@
 //! back on the robot: offline verification, exports and the controller it runs.
 //!
 //! The pipeline's stages, one folder each, in order; a module imports only from its own stage or
-//! an earlier one (`tests/layout.rs` checks it, and that no imports run in a circle besides the
-//! solver's `lmi::dense_ipm`/`lmi::problem` pair):
+//! an earlier one (`tests/integration/layout.rs` checks it, and that no imports run in a circle
+//! besides the solver's `lmi::dense_ipm`/`lmi::problem` pair):
 //!
 //! 1. `spec/` -> the specification an engineer writes, and the strict JSON input it is read from
 //! 2. `model/` -> the TS polytope, the predictor's delay analysis, the gain types and their rows

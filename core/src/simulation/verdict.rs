@@ -26,12 +26,12 @@ use std::collections::BTreeMap;
 /// hold: the input is computed from e(t_n) and held for one step, so over a step the loop
 /// departs from the proven one by `|u_B(e(t)) - u_B(e(t_n))| <= |F| |e'| dt`, a relative change
 /// of V's rate of order `|A_cl| dt`, which the proof's own margin (the LMIs hold strictly) and
-/// the real loop's faster decay absorb. Measured (`tests/verdict_measure.rs`, the paper's fixture,
-/// it with e(0) x 0.2 at 1 ms and at 10 ms, four random specifications; 16 scenarios each): in
-/// every covered scenario V(e(t)) never rose above V(e(0)) (max V(t) / V(0) = 1 to 9 digits, at
-/// t = 0), so the decay ratio's maximum is its value 1 at t = 0, V stayed at most 0.97
-/// covered_level and |u_B| at most 0.85 of sigma; 1e-3 leaves rounding a thousandfold room and
-/// still refuses a proof wrong by 0.1%.
+/// the real loop's faster decay absorb. Measured (`tests/integration/verdict_measure.rs`, the
+/// paper's fixture, it with e(0) x 0.2 at 1 ms and at 10 ms, four random specifications; 16
+/// scenarios each): in every covered scenario V(e(t)) never rose above V(e(0)) (max V(t) / V(0)
+/// = 1 to 9 digits, at t = 0), so the decay ratio's maximum is its value 1 at t = 0, V stayed
+/// at most 0.97 covered_level and |u_B| at most 0.85 of sigma; 1e-3 leaves rounding a
+/// thousandfold room and still refuses a proof wrong by 0.1%.
 pub(crate) const PROOF_TOLERANCE: f64 = 1e-3;
 
 /// The prescribed case's budget, in a covered scenario, of time outside the error box and of
