@@ -566,7 +566,7 @@ def verified_table(token, keys, allow_expired, require_covered=False):
 # A 422 `infeasible` (and `pdc-gains synth`'s {"status": "infeasible", ...}) carries `refutation`: a
 # dual point of the LMIs the certificate checks, which proves that no gains certifiable at margin
 # m = 1/1000000 exist (below a sigma^2, or at all). It is re-checked here from its own numbers,
-# in Fractions, written from the conditions of core/src/certificate/refutation.rs's module doc and
+# in Fractions, written from the conditions of core/src/certificate/refutation/mod.rs's module doc and
 # not from the Rust code (a second implementation is the point):
 #
 #   block               condition G_k(x) >= 0                                 size

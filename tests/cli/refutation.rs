@@ -1,6 +1,6 @@
 //! Infeasible means proven: the paper's 422 carries an exact refutation, which `pdc-gains verify`
 //! (the core's check) and `examples/client.py --check-refutation` (a second implementation, in
-//! Python's fractions, written from the module doc of `core/src/certificate/refutation.rs`)
+//! Python's fractions, written from the module doc of `core/src/certificate/refutation/mod.rs`)
 //! both accept, and both refuse once a bound is raised past the proven one, one number of the
 //! dual point or of the conditions is changed, or the refutation is gone.
 //!

@@ -68,9 +68,9 @@ pub(crate) mod lemma1_ray {
 
     /// Lemma 1 alone's largest margin (`max t` subject to `X >= I`, `-N_ij >= t I`, `t <= 1`),
     /// its X floor and Tuan conditions restricted to rows and columns 1..2: every Farkas ray lies
-    /// on that face (see `certificate::refutation::Shape`), so the restricted problem's dual is a ray with exact
-    /// zeros there, where the full problem's dual is only near them (a solver converges to a face
-    /// at the square root of its tolerance). The dual is kept `shift` inside (every restricted
+    /// on that face (see `Shape` in `certificate::refutation::construction`), so the restricted
+    /// problem's dual is a ray with exact zeros there, where the full problem's dual is only near
+    /// them (a solver converges to a face at the square root of its tolerance). The dual is kept `shift` inside (every restricted
     /// block at least `shift I`, `z_t` at least `shift`). Where the margin is negative, the dual
     /// without `z_t` is a Farkas ray of Lemma 1 at any margin below `-t`: its X and M equations
     /// are homogeneous and `m sum_ij tr Z_ij + tr Z_floor > 0`.
