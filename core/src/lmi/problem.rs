@@ -92,7 +92,7 @@ impl SolverSettings {
     /// Clarabel's early stop.
     pub const FAST: Self = Self { method: Method::Clarabel, accuracy: Accuracy::EARLY_STOP };
     /// The dense method at the early stop's tolerances, tried before Clarabel where a candidate is
-    /// sought: four to five times faster a solve on the PDC problems.
+    /// sought: four to five times faster an iteration on the PDC problems, about 2.7 times a solve.
     pub const DENSE: Self = Self { method: Method::Dense, accuracy: Accuracy::DENSE_PASS };
 
     fn clarabel(&self) -> DefaultSettings<f64> {

@@ -27,7 +27,7 @@
 
 use super::problem::{Accuracy, Method, SolverSettings, Verdict};
 
-/// Find a point: the dense method (four to five times faster a solve), then Clarabel's early
+/// Find a point: the dense method (about 2.7 times faster a solve), then Clarabel's early
 /// stop, then Clarabel's defaults; the first candidate that certifies ends the search.
 pub(crate) const FIND_POINT: [SolverSettings; 3] =
     [SolverSettings::DENSE, SolverSettings::FAST, SolverSettings::ACCURATE];
