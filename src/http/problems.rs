@@ -82,12 +82,14 @@ problems! {
         400 => "Unknown format or bad node name",
         401 => READ_TOKEN,
         404 => UNKNOWN_TABLE,
+        503 => STORE_UNAVAILABLE,
     }
 
     /// `GET /v1/gain-tables`.
     ListTables {
         400 => BAD_PAGING,
         401 => READ_TOKEN,
+        503 => STORE_UNAVAILABLE,
     }
 
     /// `GET /v1/gain-tables/{id}/report.svg`.
@@ -102,6 +104,7 @@ problems! {
     CreateCertification {
         400 => MALFORMED_JSON,
         401 => WRITE_TOKEN,
+        408 => BODY_TIMEOUT,
         413 => body_too_large(),
         415 => NOT_JSON,
         422 => "Invalid request",
@@ -112,6 +115,7 @@ problems! {
     CreateSimulation {
         400 => MALFORMED_JSON,
         401 => WRITE_TOKEN,
+        408 => BODY_TIMEOUT,
         413 => body_too_large(),
         415 => NOT_JSON,
         422 => "Invalid request; or no gains given and the specification is proven infeasible \
@@ -124,6 +128,7 @@ problems! {
     CreateTrajectory {
         400 => MALFORMED_JSON,
         401 => WRITE_TOKEN,
+        408 => BODY_TIMEOUT,
         413 => body_too_large(),
         415 => NOT_JSON,
         422 => "Invalid request (the field is named)",
@@ -153,6 +158,7 @@ problems! {
         400 => "Malformed JSON or bad name",
         401 => WRITE_TOKEN,
         404 => UNKNOWN_TABLE,
+        408 => BODY_TIMEOUT,
         413 => body_too_large(),
         415 => NOT_JSON,
         422 => "Invalid body",
@@ -165,6 +171,7 @@ problems! {
         400 => "Bad name, unknown format or bad node name",
         401 => READ_TOKEN,
         404 => "Unknown profile",
+        503 => STORE_UNAVAILABLE,
     }
 
     /// `GET /v1/audit`.

@@ -29,4 +29,22 @@ fn the_committed_openapi_document_is_current() {
     ] {
         assert!(doc["paths"].get(path).is_some(), "{path} is documented");
     }
+    // Every body goes through one extractor (src/http/extract.rs), which answers a late body 408,
+    // one over the limit 413 and one that is not JSON 415: each operation with a body says so.
+    let mut with_body = 0;
+    for (path, operations) in doc["paths"].as_object().unwrap() {
+        for (method, operation) in operations.as_object().unwrap() {
+            if operation.get("requestBody").is_none() {
+                continue;
+            }
+            with_body += 1;
+            for status in ["400", "408", "413", "415"] {
+                assert!(
+                    operation["responses"].get(status).is_some(),
+                    "{method} {path} takes a body but does not document {status}"
+                );
+            }
+        }
+    }
+    assert!(with_body >= 6, "only {with_body} operations with a body");
 }

@@ -126,9 +126,14 @@ async fn idle_keep_alive(addr: &str) -> TcpStream {
 
 /// A POST whose body never arrives whole: it announces a length and sends a few bytes.
 async fn endless_body(addr: &str, token: &str) -> TcpStream {
+    endless_body_to(addr, token, "POST", "/v1/gain-tables").await
+}
+
+/// [`endless_body`] to any route that takes one.
+async fn endless_body_to(addr: &str, token: &str, method: &str, path: &str) -> TcpStream {
     let mut s = TcpStream::connect(addr).await.unwrap();
     let head = format!(
-        "POST /v1/gain-tables HTTP/1.1\r\nHost: t\r\nAuthorization: Bearer {token}\r\n\
+        "{method} {path} HTTP/1.1\r\nHost: t\r\nAuthorization: Bearer {token}\r\n\
          Content-Type: application/json\r\nContent-Length: 100000\r\n\r\n{{\"a\""
     );
     s.write_all(head.as_bytes()).await.unwrap();
@@ -289,6 +294,34 @@ async fn a_body_that_never_ends_gets_408_within_the_body_read_timeout() {
     assert!(trickle_reply.starts_with("HTTP/1.1 408"), "{trickle_reply}");
     // The rest of the body is never read: the connection is closed, not kept alive.
     assert!(closed_after(silent, Instant::now(), Duration::from_secs(5)).await.is_some());
+}
+
+/// Every route with a body reads it through one extractor, so each answers a late body 408 (as
+/// the OpenAPI document says of each), before its handler looks at anything: the profile named
+/// here does not exist, and the answer is still 408, not 404.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_route_that_takes_a_body_answers_a_late_one_408() {
+    let (_dir, service) = start(&["--body-read-timeout", "1s"], None);
+    let token = service.token();
+    let routes = [
+        ("POST", "/v1/gain-tables"),
+        ("POST", "/v1/certifications"),
+        ("POST", "/v1/simulations"),
+        ("POST", "/v1/trajectories"),
+        ("POST", "/v1/frontiers"),
+        ("PUT", "/v1/profiles/nobody-made-this"),
+    ];
+    let mut waiting = Vec::new();
+    for (method, path) in routes {
+        waiting.push((method, path, endless_body_to(service.addr(), &token, method, path).await));
+    }
+    let started = Instant::now();
+    for (method, path, mut stream) in waiting {
+        let reply = timeout(Duration::from_secs(10), read_reply(&mut stream)).await.unwrap().unwrap();
+        assert_eq!(reply.status, 408, "{method} {path}: {reply:?}");
+        assert_eq!(reply.problem()["type"], "urn:pdc-gains:problem:body-timeout", "{method} {path}");
+    }
+    assert!(started.elapsed() <= Duration::from_secs(6), "answered after {:?}", started.elapsed());
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
