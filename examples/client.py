@@ -218,7 +218,7 @@ def check_expiry(table, allow_expired, now=None):
 # quadratic in that error), lie on the principal branch (|Im s tau| < pi, Re s tau >= -1: the
 # rightmost of all roots; BRANCH_SLACK below -1 at that double root, where two branches meet) and
 # have Re s < 0. The gain and delay run must be the specification's: delay.predictor_gain, else
-# 1/(e tau), none at tau = 0 (as core/src/deploy/offline_verify.rs's `predictor` check does it).
+# 1/(e tau), none at tau = 0 (as core/src/deploy/offline_verify/verify.rs's `predictor` check does it).
 
 ROOT_RESIDUAL = 1e-9
 BRANCH_SLACK = 1e-6
